@@ -139,6 +139,17 @@ class RGBDFrame:
     mask: np.ndarray  # (H, W) bool: pixels of the masked geoms (all geoms by default)
     K: np.ndarray  # (3, 3) float64
     T_world_cam: np.ndarray  # (4, 4) float64
+    # (rows, cols) box holding every pixel that is not plain background in rgb, depth or mask:
+    # callers can process just this crop (an object view fills about a quarter of the frame).
+    roi: tuple[slice, slice] = (slice(None), slice(None))
+
+
+def _bounding_box(hit: np.ndarray) -> tuple[slice, slice]:
+    """(rows, cols) slices of the smallest box holding every True pixel of (H, W) ``hit``."""
+    rows, cols = np.flatnonzero(hit.any(axis=1)), np.flatnonzero(hit.any(axis=0))
+    if rows.size == 0:
+        return slice(0, 0), slice(0, 0)
+    return slice(int(rows[0]), int(rows[-1]) + 1), slice(int(cols[0]), int(cols[-1]) + 1)
 
 
 class RGBDRenderer:
@@ -168,8 +179,8 @@ class RGBDRenderer:
         self._rect = mujoco.MjrRect(0, 0, self.camera.width_px, self.camera.height_px)
         h, w = self.camera.height_px, self.camera.width_px
         self._rgb_gl = np.empty((h, w, 3), dtype=np.uint8)  # bottom-up, as GL returns it
-        # The segmentation pass has its own buffer: reading it into _rgb_gl would replace the
-        # colour image with ID colours (the mask_geoms path returned near-black RGB).
+        # The segmentation and transparency passes have their own buffer: reading them into
+        # _rgb_gl would replace the colour image (the mask_geoms path returned near-black RGB).
         self._seg_gl = np.empty((h, w, 3), dtype=np.uint8)
         self._depth_gl = np.empty((h, w), dtype=np.float32)
         self.option = mujoco.MjvOption()
@@ -197,6 +208,9 @@ class RGBDRenderer:
         model.vis.map.znear = cam.znear_m / extent
         model.vis.map.zfar = cam.zfar_m / extent
         model.vis.quality.offsamples = 0
+        # Shadows are off (see below): without this MjrContext allocates a 4096^2 shadow map,
+        # which took 65 of the 77 ms that switching to a new object cost on llvmpipe.
+        model.vis.quality.shadowsize = 0
         model.vis.headlight.active = int(self.headlight)
         self._gl.make_current()
         if self._con is not None:
@@ -253,48 +267,50 @@ class RGBDRenderer:
             mujoco.mjr_render(self._rect, self._scene, self._con)
             mujoco.mjr_readPixels(self._rgb_gl, self._depth_gl, self._rect, self._con)
             self.render_time_s += time.perf_counter() - t0
-            depth_m = self._linear_depth()
-            mask = depth_m > 0
+            z = self._depth_gl[::-1]  # (H, W) view, image rows top-down
+            mask = z > 0
+            roi = _bounding_box(mask)
+            depth_m = self._linear_depth(z, roi)
             if mask_geoms is not None:
                 mask_geoms = self._segment(np.asarray(mask_geoms, dtype=int))
             if self._any_transparent():
-                rgb, mask = self._composite_transparent(mask)
+                rgb, mask, roi = self._composite_transparent(mask)
             else:
-                rgb = self._white_background(mask)
+                rgb = self._white_background(mask, roi)
             if mask_geoms is not None:
                 mask = mask_geoms
         finally:
             data.cam_xpos[cam_id], data.cam_xmat[cam_id] = saved
-        return RGBDFrame(rgb=rgb, depth_m=depth_m, mask=mask, K=K, T_world_cam=pose)
+        return RGBDFrame(rgb=rgb, depth_m=depth_m, mask=mask, K=K, T_world_cam=pose, roi=roi)
 
-    def _linear_depth(self) -> np.ndarray:
+    def _linear_depth(self, z: np.ndarray, roi: tuple[slice, slice]) -> np.ndarray:
         # The frustum MuJoCo actually used: robust to how it derives near/far from the model.
         glcam = self._scene.camera[0]
         near, far = float(glcam.frustum_near), float(glcam.frustum_far)
-        z = self._depth_gl[::-1]  # (H, W) view, image rows top-down
         # Reversed Z: z = (1/d - 1/far) / (1/near - 1/far). float32 is enough: the buffer is
         # float32 and the inversion keeps its ~1e-7 relative precision (0.1 um at 1 m).
         a, b = np.float32(1.0 / near - 1.0 / far), np.float32(1.0 / far)
-        denom = z * a + b
-        depth = np.zeros(z.shape, dtype=np.float32)
-        np.divide(np.float32(1.0), denom, out=depth, where=z > 0)
+        crop = z[roi]
+        depth = np.zeros(z.shape, dtype=np.float32)  # (H, W)
+        np.divide(np.float32(1.0), crop * a + b, out=depth[roi], where=crop > 0)
         return depth
 
-    def _white_background(self, hit: np.ndarray) -> np.ndarray:
-        # OR with 0/255 per channel: ~10x faster than boolean-mask assignment on (H, W, 3).
-        rgb = self._rgb_gl[::-1].copy()  # (H, W, 3)
-        white = np.negative((~hit).view(np.uint8))  # (H, W): 255 on background, else 0
-        channels = np.empty_like(rgb)
-        for c in range(3):
-            channels[..., c] = white
-        np.bitwise_or(rgb, channels, out=rgb)
+    def _white_background(self, hit: np.ndarray, roi: tuple[slice, slice]) -> np.ndarray:
+        rgb = np.full((*hit.shape, 3), 255, dtype=np.uint8)  # (H, W, 3)
+        crop = hit[roi]
+        # OR with 0/255, repeated per channel: ~8x faster than a masked copy or a broadcast.
+        white = np.negative((~crop).view(np.uint8))  # (h, w): 255 off-object, else 0
+        white = np.repeat(white, 3, axis=1).reshape(*crop.shape, 3)  # (h, w, 3)
+        np.bitwise_or(self._rgb_gl[::-1][roi], white, out=rgb[roi])
         return rgb
 
     def _any_transparent(self) -> bool:
         geoms = self._scene.geoms
         return any(geoms[i].transparent for i in range(self._scene.ngeom))
 
-    def _composite_transparent(self, opaque: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _composite_transparent(
+        self, opaque: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, tuple[slice, slice]]:
         """White background behind transparent geoms (MuJoCo clears to black) and their mask.
 
         MuJoCo draws transparent geoms without writing depth, blending them over a black
@@ -313,11 +329,11 @@ class RGBDRenderer:
                 g.emission, g.matid, g.texid = 1.0, -1, -1
             else:
                 g.rgba[3], g.transparent = 0.0, 1
-        first = self._rgb_gl[::-1].astype(np.uint16)  # (H, W, 3) pass over black
         try:
             t0 = time.perf_counter()
             mujoco.mjr_render(self._rect, scene, self._con)
-            mujoco.mjr_readPixels(self._rgb_gl, None, self._rect, self._con)
+            # Into the spare buffer: _rgb_gl still holds the colour pass.
+            mujoco.mjr_readPixels(self._seg_gl, None, self._rect, self._con)
             self.render_time_s += time.perf_counter() - t0
         finally:
             for i, (rgba, emission, matid, texid, transparent) in enumerate(saved):
@@ -329,12 +345,17 @@ class RGBDRenderer:
                     texid,
                     transparent,
                 )
-        coverage = self._rgb_gl[::-1, :, 0]  # (H, W) 255 * (1 - T); the channels are equal
-        white = np.where(opaque, np.uint8(0), np.uint8(255) - coverage)  # (H, W) T * 255
-        rgb = first
-        rgb += white[..., None]
-        np.minimum(rgb, 255, out=rgb)
-        return rgb.astype(np.uint8), opaque | (coverage > 0)
+        coverage = self._seg_gl[::-1, :, 0]  # (H, W) 255 * (1 - T); the channels are equal
+        mask = opaque | (coverage > 0)
+        roi = _bounding_box(mask)
+        # Outside roi both passes are black, so F + T * 255 is plain white there.
+        rgb = np.full((*mask.shape, 3), 255, dtype=np.uint8)  # (H, W, 3)
+        first = self._rgb_gl[::-1][roi].astype(np.uint16)  # (h, w, 3) pass over black
+        white = np.where(opaque[roi], np.uint16(0), np.uint16(255) - coverage[roi])  # T * 255
+        first += white[..., None]
+        np.minimum(first, 255, out=first)
+        rgb[roi] = first
+        return rgb, mask, roi
 
     def _segment(self, geom_ids: np.ndarray) -> np.ndarray:
         seg_flags = (int(mujoco.mjtRndFlag.mjRND_SEGMENT), int(mujoco.mjtRndFlag.mjRND_IDCOLOR))

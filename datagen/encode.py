@@ -66,7 +66,7 @@ def encode_png(image: np.ndarray, level: int = 1) -> bytes:
         (
             PNG_SIGNATURE,
             _chunk(b"IHDR", header),
-            _chunk(b"IDAT", isal_zlib.compress(filtered.tobytes(), level)),
+            _chunk(b"IDAT", isal_zlib.compress(filtered, level)),  # no copy: buffer protocol
             _chunk(b"IEND", b""),
         )
     )

@@ -26,8 +26,8 @@ import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+import mujoco
 import numpy as np
-import trimesh
 
 from masslift.assets.object_asset import ObjectAsset
 from masslift.datagen.camera import KinectCamera, RGBDRenderer
@@ -50,7 +50,8 @@ from masslift.fileio import (
     sha256_file,
 )
 
-FORMAT_VERSION = 1
+# 2: surface points sampled from the compiled model's meshes (same distribution, other bytes).
+FORMAT_VERSION = 2
 META_JSON = "meta.json"
 CAMERAS_JSON = "cameras.json"
 DEPTH_NPZ = "depth_m.npz"
@@ -125,21 +126,33 @@ class ObjectResult:
     stages_s: dict[str, float] = field(default_factory=dict)  # where total_s went
 
 
-def sample_surface(asset: ObjectAsset, n: int, rng: np.random.Generator) -> np.ndarray:
-    """(n, 3) float32 points uniform over the area of the object's visual meshes."""
-    meshes = []
-    for name in asset.visual_meshes:
-        path = asset.folder / name
-        if not path.exists():
-            raise FileNotFoundError(f"{path}: visual mesh not found")
-        meshes.append(trimesh.load(path, force="mesh", process=False))
-    mesh = trimesh.util.concatenate(meshes)
-    triangles = np.asarray(mesh.triangles, dtype=np.float64)  # (F, 3, 3)
+def sample_surface(scene: ObjectScene, n: int, rng: np.random.Generator) -> np.ndarray:
+    """(n, 3) float32 points uniform over the area of the object's visual meshes, object frame.
+
+    The triangles come from the compiled model (MuJoCo re-centres mesh vertices; the geom
+    poses undo that), which saves parsing the mesh files a second time.
+    """
+    model, data = scene.model, scene.data
+    T_obj_world = np.linalg.inv(scene.T_world_obj)
+    parts = []
+    for g in scene.object_geoms:
+        if int(model.geom_type[g]) != int(mujoco.mjtGeom.mjGEOM_MESH):
+            raise ValueError(f"{model.geom(g).name}: visual geom is not a mesh")
+        m = int(model.geom_dataid[g])
+        v0, nv = int(model.mesh_vertadr[m]), int(model.mesh_vertnum[m])
+        f0, nf = int(model.mesh_faceadr[m]), int(model.mesh_facenum[m])
+        verts = model.mesh_vert[v0 : v0 + nv].astype(np.float64)  # (V, 3) mesh frame
+        world = verts @ data.geom_xmat[g].reshape(3, 3).T + data.geom_xpos[g]
+        obj = world @ T_obj_world[:3, :3].T + T_obj_world[:3, 3]
+        parts.append(obj[model.mesh_face[f0 : f0 + nf]])  # (F, 3, 3)
+    if not parts:
+        raise ValueError("the scene has no visual geoms of the object")
+    triangles = np.concatenate(parts)  # (F, 3, 3)
     area = np.linalg.norm(
         np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0]), axis=1
     )
     if not area.sum() > 0:
-        raise ValueError(f"{asset.folder}: visual meshes have no surface area")
+        raise ValueError("the object's visual meshes have no surface area")
     face = rng.choice(len(triangles), size=n, p=area / area.sum())
     r1, r2 = rng.random(n), rng.random(n)
     s = np.sqrt(r1)  # uniform barycentric sampling (Osada et al. 2002)
@@ -255,7 +268,11 @@ def render_object(
     )
     clock.switch("surface")
     rng = np.random.default_rng(derive_seed(config.seed, asset.id, "surface"))
-    files[SURFACE_NPY] = _npy_bytes(sample_surface(asset, config.surface_points, rng))
+    try:
+        surface = sample_surface(scene, config.surface_points, rng)
+    except ValueError as e:
+        raise ValueError(f"{where}: {e}") from None
+    files[SURFACE_NPY] = _npy_bytes(surface)
     files[OBJECT_JSON] = (asset.folder / OBJECT_JSON).read_bytes()
     clock.switch("write")
     meta = {
@@ -314,7 +331,10 @@ def _render_views(
                 depth = np.where(frame.mask, depth, np.float32(0))  # contract: 0 off-object
         clock.switch("encode")
         files[f"rgb_{view.name}.png"] = encode_png(frame.rgb, level)
-        files[f"depth_{view.name}.png"] = encode_png(depth_to_mm(depth), level)
+        mm = np.zeros(depth.shape, dtype=np.uint16)  # (H, W)
+        roi = frame.roi if config.noise == "none" else (slice(None), slice(None))
+        mm[roi] = depth_to_mm(depth[roi])  # the noise model may move depth off the box
+        files[f"depth_{view.name}.png"] = encode_png(mm, level)
         files[f"mask_{view.name}.png"] = encode_png(frame.mask, level)
         for key, array in pack_depth(depth).items():
             packed[f"{view.name}__{key}"] = array

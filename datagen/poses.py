@@ -14,6 +14,7 @@ import numpy as np
 
 # MuJoCo camera frame (x right, y up, looking along -z) -> OpenCV (x right, y down, z forward).
 _CV_FROM_MJ = np.diag([1.0, -1.0, -1.0])
+_EYE3 = np.eye(3)
 
 
 def backproject(depth_m: np.ndarray, K: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
@@ -29,6 +30,13 @@ def backproject(depth_m: np.ndarray, K: np.ndarray, mask: np.ndarray | None = No
     return np.stack([x, y, d], axis=1)
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    # np.cross on 3-vectors costs ~25 us of argument handling; this is the same arithmetic.
+    return np.array(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    )
+
+
 def look_at(eye_m, target_m, up=(0.0, 0.0, 1.0)) -> np.ndarray:
     """(4, 4) camera-to-world pose, OpenCV axes, at ``eye_m`` looking at ``target_m``.
 
@@ -37,16 +45,16 @@ def look_at(eye_m, target_m, up=(0.0, 0.0, 1.0)) -> np.ndarray:
     """
     eye = np.asarray(eye_m, dtype=float)
     forward = np.asarray(target_m, dtype=float) - eye
-    norm = np.linalg.norm(forward)
+    norm = math.sqrt(float(forward @ forward))
     if not norm > 0:
         raise ValueError(f"look_at: eye {eye.tolist()} coincides with the target")
     forward /= norm
     for candidate in (up, (0.0, 1.0, 0.0), (1.0, 0.0, 0.0)):
-        right = np.cross(forward, np.asarray(candidate, dtype=float))
-        if np.linalg.norm(right) > 1e-6:
+        right = _cross(forward, np.asarray(candidate, dtype=float))
+        if math.sqrt(float(right @ right)) > 1e-6:
             break
-    right /= np.linalg.norm(right)
-    down = np.cross(forward, right)
+    right /= math.sqrt(float(right @ right))
+    down = _cross(forward, right)
     T = np.eye(4)
     T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = right, down, forward, eye
     return T
@@ -73,7 +81,8 @@ def check_pose(T: np.ndarray, what: str) -> np.ndarray:
     if T.shape != (4, 4) or not np.all(np.isfinite(T)):
         raise ValueError(f"{what} must be a finite 4x4 matrix, got shape {T.shape}")
     R = T[:3, :3]
-    if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
+    # max |R R^T - I| rather than np.allclose: the same test at a tenth of the cost.
+    if np.abs(R @ R.T - _EYE3).max() > 1e-6 or np.linalg.det(R) < 0:
         raise ValueError(f"{what} rotation is not a proper rotation matrix")
     return T
 

@@ -66,7 +66,14 @@ def test_dataset_contract_geometry_and_split(library, tmp_path):
         assert (np.abs(obj) <= half + 2e-3).all()
         if asset.category == "box":  # every point lies on a face
             assert np.abs(np.abs(obj) / half).max(axis=1).min() > 0.98
-        assert (np.abs(item["surface_points_m"]) <= half + 1e-6).all()
+        surface = item["surface_points_m"]
+        assert (np.abs(surface) <= half + 1e-6).all()
+        if asset.category == "box":  # on the faces, and spread over all six of them
+            on_face = np.abs(np.abs(surface) / half).max(axis=1)
+            assert on_face.min() > 1 - 1e-4
+            axis = np.abs(surface / half).argmax(axis=1)
+            sign = np.sign(surface[np.arange(len(surface)), axis])
+            assert len(set(zip(axis.tolist(), sign.tolist(), strict=True))) == 6
         png_depth = read_png(out / ds.views.iloc[i]["depth_path"]) / 1000.0
         assert np.abs(png_depth - depth).max() <= 0.0005 + 1e-6
     split = json.loads((out / "split.json").read_text())
