@@ -80,7 +80,12 @@ def register_bench(sub: argparse._SubParsersAction) -> None:
 def add_train_arguments(p: argparse.ArgumentParser) -> None:
     """The options of ``masslift train`` (shared with ``python -m masslift.estimator.train``)."""
     p.add_argument(
-        "--data", required=True, help="dataset root with complete clouds (datagen output)"
+        "--data",
+        required=True,
+        nargs="+",
+        help="dataset roots with complete clouds (datagen output), e.g. object-scene and "
+        "tabletop renders of the same objects; their batches are interleaved at random and the "
+        "first one's test split is the run's test set",
     )
     p.add_argument(
         "--data-partial",
@@ -199,7 +204,10 @@ def run_train(args: argparse.Namespace) -> int:
 
     _set_threads(args.threads)
     config = build_train_config(args)
-    sources = [TrainSource(_open_dataset(args.data, "train"), complete_clouds=True, name="data")]
+    sources = [
+        TrainSource(_open_dataset(root, "train"), complete_clouds=True, name=_source_name(i))
+        for i, root in enumerate(args.data)
+    ]
     if args.data_partial:
         sources.append(
             TrainSource(
@@ -211,7 +219,7 @@ def run_train(args: argparse.Namespace) -> int:
     result = train(
         config,
         sources,
-        _open_dataset(args.data, "test"),
+        _open_dataset(args.data[0], "test"),
         args.out,
         workers=args.workers,
         progress=not args.no_progress,
@@ -219,6 +227,10 @@ def run_train(args: argparse.Namespace) -> int:
     if result["metrics"] is not None:
         print(format_table({args.model: result["metrics"]}), end="")
     return 0
+
+
+def _source_name(i: int) -> str:
+    return "data" if i == 0 else f"data{i + 1}"  # "data" alone: skipped.json as before
 
 
 def _checkpoint_path(run: str, name: str | None):

@@ -45,6 +45,9 @@ class PreprocessConfig:
     cache_points: int = 2048
     # Fewer object pixels with depth than this is treated as a broken view, not a prediction.
     min_points: int = 16
+    # White out RGB outside the mask: the model sees the object alone whether the view came
+    # from an object-only render (a no-op there), a tabletop render or a robot's camera.
+    isolate: bool = True
 
     def __post_init__(self) -> None:
         if self.image_size < 32:
@@ -152,6 +155,8 @@ def prepare_view(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Validate one view and return ``(image (S, S, 3) uint8, points_m (M, 3) float32)``."""
     check_view(rgb, depth_m, K, mask, name, config.min_points)
+    if config.isolate:
+        rgb = np.where(np.asarray(mask)[..., None], rgb, np.uint8(255))  # (H, W, 3), a copy
     image = crop_and_resize(rgb, crop_window(mask, config), config.image_size)
     return image, points_from_depth(depth_m, K, mask)
 

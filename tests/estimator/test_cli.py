@@ -179,3 +179,21 @@ def test_torchrun_two_gloo_processes_end_with_identical_weights(dataset, tmp_pat
     assert final["distributed"]["world_size"] == 2 and len(ranks) == 2 and ranks[0] == ranks[1]
     # 18 views over 2 ranks of 2 views per step: 9 per rank = 4 steps of 2 (+ one dropped).
     assert final["step"] == 4 and final["metrics"]["n"] == 6
+
+
+def test_train_on_object_and_tabletop_renders_of_the_same_objects(dataset, tmp_path, capsys):
+    table = tmp_path / "table"
+    config = DatagenConfig(scene="tabletop", test_fraction=0.25)
+    objects = dataset.parent / "objects"
+    generate_dataset(objects, table, config, RunOptions(workers=1, progress=False))
+    # Same objects, seed and fraction: the same object-level split, so no test object leaks.
+    split = json.loads((dataset / "split.json").read_text())
+    assert json.loads((table / "split.json").read_text()) == split
+    run = tmp_path / "run"
+    argv = ["train", "--data", str(dataset), str(table), "--model", "densenet+pointnet"]
+    assert main([*argv, "--out", str(run), "--no-progress", *SMALL]) == 0
+    capsys.readouterr()
+    final = load_checkpoint(run / "final.pt")
+    # 18 object views -> 5 batches of <= 4, 3 x 5 tabletop views -> 4; the first set's test.
+    assert final["step"] == 9 and final["metrics"]["n"] == 6
+    assert set(json.loads((run / "skipped.json").read_text())) == {"data", "data2", "test"}
