@@ -152,10 +152,12 @@ def parse_priors(specs: Sequence[str], runs: Sequence[Path], constant_kg: float)
             out.append(PriorSpec(label, "constant", f"constant:{mass!r}", f"constant:{mass!r}"))
         elif kind == "estimator" and arg:
             ckpt = resolve_checkpoint(arg)
-            variant = _checkpoint_variant(ckpt)
+            label = f"estimator {_checkpoint_variant(ckpt)}"
+            if any(p.label == label for p in out):  # two runs of one variant: add the folder
+                label = f"{label} ({ckpt.parent.name})"
             out.append(
                 PriorSpec(
-                    f"estimator {variant}",
+                    label,
                     "estimator",
                     f"estimator:{ckpt}",
                     f"estimator:{sha256_file(ckpt)}",

@@ -75,6 +75,14 @@ def test_parse_priors(tiny_checkpoint):
     assert ps[2].env_spec == "constant:0.5" and ps[3].env_spec == "constant:2.0"
     assert ps[5].label == "estimator densenet+pointnet"
     assert ps[5].env_spec == f"estimator:{tiny_checkpoint}"
+    copy = tiny_checkpoint.parent.parent / "run_b" / "final.pt"
+    copy.parent.mkdir(exist_ok=True)
+    copy.write_bytes(tiny_checkpoint.read_bytes())
+    twice = parse_priors([], [tiny_checkpoint.parent, copy.parent], 0.5)
+    assert [p.label for p in twice] == [
+        "estimator densenet+pointnet",
+        "estimator densenet+pointnet (run_b)",  # a second run of a variant: named by folder
+    ]
     with pytest.raises(ValueError, match="not understood"):
         parse_priors(["magic"], [], 0.5)
     with pytest.raises(ValueError, match="not a number"):
