@@ -4,8 +4,10 @@ Stages (each one is a ``masslift`` command run in-process, printed so that a new
 commands a researcher would type):
 
 1. ``assets build``: procedural objects (nothing downloaded);
-2. ``datagen``: the simulated-Kinect RGB-D dataset with an object-level train/test split;
-3. ``train`` for each variant (``densenet+pointnet`` and ``densenet``, the RGB-only row);
+2. ``datagen``: the simulated-Kinect RGB-D dataset with an object-level train/test split, and
+   (``tabletop``) the same objects standing on the table seen from robot-mounted cameras;
+3. ``train`` for each variant (``densenet+pointnet`` and ``densenet``, the RGB-only row) on
+   both renders, so the estimator has seen the kind of view the robot will give it;
 4. ``bench mass``: the mass table on the held-out objects, with baselines and plots;
 5. ``bench grasp``: grasp success with oracle, noisy-oracle, estimator, constant and no prior,
    on the held-out objects, and the success-vs-prior-error plot;
@@ -47,6 +49,9 @@ class DemoProfile:
     # Extra grasp runs with these controller safety factors (oracle, estimators, constant).
     safety_factors: tuple[float, ...] = ()
     budget_min: float | None = None  # printed next to the measured wall time
+    # Also render the objects on the table from robot-mounted cameras and train on both sets:
+    # the grasp benchmark runs the estimator on the robot's view, not on turntable views.
+    tabletop: bool = True
 
     def __post_init__(self) -> None:
         if self.n_objects < 4:
@@ -144,9 +149,18 @@ def demo_stages(
         ("dataset", _cmd("datagen", objects=objects, out=data, seed=seed,
                          test_fraction=profile.test_fraction, workers=workers, no_progress=quiet)),
     ]  # fmt: skip
+    train_data = [data]
+    if profile.tabletop:
+        table = out / "table"
+        train_data.append(table)
+        stages.append(
+            ("tabletop dataset", _cmd("datagen", objects=objects, out=table, scene="tabletop",
+                                      seed=seed, test_fraction=profile.test_fraction,
+                                      workers=workers, no_progress=quiet))
+        )  # fmt: skip
     for variant, run in zip(profile.variants, runs, strict=True):
         stages.append(
-            (f"train {variant}", _cmd("train", data=data, model=variant, preset=profile.preset,
+            (f"train {variant}", _cmd("train", data=train_data, model=variant, preset=profile.preset,
                                       out=run, seed=seed, epochs=profile.epochs, no_progress=quiet))
         )  # fmt: skip
     stages.append(

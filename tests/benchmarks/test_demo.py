@@ -57,7 +57,7 @@ def test_every_stage_is_a_valid_command(name, tmp_path):
     stages = demo_stages(PROFILES[name], tmp_path, seed=3, workers=2, progress=False)
     names = [s for s, _ in stages]
     studies = [f"bench grasp s={f:g}" for f in PROFILES[name].safety_factors]
-    assert names[:2] == ["objects", "dataset"]
+    assert names[:3] == ["objects", "dataset", "tabletop dataset"]
     assert names[-2 - len(studies) :] == ["bench mass", "bench grasp", *studies]
     assert [n for n in names if n.startswith("train ")] == [
         f"train {v}" for v in PROFILES[name].variants
@@ -70,6 +70,12 @@ def test_every_stage_is_a_valid_command(name, tmp_path):
     assert "oracle" in grasp.priors and "constant" in grasp.priors and "none" in grasp.priors
     assert len(grasp.runs) == len(PROFILES[name].variants)  # each trained run is a prior
     assert str(grasp.data) == str(tmp_path / "data")  # held-out objects of the dataset
+    # Every estimator trains on the turntable views and on the robot-camera tabletop views.
+    table = parser.parse_args(dict(stages)["tabletop dataset"])
+    assert table.scene == "tabletop" and table.test_fraction == PROFILES[name].test_fraction
+    for variant in PROFILES[name].variants:
+        train = parser.parse_args(dict(stages)[f"train {variant}"])
+        assert [str(d) for d in train.data] == [str(tmp_path / "data"), str(tmp_path / "table")]
 
 
 def test_default_profile_trains_the_two_demo_variants():
@@ -93,7 +99,7 @@ def test_demo_resumes_finished_stages(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(demo, "_run_stage", fake_stage)
     profile = PROFILES["default"]
     n_stages = len(demo_stages(profile, tmp_path, 0, 1, False))
-    assert n_stages == 2 + len(profile.variants) + 2 + len(profile.safety_factors)
+    assert n_stages == 3 + len(profile.variants) + 2 + len(profile.safety_factors)
     run_demo(profile, tmp_path, seed=0, workers=1, progress=False)
     assert len(ran) == n_stages
     text = capsys.readouterr().out
