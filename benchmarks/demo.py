@@ -63,10 +63,10 @@ class DemoProfile:
 
 
 PROFILES = {
-    # 120 objects with 20% held out: 96 training objects (~1300 views) train the cpu preset's
-    # models in ~4 and ~3 minutes, and 24 held-out objects give the grasp benchmark distinct
-    # objects to fail on. 80 episodes per prior keep the Wilson intervals near +-0.1. About
-    # 9 minutes on 2 idle cores (the 80-object version took 6.1 min), leaving margin for 15.
+    # 120 objects with 20% held out: 96 training objects (~1300 paper + 480 tabletop views)
+    # train the cpu preset's models in ~5 and ~4 minutes, and 24 held-out objects give the
+    # grasp benchmark distinct objects to fail on. 80 episodes per prior keep the Wilson
+    # intervals near +-0.1. 12.3 minutes on 2 idle cores (benchmarks/RESULTS.md).
     "default": DemoProfile(
         name="default",
         n_objects=120,
