@@ -172,16 +172,3 @@ def test_transparent_geoms_over_white_and_in_the_mask():
     assert colour[1] == pytest.approx(255 * 0.25, abs=3) and abs(colour[1] - colour[2]) < 1
     assert (frame.rgb[~frame.mask] == 255).all()
     _assert_roi_holds_everything(frame)
-    _assert_roi_holds_everything(frame)
-
-
-def _assert_roi_holds_everything(frame):
-    """Outside frame.roi there is only background: white, no depth, no mask."""
-    outside = np.ones(frame.mask.shape, dtype=bool)
-    outside[frame.roi] = False
-    assert outside.any() and not outside.all()
-    assert (frame.rgb[outside] == 255).all()
-    assert not frame.depth_m[outside].any() and not frame.mask[outside].any()
-    rows, cols = frame.roi  # tight: the box's border rows and columns hold object pixels
-    assert frame.mask[rows.start].any() and frame.mask[rows.stop - 1].any()
-    assert frame.mask[:, cols.start].any() and frame.mask[:, cols.stop - 1].any()
