@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from masslift.benchmarks.report import format_ci, format_number, markdown_table
+from masslift.benchmarks.report import format_ci, format_number, markdown_table, pivot_rows
 from masslift.benchmarks.stats import mean_summary, rate_summary
 
 RATE_KEYS = ("success", "grasped", "slipped", "crushed")
@@ -185,19 +185,11 @@ def by_group(
 
 def group_table(per_prior: Mapping[str, Mapping[str, Mapping[str, Any]]], name: str) -> str:
     """Markdown: one row per group, ``success (prior ALDE)`` of each prior as a column."""
-    labels = list(per_prior)
-    groups = sorted({g for per in per_prior.values() for g in per})
-    rows = []
-    for g in groups:
-        first = next(per[g] for per in per_prior.values() if g in per)
-        cells = []
-        for label in labels:
-            m = per_prior[label].get(g)
-            if m is None:
-                cells.append("-")
-            elif m["prior_alde"] is None:
-                cells.append(f"{m['success']:.2f}")
-            else:
-                cells.append(f"{m['success']:.2f} ({m['prior_alde']:.2f})")
-        rows.append([g, first["n"], *cells])
-    return markdown_table([name, "episodes", *labels], rows)
+
+    def cell(m: Mapping[str, Any]) -> str:
+        if m["prior_alde"] is None:
+            return f"{m['success']:.2f}"
+        return f"{m['success']:.2f} ({m['prior_alde']:.2f})"
+
+    rows = [[g, first["n"], *cells] for g, first, cells in pivot_rows(per_prior, cell)]
+    return markdown_table([name, "episodes", *per_prior], rows)

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from masslift.benchmarks.report import format_ci, markdown_table
+from masslift.benchmarks.report import format_ci, markdown_table, pivot_rows
 from masslift.benchmarks.stats import DEFAULT_CONFIDENCE, DEFAULT_RESAMPLES, bootstrap_ci
 from masslift.estimator import metrics
 from masslift.fileio import derive_seed
@@ -112,15 +112,11 @@ def main_table(summaries: Mapping[str, Mapping[str, Any]]) -> str:
 
 def category_table(by_category: Mapping[str, Mapping[str, Mapping[str, Any]]]) -> str:
     """Markdown: one row per category, ALDE of each predictor as a column (q in brackets)."""
-    names = list(by_category)
-    cats = sorted({c for per in by_category.values() for c in per})
-    header = ["category", "objects", "views", *[f"{n} ALDE (q)" for n in names]]
-    rows = []
-    for cat in cats:
-        first = next(per[cat] for per in by_category.values() if cat in per)
-        cells = []
-        for n in names:
-            m = by_category[n].get(cat)
-            cells.append("-" if m is None else f"{m['alde']:.3f} ({m['q']:.2f})")
-        rows.append([cat, first["n_objects"], first["n"], *cells])
+    header = ["category", "objects", "views", *[f"{n} ALDE (q)" for n in by_category]]
+    rows = [
+        [cat, first["n_objects"], first["n"], *cells]
+        for cat, first, cells in pivot_rows(
+            by_category, lambda m: f"{m['alde']:.3f} ({m['q']:.2f})"
+        )
+    ]
     return markdown_table(header, rows)

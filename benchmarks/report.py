@@ -115,6 +115,20 @@ def markdown_table(header: Sequence[str], rows: Sequence[Sequence[Any]], digits:
     return "\n".join(lines) + "\n"
 
 
+def pivot_rows(
+    per_column: Mapping[str, Mapping[str, Mapping[str, Any]]], cell
+) -> list[tuple[str, Mapping[str, Any], list[str]]]:
+    """``{column: {group: m}}`` -> ``[(group, first m of the group, [cell(m) or "-" per column])]``,
+    groups sorted: the shape of the per-category / per-material tables."""
+    groups = sorted({g for per in per_column.values() for g in per})
+    out = []
+    for g in groups:
+        first = next(per[g] for per in per_column.values() if g in per)
+        cells = ["-" if per.get(g) is None else cell(per[g]) for per in per_column.values()]
+        out.append((g, first, cells))
+    return out
+
+
 def _looks_numeric(text: str) -> bool:
     head = text.split(" ", 1)[0]
     try:
