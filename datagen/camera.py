@@ -34,6 +34,7 @@ from masslift.datagen.poses import (
     model_camera_K,
     mujoco_to_pose,
     pose_to_mujoco,
+    pose_to_mujoco_xmat,
 )
 
 __all__ = [
@@ -144,12 +145,107 @@ class RGBDFrame:
     roi: tuple[slice, slice] = (slice(None), slice(None))
 
 
-def _bounding_box(hit: np.ndarray) -> tuple[slice, slice]:
-    """(rows, cols) slices of the smallest box holding every True pixel of (H, W) ``hit``."""
-    rows, cols = np.flatnonzero(hit.any(axis=1)), np.flatnonzero(hit.any(axis=0))
+@dataclass(frozen=True)
+class RGBDCrop:
+    """A view as its ``roi`` box only: outside it the image is white, depth 0, mask False.
+
+    Datagen encodes views from this directly, which saves building and scanning full frames.
+    """
+
+    rgb: np.ndarray  # (h, w, 3) uint8
+    depth_m: np.ndarray  # (h, w) float32
+    mask: np.ndarray  # (h, w) bool
+    roi: tuple[slice, slice]  # where the crop lies in the frame, slices with explicit bounds
+    shape_hw: tuple[int, int]  # (H, W) of the full frame
+    K: np.ndarray  # (3, 3) float64
+    T_world_cam: np.ndarray  # (4, 4) float64
+
+    @property
+    def top_left(self) -> tuple[int, int]:
+        return self.roi[0].start, self.roi[1].start
+
+    def to_frame(self) -> RGBDFrame:
+        """The full-frame view (new arrays)."""
+        h, w = self.shape_hw
+        rgb = np.full((h, w, 3), 255, dtype=np.uint8)
+        depth = np.zeros((h, w), dtype=np.float32)
+        mask = np.zeros((h, w), dtype=bool)
+        rgb[self.roi], depth[self.roi], mask[self.roi] = self.rgb, self.depth_m, self.mask
+        return RGBDFrame(rgb, depth, mask, self.K.copy(), self.T_world_cam.copy(), self.roi)
+
+
+_EMPTY_BOX = (slice(0, 0), slice(0, 0))
+
+
+def _bounding_box(
+    hit: np.ndarray, within: tuple[slice, slice] | None = None
+) -> tuple[slice, slice]:
+    """(rows, cols) slices of the smallest box holding every nonzero pixel of (H, W) ``hit``.
+
+    ``within``: a box known to hold all of them (only it is scanned).
+    """
+    r_off, c_off = (0, 0) if within is None else (within[0].start, within[1].start)
+    part = hit if within is None else hit[within]
+    rows = np.flatnonzero(part.any(axis=1))
     if rows.size == 0:
-        return slice(0, 0), slice(0, 0)
-    return slice(int(rows[0]), int(rows[-1]) + 1), slice(int(cols[0]), int(cols[-1]) + 1)
+        return _EMPTY_BOX
+    r0, r1 = int(rows[0]), int(rows[-1]) + 1
+    cols = np.flatnonzero(part[r0:r1].any(axis=0))  # only the rows with something in them
+    c0, c1 = int(cols[0]), int(cols[-1]) + 1
+    return slice(r0 + r_off, r1 + r_off), slice(c0 + c_off, c1 + c_off)
+
+
+def _geom_box_corners(
+    model: mujoco.MjModel, groups: tuple[int, ...]
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """Ids (G,) of the geoms in ``groups`` and the corners (G, 8, 3) of their bounding boxes in
+    their own frames; None if one of them is unbounded (a plane or height field)."""
+    ids = np.flatnonzero(np.isin(model.geom_group, groups))
+    unbounded = (int(mujoco.mjtGeom.mjGEOM_PLANE), int(mujoco.mjtGeom.mjGEOM_HFIELD))
+    if np.isin(model.geom_type[ids], unbounded).any():
+        return None
+    aabb = model.geom_aabb[ids]  # (G, 6): centre, half sizes
+    signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
+    corners = aabb[:, None, :3] + signs[None] * aabb[:, None, 3:]  # (G, 8, 3)
+    return ids, corners
+
+
+def _projected_box(
+    corners_local, data: mujoco.MjData, T_world_cam: np.ndarray, K: np.ndarray, shape_hw
+) -> tuple[slice, slice] | None:
+    """A pixel box holding the image of every geom box, or None (unbounded, or a geom reaches
+    behind the image plane, where the pinhole projection does not bound it)."""
+    if corners_local is None:
+        return None
+    ids, corners = corners_local
+    if len(ids) == 0:
+        return _EMPTY_BOX
+    R = data.geom_xmat[ids].reshape(-1, 3, 3)  # (G, 3, 3) geom to world
+    world = corners @ R.transpose(0, 2, 1) + data.geom_xpos[ids][:, None]  # (G, 8, 3)
+    cam = (world.reshape(-1, 3) - T_world_cam[:3, 3]) @ T_world_cam[:3, :3]  # (8G, 3)
+    z = cam[:, 2]
+    if not (z > 1e-6).all():
+        return None
+    u = K[0, 0] * cam[:, 0] / z + K[0, 2]
+    v = K[1, 1] * cam[:, 1] / z + K[1, 2]
+    # A pixel is drawn if its centre (integer coordinates) is covered; one pixel of margin
+    # on each side absorbs rounding in the rasteriser.
+    h, w = shape_hw
+    r0, r1 = max(0, math.floor(v.min()) - 1), min(h, math.floor(v.max()) + 2)
+    c0, c1 = max(0, math.floor(u.min()) - 1), min(w, math.floor(u.max()) + 2)
+    if r0 >= r1 or c0 >= c1:
+        return _EMPTY_BOX
+    return slice(r0, r1), slice(c0, c1)
+
+
+def _union(a: tuple[slice, slice], b: tuple[slice, slice]) -> tuple[slice, slice]:
+    if a[0].start == a[0].stop:
+        return b
+    if b[0].start == b[0].stop:
+        return a
+    return tuple(
+        slice(min(x.start, y.start), max(x.stop, y.stop)) for x, y in zip(a, b, strict=True)
+    )
 
 
 class RGBDRenderer:
@@ -222,6 +318,7 @@ class RGBDRenderer:
         self.model = model
         self._K: dict[int, np.ndarray] = {}  # checked intrinsics per camera id
         self._scene = mujoco.MjvScene(model, maxgeom=max(100, 2 * model.ngeom))
+        self._corners_local = _geom_box_corners(model, self.geom_groups)
         for flag in ("mjRND_SHADOW", "mjRND_REFLECTION", "mjRND_SKYBOX", "mjRND_FOG"):
             self._scene.flags[int(getattr(mujoco.mjtRndFlag, flag))] = 0
 
@@ -238,8 +335,21 @@ class RGBDRenderer:
         The model camera supplies the intrinsics (checked against ``self.camera``). With
         ``mask_geoms`` (geom ids), the mask is those geoms' pixels from a segmentation pass;
         otherwise it is every pixel showing a geom: one pass, plus one more when transparent
-        geoms are in view (they write no depth; see :meth:`_composite_transparent`).
+        geoms are in view (they write no depth; see :meth:`_transparent_coverage`).
         """
+        return self.render_crop(
+            data, camera, T_world_cam=T_world_cam, mask_geoms=mask_geoms
+        ).to_frame()
+
+    def render_crop(
+        self,
+        data: mujoco.MjData,
+        camera: str | int,
+        *,
+        T_world_cam: np.ndarray | None = None,
+        mask_geoms: np.ndarray | None = None,
+    ) -> RGBDCrop:
+        """As :meth:`render`, but only the box around everything that is not background."""
         cam_id = camera if isinstance(camera, int) else self.model.camera(camera).id
         if cam_id not in self._K:
             K = model_camera_K(self.model, cam_id, self.camera.width_px, self.camera.height_px)
@@ -253,9 +363,7 @@ class RGBDRenderer:
         self._vcam.fixedcamid = cam_id
         saved = (data.cam_xpos[cam_id].copy(), data.cam_xmat[cam_id].copy())
         if T_world_cam is not None:
-            pos, quat = pose_to_mujoco(T_world_cam)
-            data.cam_xpos[cam_id] = pos
-            mujoco.mju_quat2Mat(data.cam_xmat[cam_id], quat)
+            data.cam_xpos[cam_id], data.cam_xmat[cam_id] = pose_to_mujoco_xmat(T_world_cam)
         try:
             pose = mujoco_to_pose(data.cam_xpos[cam_id], data.cam_xmat[cam_id])
             self._gl.make_current()
@@ -268,56 +376,70 @@ class RGBDRenderer:
             mujoco.mjr_readPixels(self._rgb_gl, self._depth_gl, self._rect, self._con)
             self.render_time_s += time.perf_counter() - t0
             z = self._depth_gl[::-1]  # (H, W) view, image rows top-down
-            mask = z > 0
-            roi = _bounding_box(mask)
-            depth_m = self._linear_depth(z, roi)
-            if mask_geoms is not None:
-                mask_geoms = self._segment(np.asarray(mask_geoms, dtype=int))
-            if self._any_transparent():
-                rgb, mask, roi = self._composite_transparent(mask)
-            else:
-                rgb = self._white_background(mask, roi)
-            if mask_geoms is not None:
-                mask = mask_geoms
+            # Everything drawn lies in the projection of the geoms' boxes: only that part of
+            # the frame needs scanning for the tight box.
+            bound = _projected_box(self._corners_local, data, pose, K, z.shape)
+            roi = _bounding_box(z, bound)
+            # The segmentation first: both passes read back into _seg_gl, and coverage is a
+            # view of it.
+            seg = None if mask_geoms is None else self._segment(np.asarray(mask_geoms, int))
+            if seg is not None:
+                roi = _union(roi, _bounding_box(seg, bound))
+            coverage = self._transparent_coverage() if self._any_transparent() else None
+            if coverage is not None:
+                roi = _union(roi, _bounding_box(coverage, bound))
+            crop = self._crop(z, roi, coverage, seg)
         finally:
             data.cam_xpos[cam_id], data.cam_xmat[cam_id] = saved
-        return RGBDFrame(rgb=rgb, depth_m=depth_m, mask=mask, K=K, T_world_cam=pose, roi=roi)
+        return RGBDCrop(*crop, roi, (self.camera.height_px, self.camera.width_px), K, pose)
 
-    def _linear_depth(self, z: np.ndarray, roi: tuple[slice, slice]) -> np.ndarray:
+    def _crop(
+        self,
+        z: np.ndarray,
+        roi: tuple[slice, slice],
+        coverage: np.ndarray | None,
+        seg: np.ndarray | None,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """RGB on white, linear depth and mask inside ``roi``, from the read-back buffers."""
+        zc = z[roi]  # (h, w) reversed-Z depth
+        opaque = zc > 0
         # The frustum MuJoCo actually used: robust to how it derives near/far from the model.
         glcam = self._scene.camera[0]
         near, far = float(glcam.frustum_near), float(glcam.frustum_far)
         # Reversed Z: z = (1/d - 1/far) / (1/near - 1/far). float32 is enough: the buffer is
         # float32 and the inversion keeps its ~1e-7 relative precision (0.1 um at 1 m).
         a, b = np.float32(1.0 / near - 1.0 / far), np.float32(1.0 / far)
-        crop = z[roi]
-        depth = np.zeros(z.shape, dtype=np.float32)  # (H, W)
-        np.divide(np.float32(1.0), crop * a + b, out=depth[roi], where=crop > 0)
-        return depth
-
-    def _white_background(self, hit: np.ndarray, roi: tuple[slice, slice]) -> np.ndarray:
-        rgb = np.full((*hit.shape, 3), 255, dtype=np.uint8)  # (H, W, 3)
-        crop = hit[roi]
-        # OR with 0/255, repeated per channel: ~8x faster than a masked copy or a broadcast.
-        white = np.negative((~crop).view(np.uint8))  # (h, w): 255 off-object, else 0
-        white = np.repeat(white, 3, axis=1).reshape(*crop.shape, 3)  # (h, w, 3)
-        np.bitwise_or(self._rgb_gl[::-1][roi], white, out=rgb[roi])
-        return rgb
+        depth = np.zeros(zc.shape, dtype=np.float32)  # (h, w)
+        np.divide(np.float32(1.0), zc * a + b, out=depth, where=opaque)
+        colour = self._rgb_gl[::-1][roi]  # (h, w, 3) view of the colour pass over black
+        if coverage is None:
+            # OR with 0/255, repeated per channel: ~8x faster than a masked copy or a broadcast.
+            white = np.negative((~opaque).view(np.uint8))  # (h, w): 255 off-object, else 0
+            rgb = colour | np.repeat(white, 3, axis=1).reshape(*zc.shape, 3)
+            mask = opaque
+        else:
+            # Transparent geoms blend over black: F + T * 0. Adding T * 255 puts them on white.
+            cov = coverage[roi]  # (h, w) 255 * (1 - T)
+            white = np.where(opaque, np.uint16(0), np.uint16(255) - cov)  # T * 255
+            rgb16 = colour.astype(np.uint16)
+            rgb16 += white[..., None]
+            rgb = np.minimum(rgb16, 255).astype(np.uint8)
+            mask = opaque | (cov > 0)  # depth stays 0 there, as a Kinect sees through glass
+        if seg is not None:
+            mask = seg[roi].copy()
+        return rgb, depth, mask
 
     def _any_transparent(self) -> bool:
         geoms = self._scene.geoms
         return any(geoms[i].transparent for i in range(self._scene.ngeom))
 
-    def _composite_transparent(
-        self, opaque: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, tuple[slice, slice]]:
-        """White background behind transparent geoms (MuJoCo clears to black) and their mask.
+    def _transparent_coverage(self) -> np.ndarray:
+        """(H, W) uint8 view: 255 * (1 - T), T the transmittance of the transparent geoms.
 
         MuJoCo draws transparent geoms without writing depth, blending them over a black
-        clear colour: the pixel is F + T * 0, with F their summed contribution and T their
-        transmittance. A second pass with the transparent geoms white and unlit (and the
-        opaque ones invisible) gives 1 - T, so F + T * 255 follows exactly, in any draw order.
-        Their pixels also join the mask (depth stays 0 there, as a Kinect sees through glass).
+        clear colour: the pixel is F + T * 0, with F their summed contribution. A second pass
+        with the transparent geoms white and unlit (and the opaque ones invisible) gives
+        1 - T, so F + T * 255 (the geoms over white) follows exactly, in any draw order.
         """
         scene = self._scene
         saved = []
@@ -345,17 +467,7 @@ class RGBDRenderer:
                     texid,
                     transparent,
                 )
-        coverage = self._seg_gl[::-1, :, 0]  # (H, W) 255 * (1 - T); the channels are equal
-        mask = opaque | (coverage > 0)
-        roi = _bounding_box(mask)
-        # Outside roi both passes are black, so F + T * 255 is plain white there.
-        rgb = np.full((*mask.shape, 3), 255, dtype=np.uint8)  # (H, W, 3)
-        first = self._rgb_gl[::-1][roi].astype(np.uint16)  # (h, w, 3) pass over black
-        white = np.where(opaque[roi], np.uint16(0), np.uint16(255) - coverage[roi])  # T * 255
-        first += white[..., None]
-        np.minimum(first, 255, out=first)
-        rgb[roi] = first
-        return rgb, mask, roi
+        return self._seg_gl[::-1, :, 0]  # the channels are equal
 
     def _segment(self, geom_ids: np.ndarray) -> np.ndarray:
         seg_flags = (int(mujoco.mjtRndFlag.mjRND_SEGMENT), int(mujoco.mjtRndFlag.mjRND_IDCOLOR))

@@ -1,17 +1,18 @@
-"""Fast, byte-deterministic encoders for the dataset files (PNG, depth in mm, NPZ).
+"""Fast, byte-deterministic encoders for the dataset files (PNG, depth in mm, float depth).
 
 PIL's PNG writer costs ~8 ms for a 640 x 480 RGB image, more than MuJoCo takes to render it.
 Here every row gets the fixed "Up" filter (rendered images are flat colours on white, so the
 filtered rows are mostly zeros) and the stream is deflated with ISA-L (``isal``), which is
-about 5x faster than zlib at level 1 for a similar size. The output depends only on the pixels
+about 5x faster than zlib at level 1 for a similar size. A rendered view is background except
+for the object's bounding box, so only the rows through the box are filtered and deflated; the
+rows above and below are cached deflate blocks. The output depends only on the pixels, the box
 (and the isal version); any PNG reader (PIL, OpenCV, imageio) decodes these files.
 """
 
 from __future__ import annotations
 
-import io
+import functools
 import struct
-import zipfile
 import zlib
 
 import numpy as np
@@ -21,22 +22,110 @@ PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 DEPTH_PNG_SCALE = 1000.0  # uint16 millimetres, the Kinect convention
 _COLOR_TYPE = {1: 0, 3: 2}  # channels -> PNG colour type (grey, RGB)
 PNG_LEVELS = (0, 1, 2, 3)  # ISA-L's compression levels
-# NPZ members get a fixed timestamp so that the same arrays always give the same bytes.
-_ZIP_EPOCH = (1980, 1, 1, 0, 0, 0)
 
 
 def _chunk(tag: bytes, payload: bytes) -> bytes:
-    return (
-        struct.pack(">I", len(payload))
-        + tag
-        + payload
-        + struct.pack(">I", zlib.crc32(tag + payload))
-    )
+    crc = zlib.crc32(payload, zlib.crc32(tag))
+    return b"".join((struct.pack(">I", len(payload)), tag, payload, struct.pack(">I", crc)))
 
 
-def encode_png(image: np.ndarray, level: int = 1) -> bytes:
+def _png_rows(image: np.ndarray) -> tuple[np.ndarray, int]:
+    """(H, row bytes) uint8 scanlines of ``image`` as PNG stores them, and the bit depth."""
+    h = image.shape[0]
+    if image.dtype == np.bool_ and image.ndim == 2:
+        return np.packbits(image, axis=1), 1  # most significant bit first
+    if image.dtype == np.uint8:
+        return np.ascontiguousarray(image).reshape(h, -1), 8
+    if image.dtype == np.uint16 and image.ndim == 2:
+        return image.astype(">u2").reshape(h, -1).view(np.uint8), 16  # big-endian samples
+    raise ValueError(f"encode_png: unsupported dtype {image.dtype} for shape {image.shape}")
+
+
+def adler32_combine(adler1: int, adler2: int, len2: int) -> int:
+    """Adler-32 of ``a + b`` from those of ``a`` and ``b`` (zlib's adler32_combine)."""
+    base = 65521
+    rem = len2 % base
+    sum1 = adler1 & 0xFFFF
+    sum2 = (rem * sum1) % base
+    sum1 = (sum1 + (adler2 & 0xFFFF) + base - 1) % base
+    sum2 = (sum2 + (adler1 >> 16) + (adler2 >> 16) + base - rem) % base
+    return sum1 | (sum2 << 16)
+
+
+def _deflate(data, level: int, final: bool) -> bytes:
+    """Raw deflate blocks of ``data`` that need nothing before them: a fresh compressor, ended
+    by a full flush (byte-aligned, so more blocks may follow) or by the final block."""
+    c = isal_zlib.compressobj(level, isal_zlib.DEFLATED, -15)
+    return c.compress(data) + c.flush(isal_zlib.Z_FINISH if final else isal_zlib.Z_FULL_FLUSH)
+
+
+@functools.lru_cache(maxsize=4096)
+def _constant_rows(row: bytes, n_rows: int, first_row_raw: bool, level: int, final: bool):
+    """Deflated "Up"-filtered scanlines of ``n_rows`` identical rows, and their Adler-32.
+
+    Every such row filters to zeros, except the image's first row (``first_row_raw``), whose
+    row above counts as zeros. Rows of background above and below an object repeat between
+    views, so their compressed form is computed once per process.
+    """
+    filtered = np.zeros((n_rows, 1 + len(row)), dtype=np.uint8)
+    filtered[:, 0] = 2
+    if first_row_raw and n_rows:
+        filtered[0, 1:] = np.frombuffer(row, dtype=np.uint8)
+    return _deflate(filtered, level, final), isal_zlib.adler32(filtered), filtered.size
+
+
+@functools.lru_cache(maxsize=64)
+def _fill_row(dtype: str, tail: tuple[int, ...], width: int, fill) -> bytes:
+    """The PNG scanline bytes of one row of ``fill``."""
+    return bytes(_png_rows(np.full((1, width, *tail), fill, dtype=dtype))[0][0])
+
+
+def _filtered_band(
+    image: np.ndarray, top: int, left: int, n_band: int, width: int, fill, fill_row: bytes
+) -> np.ndarray:
+    """(n_band, 1 + row bytes) "Up"-filtered scanlines through the crop ``image`` at (top, left).
+
+    Where a row and the row above are both fill the filtered bytes are zeros, so only the
+    crop's columns are computed. Bit-packed images go through a full-width band instead (their
+    crop need not start on a byte); they are an eighth of the size.
+    """
+    h, w = image.shape[:2]
+    fill_bytes = np.frombuffer(fill_row, dtype=np.uint8)
+    filtered = np.zeros((n_band, 1 + len(fill_row)), dtype=np.uint8)
+    filtered[:, 0] = 2  # filter type "Up": each byte minus the byte above it (mod 256)
+    if image.dtype == np.bool_:
+        band = np.full((n_band, width), fill, dtype=bool)
+        band[:h, left : left + w] = image
+        image, left, h, w = band, 0, n_band, width
+    elif top == 0:
+        filtered[0, 1:] = fill_bytes  # row 0 has zeros above it: its fill stays as is
+    rows, _ = _png_rows(image)  # (h, crop's row bytes)
+    c0 = 1 + left * rows.shape[1] // w  # byte columns of the crop (after the filter byte)
+    c1 = c0 + rows.shape[1]
+    region = filtered[:, c0:c1]  # (n_band, w * bpp) view
+    fill_c = fill_bytes[c0 - 1 : c1 - 1]
+    np.subtract(rows[:1], fill_c if top else np.uint8(0), out=region[:1])
+    np.subtract(rows[1:], rows[:-1], out=region[1:h])
+    if n_band > h:
+        np.subtract(fill_c, rows[-1], out=region[h])
+    return filtered
+
+
+def encode_png(
+    image: np.ndarray,
+    level: int = 1,
+    *,
+    at: tuple[int, int] = (0, 0),
+    size: tuple[int, int] | None = None,
+    fill: int | bool = 0,
+) -> bytes:
     """PNG bytes of a (H, W) bool, (H, W) or (H, W, 3) uint8, or (H, W) uint16 image.
 
+    With ``size`` (H, W), ``image`` is a crop whose top-left pixel sits at ``at`` (row, col) of
+    an H x W image that is ``fill`` everywhere else (255: white). Only the crop's rows are
+    filtered and deflated; the rows above and below are constant and come from a cache, as
+    separate deflate blocks. The bytes depend on the pixels and the crop box (the renderer's
+    bounding box, itself a function of the pixels); any PNG reader decodes them.
     Booleans are written as 1-bit greyscale (8x less data to deflate than 8-bit).
     """
     image = np.asarray(image)
@@ -46,29 +135,34 @@ def encode_png(image: np.ndarray, level: int = 1) -> bytes:
     if level not in PNG_LEVELS:
         raise ValueError(f"encode_png: level {level} not in {PNG_LEVELS}")
     h, w = image.shape[:2]
-    if image.dtype == np.bool_ and channels == 1:
-        bit_depth = 1
-        rows = np.packbits(image, axis=1)  # (H, ceil(W / 8)), most significant bit first
-    elif image.dtype == np.uint8:
-        bit_depth = 8
-        rows = np.ascontiguousarray(image).reshape(h, -1)
-    elif image.dtype == np.uint16 and channels == 1:
-        bit_depth = 16
-        rows = image.astype(">u2").reshape(h, -1).view(np.uint8)  # big-endian samples
-    else:
-        raise ValueError(f"encode_png: unsupported dtype {image.dtype} for shape {image.shape}")
-    filtered = np.empty((h, rows.shape[1] + 1), dtype=np.uint8)  # (H, 1 + row bytes)
-    filtered[:, 0] = 2  # filter type "Up": each byte minus the byte above it (mod 256)
-    filtered[0, 1:] = rows[0]
-    np.subtract(rows[1:], rows[:-1], out=filtered[1:, 1:])
-    header = struct.pack(">IIBBBBB", w, h, bit_depth, _COLOR_TYPE[channels], 0, 0, 0)
+    H, W = (h, w) if size is None else size  # noqa: N806 (the PNG's height and width)
+    bit_depth = _png_rows(np.zeros((1, 1, *image.shape[2:]), image.dtype))[1]
+    top, left = at
+    if not (0 <= top and 0 <= left and top + h <= H and left + w <= W):
+        raise ValueError(f"encode_png: a {h} x {w} crop at {at} does not fit in {H} x {W}")
+    if h == 0 or w == 0:
+        top, h = H, 0  # nothing but fill
+    fill_row = _fill_row(image.dtype.str, image.shape[2:], W, fill)
+    # The crop's rows at full width, plus the first fill row below it (it filters to the fill
+    # minus the crop's last row, not to zeros); everything else is constant rows.
+    n_band = h + (1 if top + h < H else 0)
+    n_below = H - top - n_band
+    parts = []  # (deflated, adler32, raw length)
+    if top:
+        parts.append(_constant_rows(fill_row, top, True, level, final=not n_band))
+    if n_band:
+        filtered = _filtered_band(image, top, left, n_band, W, fill, fill_row)
+        middle = _deflate(filtered, level, final=not n_below)
+        parts.append((middle, isal_zlib.adler32(filtered), filtered.size))
+    if n_below:
+        parts.append(_constant_rows(fill_row, n_below, False, level, final=True))
+    adler = 1
+    for _, part_adler, length in parts:
+        adler = adler32_combine(adler, part_adler, length)
+    idat = b"".join((b"\x78\x01", *(p[0] for p in parts), struct.pack(">I", adler)))
+    header = struct.pack(">IIBBBBB", W, H, bit_depth, _COLOR_TYPE[channels], 0, 0, 0)
     return b"".join(
-        (
-            PNG_SIGNATURE,
-            _chunk(b"IHDR", header),
-            _chunk(b"IDAT", isal_zlib.compress(filtered, level)),  # no copy: buffer protocol
-            _chunk(b"IEND", b""),
-        )
+        (PNG_SIGNATURE, _chunk(b"IHDR", header), _chunk(b"IDAT", idat), _chunk(b"IEND", b""))
     )
 
 
@@ -81,44 +175,13 @@ def depth_to_mm(depth_m: np.ndarray) -> np.ndarray:
     return mm.astype(np.uint16)
 
 
-def pack_depth(depth_m: np.ndarray) -> dict[str, np.ndarray]:
-    """Full-precision depth as its valid pixels: ``valid`` bits (H*W/8,) and ``values`` (N,).
-
-    Storing only pixels with depth (usually a fifth of the image) keeps float32 precision at a
-    fraction of the size without paying for zlib on incompressible mantissa bits.
-    """
-    depth_m = np.asarray(depth_m, dtype=np.float32)
-    valid = depth_m > 0
-    return {
-        "shape": np.asarray(depth_m.shape, dtype=np.int64),
-        "valid": np.packbits(valid, axis=None),
-        "values": depth_m[valid],
-    }
-
-
-def unpack_depth(shape: np.ndarray, valid: np.ndarray, values: np.ndarray) -> np.ndarray:
-    """Inverse of :func:`pack_depth`: (H, W) float32 depth, 0 where nothing was measured."""
-    h, w = (int(x) for x in shape)
-    mask = np.unpackbits(valid, count=h * w).astype(bool).reshape(h, w)
-    if int(mask.sum()) != len(values):
-        raise ValueError(f"packed depth: {mask.sum()} valid pixels but {len(values)} values")
-    depth = np.zeros((h, w), dtype=np.float32)
-    depth[mask] = values
+def scatter_depth(depth_mm: np.ndarray, values: np.ndarray, what: str = "depth") -> np.ndarray:
+    """(H, W) float32 metres: ``values`` (N,) put on the nonzero pixels of the (H, W) uint16
+    millimetre image, in row-major order (how datagen stores full-precision depth)."""
+    valid = np.asarray(depth_mm) > 0
+    n = int(np.count_nonzero(valid))
+    if n != len(values):
+        raise ValueError(f"{what}: {n} pixels with depth but {len(values)} float values")
+    depth = np.zeros(valid.shape, dtype=np.float32)
+    depth[valid] = values
     return depth
-
-
-def encode_npz(arrays: dict[str, np.ndarray], level: int = 0) -> bytes:
-    """An ``np.load``-compatible .npz whose bytes depend only on the arrays.
-
-    ``level`` 0 stores the members uncompressed; 1..9 deflates them.
-    """
-    buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w") as zf:
-        for name in sorted(arrays):
-            member = io.BytesIO()
-            np.save(member, np.asarray(arrays[name]), allow_pickle=False)
-            info = zipfile.ZipInfo(f"{name}.npy", date_time=_ZIP_EPOCH)
-            info.compress_type = zipfile.ZIP_DEFLATED if level > 0 else zipfile.ZIP_STORED
-            info.external_attr = 0o644 << 16
-            zf.writestr(info, member.getvalue(), compresslevel=level if level > 0 else None)
-    return buf.getvalue()

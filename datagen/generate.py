@@ -5,9 +5,10 @@ Folder layout (``DATA/objects/<id>/``)::
     rgb_<view>.png      # (H, W, 3) uint8, white background
     depth_<view>.png    # (H, W) uint16 planar depth in millimetres, 0 = no measurement
     mask_<view>.png     # (H, W) 1-bit, 1 on object pixels
-    depth_m.npz         # float32 planar depth in metres at full precision: per view the
-                        # members <view>__shape, <view>__valid (packed bits), <view>__values
-    cameras.json        # K, image size and per-view T_obj_cam (OpenCV axes) and angles
+    depth_m.npy         # (N,) float32 planar depth in metres at full precision: for each
+                        # view, the depth PNG's nonzero pixels in row-major order
+    cameras.json        # K, image size and per-view T_obj_cam (OpenCV axes), angles and
+                        # depth_values: the [start, stop) of that view's run in depth_m.npy
     surface_points.npy  # (N, 3) float32 points uniform on the object's surface, object frame
     object.json         # the ObjectAsset record the views were rendered from
     meta.json           # format version, fingerprint of options + object and every file's
@@ -31,8 +32,8 @@ import mujoco
 import numpy as np
 
 from masslift.assets.object_asset import ObjectAsset
-from masslift.datagen.camera import KinectCamera, RGBDRenderer
-from masslift.datagen.encode import PNG_LEVELS, depth_to_mm, encode_npz, encode_png, pack_depth
+from masslift.datagen.camera import KinectCamera, RGBDCrop, RGBDRenderer
+from masslift.datagen.encode import PNG_LEVELS, depth_to_mm, encode_png
 from masslift.datagen.noise import NOISE_MODELS, KinectNoiseConfig, apply_kinect_v1_noise
 from masslift.datagen.scene import CAMERA_NAME, SCENE_MODES, ObjectScene, build_scene
 from masslift.datagen.views import (
@@ -52,10 +53,11 @@ from masslift.fileio import (
 )
 
 # 2: surface points sampled from the compiled model's meshes (same distribution, other bytes).
-FORMAT_VERSION = 2
+# 3: float depth as one depth_m.npy per object, indexed by the depth PNGs (was depth_m.npz).
+FORMAT_VERSION = 3
 META_JSON = "meta.json"
 CAMERAS_JSON = "cameras.json"
-DEPTH_NPZ = "depth_m.npz"
+DEPTH_NPY = "depth_m.npy"
 SURFACE_NPY = "surface_points.npy"
 OBJECT_JSON = "object.json"
 
@@ -308,49 +310,65 @@ def _render_views(
     renderer: RGBDRenderer,
     clock: _Stopwatch,
 ) -> tuple[dict[str, bytes], dict[str, dict]]:
-    """Render and encode every view: the per-view files, depth_m.npz and camera records."""
+    """Render and encode every view: the per-view files, depth_m.npy and camera records."""
     T_obj_world = np.linalg.inv(scene.T_world_obj)
     mask_geoms = scene.object_geoms if config.scene == "tabletop" else None
-    level = config.png_level
     files: dict[str, bytes] = {}
-    packed: dict[str, np.ndarray] = {}
+    values, n_values = [], 0
     camera_views = {}
     for view in views:
-        clock.switch("postprocess")  # what render() does besides MuJoCo's calls
+        clock.switch("postprocess")  # what render_crop() does besides MuJoCo's calls
         before = renderer.render_time_s
-        frame = renderer.render(
+        crop = renderer.render_crop(
             scene.data,
             CAMERA_NAME,
             T_world_cam=view.T_ref_cam,  # object views: world = object frame
             mask_geoms=mask_geoms,
         )
         clock.move(renderer.render_time_s - before, "postprocess", "render")
-        if not frame.mask.any():
+        if not crop.mask.any():
             raise RuntimeError(f"{asset.folder}: the object is not visible in view {view.name!r}")
-        depth = frame.depth_m
         if config.noise == "kinect_v1":
             clock.switch("noise")
-            rng = np.random.default_rng(derive_seed(config.seed, asset.id, view.name, "noise"))
-            depth = apply_kinect_v1_noise(depth, frame.K, rng, config.noise_config)
-            if config.scene == "object":
-                depth = np.where(frame.mask, depth, np.float32(0))  # contract: 0 off-object
+            crop = _add_noise(crop, config, derive_seed(config.seed, asset.id, view.name, "noise"))
         clock.switch("encode")
-        files[f"rgb_{view.name}.png"] = encode_png(frame.rgb, level)
-        mm = np.zeros(depth.shape, dtype=np.uint16)  # (H, W)
-        roi = frame.roi if config.noise == "none" else (slice(None), slice(None))
-        mm[roi] = depth_to_mm(depth[roi])  # the noise model may move depth off the box
-        files[f"depth_{view.name}.png"] = encode_png(mm, level)
-        files[f"mask_{view.name}.png"] = encode_png(frame.mask, level)
-        for key, array in pack_depth(depth).items():
-            packed[f"{view.name}__{key}"] = array
+        view_values = _encode_view(crop, view.name, config.png_level, files)
+        values.append(view_values)
         camera_views[view.name] = {
-            "T_obj_cam": (T_obj_world @ frame.T_world_cam).tolist(),
+            "T_obj_cam": (T_obj_world @ crop.T_world_cam).tolist(),
             "azimuth_deg": view.azimuth_deg,
             "elevation_deg": view.elevation_deg,
             "distance_m": view.distance_m,
+            "depth_values": [n_values, n_values + len(view_values)],
         }
-    files[DEPTH_NPZ] = encode_npz(packed)
+        n_values += len(view_values)
+    files[DEPTH_NPY] = _npy_bytes(np.concatenate(values))
     return files, camera_views
+
+
+def _add_noise(crop: RGBDCrop, config: DatagenConfig, seed: int) -> RGBDCrop:
+    """The Kinect noise model on the full frame (it may move depth off the object's box)."""
+    frame = crop.to_frame()
+    depth = apply_kinect_v1_noise(frame.depth_m, frame.K, np.random.default_rng(seed),
+                                  config.noise_config)  # fmt: skip
+    if config.scene == "object":
+        depth = np.where(frame.mask, depth, np.float32(0))  # contract: 0 off-object
+    full = (slice(0, crop.shape_hw[0]), slice(0, crop.shape_hw[1]))
+    return RGBDCrop(frame.rgb, depth, frame.mask, full, crop.shape_hw, frame.K, frame.T_world_cam)
+
+
+def _encode_view(crop: RGBDCrop, name: str, level: int, files: dict[str, bytes]) -> np.ndarray:
+    """Add the view's three PNGs to ``files``; returns its float depth values (N,)."""
+    at, size = crop.top_left, crop.shape_hw
+    mm = depth_to_mm(crop.depth_m)  # (h, w) uint16
+    files[f"rgb_{name}.png"] = encode_png(crop.rgb, level, at=at, size=size, fill=255)
+    files[f"depth_{name}.png"] = encode_png(mm, level, at=at, size=size)
+    files[f"mask_{name}.png"] = encode_png(crop.mask, level, at=at, size=size)
+    valid = mm > 0
+    view_values = crop.depth_m[valid]  # row-major, as the reader scatters them back
+    if np.count_nonzero(crop.depth_m) != len(view_values):
+        raise ValueError(f"view {name!r}: depth between 0 and 0.5 mm has no PNG pixel to index it")
+    return view_values
 
 
 def _npy_bytes(array: np.ndarray) -> bytes:

@@ -14,6 +14,7 @@ import numpy as np
 
 # MuJoCo camera frame (x right, y up, looking along -z) -> OpenCV (x right, y down, z forward).
 _CV_FROM_MJ = np.diag([1.0, -1.0, -1.0])
+_CV_FROM_MJ_DIAG = np.array([1.0, -1.0, -1.0])  # R @ _CV_FROM_MJ == R * this, per column
 _EYE3 = np.eye(3)
 
 
@@ -68,6 +69,16 @@ def pose_to_mujoco(T_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return T[:3, 3].copy(), quat
 
 
+def pose_to_mujoco_xmat(T_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """OpenCV camera pose (4, 4) -> MuJoCo ``cam_xpos`` (3,) and ``cam_xmat`` (9,).
+
+    The renderer's per-view path: no quaternion round trip, so :func:`mujoco_to_pose` gives
+    back exactly ``T_cam`` (the axis flip only changes signs).
+    """
+    T = check_pose(T_cam, "camera pose")
+    return T[:3, 3].copy(), (T[:3, :3] * _CV_FROM_MJ_DIAG).reshape(-1)
+
+
 def mujoco_to_pose(pos: np.ndarray, xmat: np.ndarray) -> np.ndarray:
     """MuJoCo camera position (3,) and rotation matrix (9,) or (3, 3) -> OpenCV pose (4, 4)."""
     T = np.eye(4)
@@ -82,7 +93,8 @@ def check_pose(T: np.ndarray, what: str) -> np.ndarray:
         raise ValueError(f"{what} must be a finite 4x4 matrix, got shape {T.shape}")
     R = T[:3, :3]
     # max |R R^T - I| rather than np.allclose: the same test at a tenth of the cost.
-    if np.abs(R @ R.T - _EYE3).max() > 1e-6 or np.linalg.det(R) < 0:
+    # The triple product is det(R), without np.linalg.det's ~10 us of overhead.
+    if np.abs(R @ R.T - _EYE3).max() > 1e-6 or _cross(R[:, 0], R[:, 1]) @ R[:, 2] < 0:
         raise ValueError(f"{what} rotation is not a proper rotation matrix")
     return T
 

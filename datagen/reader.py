@@ -40,9 +40,10 @@ from PIL import Image
 from torch.utils.data import Dataset
 
 from masslift.datagen.camera import backproject
-from masslift.datagen.encode import DEPTH_PNG_SCALE, unpack_depth
-from masslift.datagen.generate import CAMERAS_JSON, DEPTH_NPZ, SURFACE_NPY
+from masslift.datagen.encode import DEPTH_PNG_SCALE, scatter_depth
+from masslift.datagen.generate import CAMERAS_JSON, DEPTH_NPY, SURFACE_NPY
 from masslift.datagen.index import MANIFEST, OBJECTS_DIR, SPLIT_JSON
+from masslift.fileio import read_json
 
 READER_SPLITS = ("train", "test", "all")
 EXTRAS = ("depth_norm", "points_cam_m")
@@ -84,18 +85,28 @@ def read_png(path: Path) -> np.ndarray:
         raise ValueError(f"{path}: unreadable PNG ({e})") from None
 
 
-def read_float_depth(object_folder: Path, view: str) -> np.ndarray:
-    """(H, W) float32 depth of ``view`` from the object's depth_m.npz."""
-    path = object_folder / DEPTH_NPZ
+def read_float_depth(object_folder: Path, view: str, cameras: dict | None = None) -> np.ndarray:
+    """(H, W) float32 depth of ``view``: its run of depth_m.npy on the depth PNG's pixels."""
+    cameras = cameras if cameras is not None else read_json(object_folder / CAMERAS_JSON)
+    where = object_folder / CAMERAS_JSON
+    record = cameras.get("views", {}).get(view)
+    if record is None:
+        raise ValueError(f"{where}: no view {view!r}")
+    if "depth_values" not in record:
+        raise ValueError(
+            f"{where}: view {view!r} has no depth_values (a dataset of format 2 or older, "
+            "with depth_m.npz: generate it again with this version)"
+        )
+    start, stop = record["depth_values"]
+    path = object_folder / DEPTH_NPY
     try:
-        with np.load(path) as npz:
-            return unpack_depth(
-                npz[f"{view}__shape"], npz[f"{view}__valid"], npz[f"{view}__values"]
-            )
+        values = np.load(path, mmap_mode="r", allow_pickle=False)  # reads only this view's run
     except FileNotFoundError:
         raise FileNotFoundError(f"{path}: file not found") from None
-    except KeyError:
-        raise ValueError(f"{path}: no depth for view {view!r}") from None
+    if not 0 <= start <= stop <= len(values):
+        raise ValueError(f"{where}: depth_values {[start, stop]} of view {view!r} outside {path}")
+    depth_mm = read_png(object_folder / f"depth_{view}.png")
+    return scatter_depth(depth_mm, values[start:stop], f"{path} (view {view!r})")
 
 
 class RGBDDataset(Dataset):
@@ -168,7 +179,7 @@ class RGBDDataset(Dataset):
         folder = self._object_folder(oid)
         cams = self._camera(oid)
         if self.depth_source == "float":
-            depth = read_float_depth(folder, view)
+            depth = read_float_depth(folder, view, cams)
         else:
             depth = read_png(self.root / row["depth_path"]).astype(np.float32) / DEPTH_PNG_SCALE
         dims = np.array([row["dim_x_m"], row["dim_y_m"], row["dim_z_m"]], dtype=np.float64)

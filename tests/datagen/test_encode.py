@@ -1,16 +1,11 @@
 import io
+import zlib
 
 import numpy as np
 import pytest
 from PIL import Image
 
-from masslift.datagen.encode import (
-    depth_to_mm,
-    encode_npz,
-    encode_png,
-    pack_depth,
-    unpack_depth,
-)
+from masslift.datagen.encode import adler32_combine, depth_to_mm, encode_png, scatter_depth
 
 
 def _decode(data: bytes) -> np.ndarray:
@@ -53,15 +48,51 @@ def test_depth_mm_rounding_and_range():
         depth_to_mm(np.array([[70.0]]))
 
 
-def test_packed_depth_is_exact_and_npz_deterministic():
-    rng = np.random.default_rng(4)
-    depth = np.where(rng.random((48, 64)) > 0.7, rng.random((48, 64)) + 0.5, 0).astype(np.float32)
-    packed = pack_depth(depth)
-    np.testing.assert_array_equal(unpack_depth(**packed), depth)
-    data = encode_npz({f"v__{k}": a for k, a in packed.items()})
-    assert encode_npz({f"v__{k}": a for k, a in packed.items()}) == data
-    with np.load(io.BytesIO(data)) as npz:
-        restored = unpack_depth(npz["v__shape"], npz["v__valid"], npz["v__values"])
-    np.testing.assert_array_equal(restored, depth)
-    with pytest.raises(ValueError, match="valid pixels"):
-        unpack_depth(packed["shape"], packed["valid"], packed["values"][:-1])
+def test_adler32_combine_matches_zlib():
+    rng = np.random.default_rng(5)
+    for n1, n2 in [(0, 0), (0, 7), (5, 0), (1, 65521), (70000, 130000), (3, 1 << 20)]:
+        a, b = rng.bytes(n1), rng.bytes(n2)
+        assert adler32_combine(zlib.adler32(a), zlib.adler32(b), n2) == zlib.adler32(a + b)
+
+
+@pytest.mark.parametrize(
+    ("dtype", "channels", "fill"),
+    [(np.uint8, 3, 255), (np.uint8, 1, 7), (np.uint16, 1, 0), (np.uint16, 1, 300),
+     (np.bool_, 1, False), (np.bool_, 1, True)],
+)  # fmt: skip
+def test_png_of_a_crop_decodes_to_the_whole_image(dtype, channels, fill):
+    """A crop at any place (edges, full frame, empty) decodes to the crop on a fill frame."""
+    rng = np.random.default_rng(6)
+    boxes = [(0, 0, 12, 17), (0, 0, 0, 0), (3, 4, 0, 5), (0, 3, 5, 6), (7, 2, 5, 9), (11, 16, 1, 1)]
+    boxes += [tuple(int(x) for x in rng.integers(0, 6, 4)) for _ in range(20)]
+    H, W = 12, 17  # noqa: N806
+    for top, left, h, w in boxes:
+        h, w = min(h, H - top), min(w, W - left)
+        shape = (h, w) if channels == 1 else (h, w, 3)
+        if dtype == np.bool_:
+            crop = rng.random(shape) > 0.5
+        else:
+            crop = rng.integers(0, np.iinfo(dtype).max + 1, shape, dtype=dtype)
+        whole = np.full((H, W, *shape[2:]), fill, dtype=dtype)
+        whole[top : top + h, left : left + w] = crop
+        data = encode_png(crop, at=(top, left), size=(H, W), fill=fill)
+        np.testing.assert_array_equal(
+            _decode(data).astype(dtype), whole, err_msg=f"{top, left, h, w}"
+        )
+        assert encode_png(crop.copy(), at=(top, left), size=(H, W), fill=fill) == data
+
+
+def test_png_crop_outside_the_image_is_refused():
+    with pytest.raises(ValueError, match="does not fit"):
+        encode_png(np.zeros((4, 4), dtype=np.uint8), at=(2, 0), size=(5, 5))
+
+
+def test_scatter_depth_puts_values_on_the_png_pixels():
+    depth_mm = np.array([[0, 1200, 0], [950, 0, 1]], dtype=np.uint16)
+    values = np.array([1.2003, 0.9497, 0.0006], dtype=np.float32)
+    np.testing.assert_array_equal(
+        scatter_depth(depth_mm, values),
+        np.array([[0, 1.2003, 0], [0.9497, 0, 0.0006]], dtype=np.float32),
+    )
+    with pytest.raises(ValueError, match="3 pixels with depth but 2 float values"):
+        scatter_depth(depth_mm, values[:2], "view x")
