@@ -21,6 +21,7 @@ the seed, so any worker (process, Ray task) writes the same bytes.
 
 from __future__ import annotations
 
+import functools
 import io
 import json
 import os
@@ -101,6 +102,10 @@ class DatagenConfig:
         return {"format_version": FORMAT_VERSION, **asdict(self)}
 
     def fingerprint(self) -> str:
+        return self._fingerprint
+
+    @functools.cached_property  # every object's job asks, and the config is frozen
+    def _fingerprint(self) -> str:
         # test_fraction only affects the split, which is rebuilt at the end of every run.
         d = self.to_json_dict()
         d.pop("test_fraction")
@@ -216,8 +221,14 @@ def _json_bytes(obj) -> bytes:
 def _write_plain(path: Path, data: bytes) -> None:
     # Inside the scratch directory: the folder rename publishes the files atomically and
     # meta.json's hashes catch anything a crash corrupted, so no fsync per file (~1 ms each).
-    with open(path, "wb") as f:
-        f.write(data)
+    # os.write on a raw descriptor: half the cost of a buffered file object per small file.
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o666)
+    try:
+        view = memoryview(data)
+        while view:
+            view = view[os.write(fd, view) :]
+    finally:
+        os.close(fd)
 
 
 class _Stopwatch:

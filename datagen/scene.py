@@ -16,7 +16,7 @@ import numpy as np
 
 import masslift.assets
 from masslift.assets.object_asset import ObjectAsset
-from masslift.assets.writer import COLLISION_GROUP, VISUAL_GROUP, load_object_spec
+from masslift.assets.writer import VISUAL_GROUP, load_object_spec
 from masslift.datagen.camera import KinectCamera
 
 SCENE_MODES = ("object", "tabletop")
@@ -59,14 +59,6 @@ def _add_lights(spec: mujoco.MjSpec) -> None:
         )
 
 
-def _disable_collisions(spec: mujoco.MjSpec) -> None:
-    """Nothing collides in a render scene; MuJoCo then skips the convex hulls of the collision
-    meshes, which were ~75% of the compile time (deleting the geoms is slower still)."""
-    for geom in spec.geoms:
-        if geom.group == COLLISION_GROUP:
-            geom.contype, geom.conaffinity = 0, 0
-
-
 def table_top_z_m(table: mujoco.MjSpec) -> float:
     """Height of the table top from the site ``table_surface`` (not hard-coded)."""
     model = table.compile()
@@ -84,8 +76,7 @@ def build_scene(
     camera = camera or KinectCamera()
     where = f"{asset.folder}"
     try:
-        child = load_object_spec(asset)
-        _disable_collisions(child)
+        child = load_object_spec(asset, visual_only=True)  # nothing collides in a render scene
     except ValueError as e:
         raise ValueError(f"{where}: cannot read {asset.mjcf}: {e}") from None
     if mode == "tabletop":

@@ -94,10 +94,14 @@ def atomic_directory(final: str | os.PathLike) -> Iterator[Path]:
 
 
 def sha256_file(path: str | os.PathLike, chunk: int = 1 << 20) -> str:
+    # os.read on a raw descriptor: a buffered file object costs more than hashing a small file.
     h = hashlib.sha256()
-    with open(path, "rb") as f:
-        while block := f.read(chunk):
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        while block := os.read(fd, chunk):
             h.update(block)
+    finally:
+        os.close(fd)
     return h.hexdigest()
 
 

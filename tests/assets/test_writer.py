@@ -6,7 +6,7 @@ import trimesh
 from masslift.assets.massprops import SolidPart, check_inertia, mass_properties
 from masslift.assets.object_asset import ObjectAsset, load_library
 from masslift.assets.primitives import closed_form_volume_m3, write_primitive
-from masslift.assets.writer import load_object_spec
+from masslift.assets.writer import COLLISION_GROUP, load_object_spec
 
 
 @pytest.mark.parametrize(
@@ -67,6 +67,17 @@ def test_attach_into_scene_keeps_mass(tmp_path):
     frame.attach_body(load_object_spec(asset).body("object"), "obj/", "")
     model = scene.compile()
     assert model.body("obj/object").mass[0] == pytest.approx(asset.mass_kg, rel=1e-6)
+
+
+def test_visual_only_spec_drops_collision_geoms_and_hulls_but_keeps_mass(tmp_path):
+    asset = write_primitive(tmp_path / "cyl", "cylinder", (0.03, 0.1), 950.0)
+    full = load_object_spec(asset).compile()
+    visual = load_object_spec(asset, visual_only=True).compile()
+    groups = lambda m: sorted(int(g) for g in m.geom_group)  # noqa: E731
+    assert COLLISION_GROUP in groups(full) and COLLISION_GROUP not in groups(visual)
+    assert groups(visual) == [g for g in groups(full) if g != COLLISION_GROUP]
+    assert visual.nmesh == len(asset.visual_meshes) < full.nmesh
+    assert visual.body("object").mass[0] == pytest.approx(asset.mass_kg, rel=1e-6)
 
 
 def test_load_errors_name_file_and_field(tmp_path):
