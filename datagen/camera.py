@@ -409,8 +409,10 @@ class RGBDRenderer:
         # Reversed Z: z = (1/d - 1/far) / (1/near - 1/far). float32 is enough: the buffer is
         # float32 and the inversion keeps its ~1e-7 relative precision (0.1 um at 1 m).
         a, b = np.float32(1.0 / near - 1.0 / far), np.float32(1.0 / far)
-        depth = np.zeros(zc.shape, dtype=np.float32)  # (h, w)
-        np.divide(np.float32(1.0), zc * a + b, out=depth, where=opaque)
+        depth = zc * a  # (h, w)
+        depth += b
+        np.reciprocal(depth, out=depth)  # finite everywhere: b = 1/far > 0
+        depth *= opaque
         colour = self._rgb_gl[::-1][roi]  # (h, w, 3) view of the colour pass over black
         if coverage is None:
             # OR with 0/255, repeated per channel: ~8x faster than a masked copy or a broadcast.

@@ -86,23 +86,26 @@ def _filtered_band(
     """(n_band, 1 + row bytes) "Up"-filtered scanlines through the crop ``image`` at (top, left).
 
     Where a row and the row above are both fill the filtered bytes are zeros, so only the
-    crop's columns are computed. Bit-packed images go through a full-width band instead (their
-    crop need not start on a byte); they are an eighth of the size.
+    crop's columns are computed (for bit-packed images, the whole bytes around them).
     """
     h, w = image.shape[:2]
     fill_bytes = np.frombuffer(fill_row, dtype=np.uint8)
     filtered = np.zeros((n_band, 1 + len(fill_row)), dtype=np.uint8)
     filtered[:, 0] = 2  # filter type "Up": each byte minus the byte above it (mod 256)
-    if image.dtype == np.bool_:
-        band = np.full((n_band, width), fill, dtype=bool)
-        band[:h, left : left + w] = image
-        image, left, h, w = band, 0, n_band, width
-    elif top == 0:
+    if top == 0:
         filtered[0, 1:] = fill_bytes  # row 0 has zeros above it: its fill stays as is
-    rows, _ = _png_rows(image)  # (h, crop's row bytes)
-    c0 = 1 + left * rows.shape[1] // w  # byte columns of the crop (after the filter byte)
+    if image.dtype == np.bool_:
+        # Whole bytes around the crop; bits past the image width are 0, as PNG pads them.
+        b0, b1 = left // 8, -(-(left + w) // 8)
+        band = np.full((h, 8 * (b1 - b0)), fill, dtype=bool)
+        band[:, max(0, width - 8 * b0) :] = False
+        band[:, left - 8 * b0 : left - 8 * b0 + w] = image
+        rows, c0 = np.packbits(band, axis=1), 1 + b0  # (h, b1 - b0)
+    else:
+        rows = _png_rows(image)[0]  # (h, crop's row bytes)
+        c0 = 1 + left * rows.shape[1] // w  # first byte column of the crop (after the filter)
     c1 = c0 + rows.shape[1]
-    region = filtered[:, c0:c1]  # (n_band, w * bpp) view
+    region = filtered[:, c0:c1]  # (n_band, crop's row bytes) view
     fill_c = fill_bytes[c0 - 1 : c1 - 1]
     np.subtract(rows[:1], fill_c if top else np.uint8(0), out=region[:1])
     np.subtract(rows[1:], rows[:-1], out=region[1:h])

@@ -10,7 +10,7 @@ from masslift.assets.object_asset import ObjectAsset
 from masslift.assets.primitives import write_primitive
 from masslift.datagen.camera import backproject
 from masslift.datagen.generate import DatagenConfig
-from masslift.datagen.reader import RGBDDataset, read_png
+from masslift.datagen.reader import RGBDDataset, read_float_depth, read_png
 from masslift.datagen.run import RunOptions, generate_dataset
 
 SERIAL = RunOptions(workers=1, progress=False)
@@ -87,6 +87,19 @@ def test_dataset_contract_geometry_and_split(library, tmp_path):
         RGBDDataset(out, "val")
     with pytest.raises(FileNotFoundError, match="manifest"):
         RGBDDataset(tmp_path, "all")
+    # Float depth: depth_m.npy runs on the depth PNG's pixels; old or damaged files are named.
+    folder = out / "objects" / "box_a"
+    cams = json.loads((folder / "cameras.json").read_text())
+    runs = [cams["views"][v]["depth_values"] for v in sorted(cams["views"])]
+    assert sum(b - a for a, b in runs) == len(np.load(folder / "depth_m.npy"))
+    view = sorted(cams["views"])[0]
+    del cams["views"][view]["depth_values"]
+    with pytest.raises(ValueError, match="format 2 or older"):
+        read_float_depth(folder, view, cams)
+    np.save(folder / "depth_m.npy", np.load(folder / "depth_m.npy")[:-1])
+    with pytest.raises(ValueError, match="depth_values .* outside|pixels with depth but"):
+        last = max(cams["views"], key=lambda v: cams["views"][v].get("depth_values", [0, 0]))
+        read_float_depth(folder, last)
 
 
 def test_resume_skips_finished_and_redoes_damaged_objects(library, tmp_path):
