@@ -199,7 +199,10 @@ def _geom_box_corners(
     model: mujoco.MjModel, groups: tuple[int, ...]
 ) -> tuple[np.ndarray, np.ndarray] | None:
     """Ids (G,) of the geoms in ``groups`` and the corners (G, 8, 3) of their bounding boxes in
-    their own frames; None if one of them is unbounded (a plane or height field)."""
+    their own frames; None if something drawn is not bounded by them (a plane, a height field,
+    tendons, flexes or skins)."""
+    if model.ntendon or model.nflex or model.nskin:
+        return None  # drawn too, but not geoms: no box bounds them here
     ids = np.flatnonzero(np.isin(model.geom_group, groups))
     unbounded = (int(mujoco.mjtGeom.mjGEOM_PLANE), int(mujoco.mjtGeom.mjGEOM_HFIELD))
     if np.isin(model.geom_type[ids], unbounded).any():

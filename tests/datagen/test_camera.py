@@ -7,11 +7,13 @@ import pytest
 from masslift.datagen.camera import (
     KinectCamera,
     RGBDRenderer,
+    _geom_box_corners,
     backproject,
     look_at,
     mujoco_to_pose,
     pose_to_mujoco,
 )
+from masslift.datagen.poses import pose_to_mujoco_xmat
 
 CAM = KinectCamera()
 
@@ -117,12 +119,71 @@ def test_override_pose_and_segmentation_mask():
     assert hit[:, :320].sum() > 0
 
 
+def _full_frame_box(hit: np.ndarray) -> tuple[slice, slice]:
+    rows = np.flatnonzero(hit.any(axis=1))
+    cols = np.flatnonzero(hit.any(axis=0))
+    if rows.size == 0:
+        return slice(0, 0), slice(0, 0)
+    return slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1)
+
+
+def test_roi_is_the_tight_box_from_near_far_and_partial_views():
+    """The renderer scans only the projection of the geoms' boxes: that must never cut pixels."""
+    spec = mujoco.MjSpec()
+    # Boxes: their bounding boxes are themselves, so the scanned region is tight. The rotated
+    # body makes their frames differ from the world's.
+    body = spec.worldbody.add_body(pos=[0.02, -0.01, 0.03], quat=[0.9, 0.1, 0.3, 0.2])
+    body.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.05, 0.02, 0.08])
+    body.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.015, 0.03, 0.02], pos=[0.07, 0, 0])
+    spec.worldbody.add_geom(
+        type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.1, 0.1, 0.07], pos=[0.5, 0, 0.3]
+    )
+    CAM.add_to_spec(spec, "kinect")
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    rng = np.random.default_rng(7)
+    poses = []
+    for i in range(24):
+        eye = rng.normal(size=3)
+        eye *= (0.15 + 0.05 * i) / np.linalg.norm(eye)  # 0.15 m (clipped) to 1.3 m
+        target = rng.normal(size=3) * 0.1  # off-centre: the object may leave the frame
+        poses.append(look_at(eye, target))
+    # Face-on views of the world-aligned box: its silhouette has straight horizontal and
+    # vertical edges, so every row and column of the box's projection holds pixels.
+    for dx, dz in rng.uniform(-0.003, 0.003, (12, 2)):
+        poses.append(look_at([0.5 + dx, -0.6, 0.3 + dz], [0.5 + dx, 0.0, 0.3 + dz]))
+    with RGBDRenderer(model, CAM) as renderer:
+        for i, T in enumerate(poses):
+            frame = renderer.render(data, "kinect", T_world_cam=T)
+            # Against the whole read-back depth buffer, not the frame built from the crop.
+            assert frame.roi == _full_frame_box(renderer._depth_gl[::-1] > 0), (i, T)
+
+
+def test_no_box_bound_when_something_drawn_is_not_a_bounded_geom():
+    spec = mujoco.MjSpec()
+    spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_PLANE, size=[1, 1, 0.1])
+    assert _geom_box_corners(spec.compile(), (0, 1, 2)) is None
+    spec = mujoco.MjSpec()
+    a, b = (spec.worldbody.add_site(name=n, pos=[x, 0, 0]) for n, x in (("a", 0), ("b", 0.1)))
+    spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.01])
+    tendon = spec.add_tendon(name="t")
+    tendon.wrap_site("a")
+    tendon.wrap_site("b")
+    assert _geom_box_corners(spec.compile(), (0, 1, 2)) is None
+    spec = mujoco.MjSpec()
+    spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.01])
+    ids, corners = _geom_box_corners(spec.compile(), (0, 1, 2))
+    assert ids.tolist() == [0] and corners.shape == (1, 8, 3)
+
+
 def test_pose_conversion_roundtrip():
     T = look_at([0.3, -0.5, 0.4], [0.01, 0.02, 0.0])
     pos, quat = pose_to_mujoco(T)
     xmat = np.zeros(9)
     mujoco.mju_quat2Mat(xmat, quat)
     np.testing.assert_allclose(mujoco_to_pose(pos, xmat), T, atol=1e-12)
+    np.testing.assert_array_equal(mujoco_to_pose(*pose_to_mujoco_xmat(T)), T)  # exact
     # OpenCV z axis points at the target.
     forward = T[:3, 2]
     to_target = np.array([0.01, 0.02, 0.0]) - T[:3, 3]
