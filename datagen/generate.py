@@ -47,7 +47,6 @@ from masslift.datagen.views import (
 )
 from masslift.fileio import (
     atomic_directory,
-    atomic_write_json,
     derive_seed,
     sha256_bytes,
     sha256_file,
@@ -301,7 +300,9 @@ def render_object(
     with atomic_directory(out_folder) as tmp:
         for name, data in files.items():
             _write_plain(tmp / name, data)
-        atomic_write_json(tmp / META_JSON, meta)  # last, and fsynced
+        # Last. Not fsynced (that was ~5 ms per object): is_complete re-hashes every file on
+        # resume, so an object that a power cut left damaged or empty is rendered again.
+        _write_plain(tmp / META_JSON, _json_bytes(meta))
     clock.switch(None)
     return ObjectResult(
         object_id=asset.id,
