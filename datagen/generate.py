@@ -60,6 +60,12 @@ CAMERAS_JSON = "cameras.json"
 DEPTH_NPY = "depth_m.npy"
 SURFACE_NPY = "surface_points.npy"
 OBJECT_JSON = "object.json"
+VIEW_KINDS = ("rgb", "depth", "mask")
+
+
+def view_png(kind: str, view: str) -> str:
+    """File name of a view's ``kind`` PNG inside its object folder (``rgb_top.png``)."""
+    return f"{kind}_{view}.png"
 
 
 @dataclass(frozen=True)
@@ -373,9 +379,9 @@ def _encode_view(crop: RGBDCrop, name: str, level: int, files: dict[str, bytes])
     """Add the view's three PNGs to ``files``; returns its float depth values (N,)."""
     at, size = crop.top_left, crop.shape_hw
     mm = depth_to_mm(crop.depth_m)  # (h, w) uint16
-    files[f"rgb_{name}.png"] = encode_png(crop.rgb, level, at=at, size=size, fill=255)
-    files[f"depth_{name}.png"] = encode_png(mm, level, at=at, size=size)
-    files[f"mask_{name}.png"] = encode_png(crop.mask, level, at=at, size=size)
+    files[view_png("rgb", name)] = encode_png(crop.rgb, level, at=at, size=size, fill=255)
+    files[view_png("depth", name)] = encode_png(mm, level, at=at, size=size)
+    files[view_png("mask", name)] = encode_png(crop.mask, level, at=at, size=size)
     valid = mm > 0
     view_values = crop.depth_m[valid]  # row-major, as the reader scatters them back
     if np.count_nonzero(crop.depth_m) != len(view_values):

@@ -13,7 +13,14 @@ from pathlib import Path
 
 import numpy as np
 
-from masslift.datagen.generate import CAMERAS_JSON, META_JSON, OBJECT_JSON, DatagenConfig
+from masslift.datagen.generate import (
+    CAMERAS_JSON,
+    META_JSON,
+    OBJECT_JSON,
+    VIEW_KINDS,
+    DatagenConfig,
+    view_png,
+)
 from masslift.fileio import atomic_write_bytes, atomic_write_json, derive_seed
 
 OBJECTS_DIR = "objects"
@@ -85,9 +92,10 @@ def build_index(out_dir: Path, config: DatagenConfig) -> dict:
                 "azimuth_deg": float(cam["azimuth_deg"]),
                 "elevation_deg": float(cam["elevation_deg"]),
                 "distance_m": float(cam["distance_m"]),
-                "rgb_path": f"{OBJECTS_DIR}/{folder.name}/rgb_{view}.png",
-                "depth_path": f"{OBJECTS_DIR}/{folder.name}/depth_{view}.png",
-                "mask_path": f"{OBJECTS_DIR}/{folder.name}/mask_{view}.png",
+                **{
+                    f"{kind}_path": f"{OBJECTS_DIR}/{folder.name}/{view_png(kind, view)}"
+                    for kind in VIEW_KINDS
+                },
             }
             for k, v in values.items():
                 rows[k].append(v)

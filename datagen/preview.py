@@ -12,7 +12,7 @@ import numpy as np
 from PIL import Image, ImageDraw
 
 from masslift.datagen.encode import encode_png
-from masslift.datagen.generate import META_JSON, OBJECT_JSON
+from masslift.datagen.generate import META_JSON, OBJECT_JSON, view_png
 from masslift.datagen.index import OBJECTS_DIR
 from masslift.datagen.reader import read_float_depth, read_png
 from masslift.fileio import atomic_write_bytes
@@ -54,7 +54,7 @@ def contact_sheet(dataset_root: str | Path, object_id: str | None = None) -> np.
     info = json.loads((folder / OBJECT_JSON).read_text())
     tiles = []
     for view in views:
-        rgb = read_png(folder / f"rgb_{view}.png")
+        rgb = read_png(folder / view_png("rgb", view))
         depth = depth_colormap(read_float_depth(folder, view))
         pair = Image.fromarray(np.concatenate([rgb, depth], axis=1))
         w, h = int(pair.width * SCALE), int(pair.height * SCALE)

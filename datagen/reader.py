@@ -41,7 +41,7 @@ from torch.utils.data import Dataset
 
 from masslift.datagen.camera import backproject
 from masslift.datagen.encode import DEPTH_PNG_SCALE, scatter_depth
-from masslift.datagen.generate import CAMERAS_JSON, DEPTH_NPY, SURFACE_NPY
+from masslift.datagen.generate import CAMERAS_JSON, DEPTH_NPY, SURFACE_NPY, view_png
 from masslift.datagen.index import MANIFEST, OBJECTS_DIR, SPLIT_JSON
 from masslift.fileio import read_json
 
@@ -105,7 +105,7 @@ def read_float_depth(object_folder: Path, view: str, cameras: dict | None = None
         raise FileNotFoundError(f"{path}: file not found") from None
     if not 0 <= start <= stop <= len(values):
         raise ValueError(f"{where}: depth_values {[start, stop]} of view {view!r} outside {path}")
-    depth_mm = read_png(object_folder / f"depth_{view}.png")
+    depth_mm = read_png(object_folder / view_png("depth", view))
     return scatter_depth(depth_mm, values[start:stop], f"{path} (view {view!r})")
 
 
