@@ -29,16 +29,18 @@ def _chunk(tag: bytes, payload: bytes) -> bytes:
     return b"".join((struct.pack(">I", len(payload)), tag, payload, struct.pack(">I", crc)))
 
 
-def _png_rows(image: np.ndarray) -> tuple[np.ndarray, int]:
-    """(H, row bytes) uint8 scanlines of ``image`` as PNG stores them, and the bit depth."""
+_BIT_DEPTH = {(np.dtype(bool), 1): 1, (np.dtype(np.uint8), 1): 8, (np.dtype(np.uint8), 3): 8,
+              (np.dtype(np.uint16), 1): 16}  # (dtype, channels) -> PNG bit depth  # fmt: skip
+
+
+def _png_rows(image: np.ndarray) -> np.ndarray:
+    """(H, row bytes) uint8 scanlines of ``image`` as PNG stores them."""
     h = image.shape[0]
-    if image.dtype == np.bool_ and image.ndim == 2:
-        return np.packbits(image, axis=1), 1  # most significant bit first
-    if image.dtype == np.uint8:
-        return np.ascontiguousarray(image).reshape(h, -1), 8
-    if image.dtype == np.uint16 and image.ndim == 2:
-        return image.astype(">u2").reshape(h, -1).view(np.uint8), 16  # big-endian samples
-    raise ValueError(f"encode_png: unsupported dtype {image.dtype} for shape {image.shape}")
+    if image.dtype == np.bool_:
+        return np.packbits(image, axis=1)  # most significant bit first
+    if image.dtype == np.uint16:
+        return image.astype(">u2").reshape(h, -1).view(np.uint8)  # big-endian samples
+    return np.ascontiguousarray(image).reshape(h, -1)
 
 
 def adler32_combine(adler1: int, adler2: int, len2: int) -> int:
@@ -69,7 +71,7 @@ def _constant_rows(row: bytes, n_rows: int, first_row_raw: bool, level: int, fin
     """
     filtered = np.zeros((n_rows, 1 + len(row)), dtype=np.uint8)
     filtered[:, 0] = 2
-    if first_row_raw and n_rows:
+    if first_row_raw:
         filtered[0, 1:] = np.frombuffer(row, dtype=np.uint8)
     return _deflate(filtered, level, final), isal_zlib.adler32(filtered), filtered.size
 
@@ -77,7 +79,7 @@ def _constant_rows(row: bytes, n_rows: int, first_row_raw: bool, level: int, fin
 @functools.lru_cache(maxsize=64)
 def _fill_row(dtype: str, tail: tuple[int, ...], width: int, fill) -> bytes:
     """The PNG scanline bytes of one row of ``fill``."""
-    return bytes(_png_rows(np.full((1, width, *tail), fill, dtype=dtype))[0][0])
+    return bytes(_png_rows(np.full((1, width, *tail), fill, dtype=dtype))[0])
 
 
 def _filtered_band(
@@ -102,7 +104,7 @@ def _filtered_band(
         band[:, left - 8 * b0 : left - 8 * b0 + w] = image
         rows, c0 = np.packbits(band, axis=1), 1 + b0  # (h, b1 - b0)
     else:
-        rows = _png_rows(image)[0]  # (h, crop's row bytes)
+        rows = _png_rows(image)  # (h, crop's row bytes)
         c0 = 1 + left * rows.shape[1] // w  # first byte column of the crop (after the filter)
     c1 = c0 + rows.shape[1]
     region = filtered[:, c0:c1]  # (n_band, crop's row bytes) view
@@ -139,7 +141,9 @@ def encode_png(
         raise ValueError(f"encode_png: level {level} not in {PNG_LEVELS}")
     h, w = image.shape[:2]
     H, W = (h, w) if size is None else size  # noqa: N806 (the PNG's height and width)
-    bit_depth = _png_rows(np.zeros((1, 1, *image.shape[2:]), image.dtype))[1]
+    bit_depth = _BIT_DEPTH.get((image.dtype, channels))
+    if bit_depth is None:
+        raise ValueError(f"encode_png: unsupported dtype {image.dtype} for shape {image.shape}")
     top, left = at
     if not (0 <= top and 0 <= left and top + h <= H and left + w <= W):
         raise ValueError(f"encode_png: a {h} x {w} crop at {at} does not fit in {H} x {W}")

@@ -14,7 +14,7 @@ import numpy as np
 
 # MuJoCo camera frame (x right, y up, looking along -z) -> OpenCV (x right, y down, z forward).
 _CV_FROM_MJ = np.diag([1.0, -1.0, -1.0])
-_CV_FROM_MJ_DIAG = np.array([1.0, -1.0, -1.0])  # R @ _CV_FROM_MJ == R * this, per column
+_CV_FROM_MJ_DIAG = np.diag(_CV_FROM_MJ)  # R @ _CV_FROM_MJ == R * this, per column
 _EYE3 = np.eye(3)
 
 
@@ -63,10 +63,10 @@ def look_at(eye_m, target_m, up=(0.0, 0.0, 1.0)) -> np.ndarray:
 
 def pose_to_mujoco(T_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """OpenCV camera pose (4, 4) -> MuJoCo camera ``pos`` (3,) and ``quat`` (4,) (w, x, y, z)."""
-    T = check_pose(T_cam, "camera pose")
+    pos, xmat = pose_to_mujoco_xmat(T_cam)
     quat = np.zeros(4)
-    mujoco.mju_mat2Quat(quat, (T[:3, :3] @ _CV_FROM_MJ).reshape(-1))
-    return T[:3, 3].copy(), quat
+    mujoco.mju_mat2Quat(quat, xmat)
+    return pos, quat
 
 
 def pose_to_mujoco_xmat(T_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
