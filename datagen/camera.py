@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from masslift.datagen import kernels
 from masslift.datagen.poses import (
     backproject,
     check_pose,
@@ -175,70 +176,53 @@ class RGBDCrop:
 
 
 _EMPTY_BOX = (slice(0, 0), slice(0, 0))
+_CATMASK = int(mujoco.mjtCatBit.mjCAT_STATIC) | int(mujoco.mjtCatBit.mjCAT_DYNAMIC)
+
+
+def _box_slices(r0: int, r1: int, c0: int, c1: int) -> tuple[slice, slice]:
+    return (slice(r0, r1), slice(c0, c1)) if r0 < r1 else _EMPTY_BOX
 
 
 def _bounding_box(
-    hit: np.ndarray, within: tuple[slice, slice] | None = None
+    hit: np.ndarray, within: tuple[slice, slice] | None = None, *, bottom_up: bool = False
 ) -> tuple[slice, slice]:
-    """(rows, cols) slices of the smallest box holding every nonzero pixel of (H, W) ``hit``.
+    """(rows, cols) slices of the smallest box holding every nonzero pixel of (H, W) ``hit``
+    (stored bottom-up, as OpenGL reads back, if ``bottom_up``); rows count from the top.
 
     ``within``: a box known to hold all of them (only it is scanned).
     """
-    r_off, c_off = (0, 0) if within is None else (within[0].start, within[1].start)
-    part = hit if within is None else hit[within]
-    rows = np.flatnonzero(part.any(axis=1))
-    if rows.size == 0:
-        return _EMPTY_BOX
-    r0, r1 = int(rows[0]), int(rows[-1]) + 1
-    cols = np.flatnonzero(part[r0:r1].any(axis=0))  # only the rows with something in them
-    c0, c1 = int(cols[0]), int(cols[-1]) + 1
-    return slice(r0 + r_off, r1 + r_off), slice(c0 + c_off, c1 + c_off)
+    h, w = hit.shape
+    r0, r1, c0, c1 = (0, h, 0, w) if within is None else (
+        within[0].start, within[0].stop, within[1].start, within[1].stop)  # fmt: skip
+    return _box_slices(*kernels.nonzero_box(hit, r0, r1, c0, c1, bottom_up))
 
 
-def _geom_box_corners(
+def _geom_boxes(
     model: mujoco.MjModel, groups: tuple[int, ...]
 ) -> tuple[np.ndarray, np.ndarray] | None:
-    """Ids (G,) of the geoms in ``groups`` and the corners (G, 8, 3) of their bounding boxes in
-    their own frames; None if something drawn is not bounded by them (a plane, a height field,
-    tendons, flexes or skins)."""
+    """Ids (G,) of the geoms in ``groups`` and their bounding boxes (G, 6) in their own frames
+    (centre, half sizes); None if something drawn is not bounded by them (a plane, a height
+    field, tendons, flexes or skins)."""
     if model.ntendon or model.nflex or model.nskin:
         return None  # drawn too, but not geoms: no box bounds them here
     ids = np.flatnonzero(np.isin(model.geom_group, groups))
     unbounded = (int(mujoco.mjtGeom.mjGEOM_PLANE), int(mujoco.mjtGeom.mjGEOM_HFIELD))
     if np.isin(model.geom_type[ids], unbounded).any():
         return None
-    aabb = model.geom_aabb[ids]  # (G, 6): centre, half sizes
-    signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
-    corners = aabb[:, None, :3] + signs[None] * aabb[:, None, 3:]  # (G, 8, 3)
-    return ids, corners
+    return ids, model.geom_aabb[ids].copy()
 
 
 def _projected_box(
-    corners_local, data: mujoco.MjData, T_world_cam: np.ndarray, K: np.ndarray, shape_hw
+    geom_boxes, data: mujoco.MjData, T_world_cam: np.ndarray, K: np.ndarray, shape_hw
 ) -> tuple[slice, slice] | None:
     """A pixel box holding the image of every geom box, or None (unbounded, or a geom reaches
     behind the image plane, where the pinhole projection does not bound it)."""
-    if corners_local is None:
+    if geom_boxes is None:
         return None
-    ids, corners = corners_local
-    if len(ids) == 0:
-        return _EMPTY_BOX
-    R = data.geom_xmat[ids].reshape(-1, 3, 3)  # (G, 3, 3) geom to world
-    world = corners @ R.transpose(0, 2, 1) + data.geom_xpos[ids][:, None]  # (G, 8, 3)
-    cam = (world.reshape(-1, 3) - T_world_cam[:3, 3]) @ T_world_cam[:3, :3]  # (8G, 3)
-    z = cam[:, 2]
-    if not (z > 1e-6).all():
-        return None
-    u = K[0, 0] * cam[:, 0] / z + K[0, 2]
-    v = K[1, 1] * cam[:, 1] / z + K[1, 2]
-    # A pixel is drawn if its centre (integer coordinates) is covered; one pixel of margin
-    # on each side absorbs rounding in the rasteriser.
-    h, w = shape_hw
-    r0, r1 = max(0, math.floor(v.min()) - 1), min(h, math.floor(v.max()) + 2)
-    c0, c1 = max(0, math.floor(u.min()) - 1), min(w, math.floor(u.max()) + 2)
-    if r0 >= r1 or c0 >= c1:
-        return _EMPTY_BOX
-    return slice(r0, r1), slice(c0, c1)
+    r0, r1, c0, c1 = kernels.projected_box(
+        data.geom_xpos, data.geom_xmat, *geom_boxes, T_world_cam, K, *shape_hw
+    )
+    return None if r0 < 0 else _box_slices(r0, r1, c0, c1)
 
 
 def _union(a: tuple[slice, slice], b: tuple[slice, slice]) -> tuple[slice, slice]:
@@ -320,8 +304,9 @@ class RGBDRenderer:
         self._con.readDepthMap = int(mujoco.mjtDepthMap.mjDEPTH_ZEROFAR)
         self.model = model
         self._K: dict[int, np.ndarray] = {}  # checked intrinsics per camera id
+        self._cam_ids: dict[str | int, int] = {}  # name or id -> id, once K is checked
         self._scene = mujoco.MjvScene(model, maxgeom=max(100, 2 * model.ngeom))
-        self._corners_local = _geom_box_corners(model, self.geom_groups)
+        self._geom_boxes = _geom_boxes(model, self.geom_groups)
         for flag in ("mjRND_SHADOW", "mjRND_REFLECTION", "mjRND_SKYBOX", "mjRND_FOG"):
             self._scene.flags[int(getattr(mujoco.mjtRndFlag, flag))] = 0
 
@@ -353,15 +338,7 @@ class RGBDRenderer:
         mask_geoms: np.ndarray | None = None,
     ) -> RGBDCrop:
         """As :meth:`render`, but only the box around everything that is not background."""
-        cam_id = camera if isinstance(camera, int) else self.model.camera(camera).id
-        if cam_id not in self._K:
-            K = model_camera_K(self.model, cam_id, self.camera.width_px, self.camera.height_px)
-            if not np.allclose(K, self.camera.K, atol=1e-3):
-                raise ValueError(
-                    f"model camera {camera!r} renders with K {K.round(3).tolist()}, not the "
-                    f"configured {self.camera.K.tolist()} (add it with KinectCamera.add_to_spec)"
-                )
-            self._K[cam_id] = K
+        cam_id = self._camera_id(camera)
         K = self._K[cam_id].copy()
         self._vcam.fixedcamid = cam_id
         saved = (data.cam_xpos[cam_id].copy(), data.cam_xmat[cam_id].copy())
@@ -370,19 +347,17 @@ class RGBDRenderer:
         try:
             pose = mujoco_to_pose(data.cam_xpos[cam_id], data.cam_xmat[cam_id])
             self._gl.make_current()
-            catmask = int(mujoco.mjtCatBit.mjCAT_STATIC) | int(mujoco.mjtCatBit.mjCAT_DYNAMIC)
             t0 = time.perf_counter()
             mujoco.mjv_updateScene(
-                self.model, data, self.option, self._pert, self._vcam, catmask, self._scene
+                self.model, data, self.option, self._pert, self._vcam, _CATMASK, self._scene
             )
             mujoco.mjr_render(self._rect, self._scene, self._con)
             mujoco.mjr_readPixels(self._rgb_gl, self._depth_gl, self._rect, self._con)
             self.render_time_s += time.perf_counter() - t0
-            z = self._depth_gl[::-1]  # (H, W) view, image rows top-down
             # Everything drawn lies in the projection of the geoms' boxes: only that part of
             # the frame needs scanning for the tight box.
-            bound = _projected_box(self._corners_local, data, pose, K, z.shape)
-            roi = _bounding_box(z, bound)
+            bound = _projected_box(self._geom_boxes, data, pose, K, self._depth_gl.shape)
+            roi = _bounding_box(self._depth_gl, bound, bottom_up=True)
             # The segmentation first: both passes read back into _seg_gl, and coverage is a
             # view of it.
             seg = None if mask_geoms is None else self._segment(np.asarray(mask_geoms, int))
@@ -391,45 +366,50 @@ class RGBDRenderer:
             coverage = self._transparent_coverage() if self._any_transparent() else None
             if coverage is not None:
                 roi = _union(roi, _bounding_box(coverage, bound))
-            crop = self._crop(z, roi, coverage, seg)
+            crop = self._crop(roi, coverage, seg)
         finally:
             data.cam_xpos[cam_id], data.cam_xmat[cam_id] = saved
         return RGBDCrop(*crop, roi, (self.camera.height_px, self.camera.width_px), K, pose)
 
+    def _camera_id(self, camera: str | int) -> int:
+        """The model camera's id, its intrinsics checked against ``self.camera`` once."""
+        cam_id = self._cam_ids.get(camera)
+        if cam_id is not None:
+            return cam_id
+        cam_id = camera if isinstance(camera, int) else self.model.camera(camera).id
+        K = model_camera_K(self.model, cam_id, self.camera.width_px, self.camera.height_px)
+        if not np.allclose(K, self.camera.K, atol=1e-3):
+            raise ValueError(
+                f"model camera {camera!r} renders with K {K.round(3).tolist()}, not the "
+                f"configured {self.camera.K.tolist()} (add it with KinectCamera.add_to_spec)"
+            )
+        self._K[cam_id] = K
+        self._cam_ids[camera] = cam_id
+        return cam_id
+
     def _crop(
-        self,
-        z: np.ndarray,
-        roi: tuple[slice, slice],
-        coverage: np.ndarray | None,
-        seg: np.ndarray | None,
+        self, roi: tuple[slice, slice], coverage: np.ndarray | None, seg: np.ndarray | None
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """RGB on white, linear depth and mask inside ``roi``, from the read-back buffers."""
-        zc = z[roi]  # (h, w) reversed-Z depth
-        opaque = zc > 0
         # The frustum MuJoCo actually used: robust to how it derives near/far from the model.
         glcam = self._scene.camera[0]
         near, far = float(glcam.frustum_near), float(glcam.frustum_far)
         # Reversed Z: z = (1/d - 1/far) / (1/near - 1/far). float32 is enough: the buffer is
         # float32 and the inversion keeps its ~1e-7 relative precision (0.1 um at 1 m).
         a, b = np.float32(1.0 / near - 1.0 / far), np.float32(1.0 / far)
-        depth = zc * a  # (h, w)
-        depth += b
-        np.reciprocal(depth, out=depth)  # finite everywhere: b = 1/far > 0
-        depth *= opaque
-        colour = self._rgb_gl[::-1][roi]  # (h, w, 3) view of the colour pass over black
-        if coverage is None:
-            # OR with 0/255, repeated per channel: ~8x faster than a masked copy or a broadcast.
-            white = np.negative((~opaque).view(np.uint8))  # (h, w): 255 off-object, else 0
-            rgb = colour | np.repeat(white, 3, axis=1).reshape(*zc.shape, 3)
-            mask = opaque
-        else:
+        (r0, r1), (c0, c1) = (roi[0].start, roi[0].stop), (roi[1].start, roi[1].stop)
+        rgb, depth, mask = kernels.crop_view(
+            self._depth_gl, self._rgb_gl, r0, c0, r1 - r0, c1 - c0, a, b
+        )
+        if coverage is not None:
             # Transparent geoms blend over black: F + T * 0. Adding T * 255 puts them on white.
+            colour = self._rgb_gl[::-1][roi]  # (h, w, 3) the colour pass over black
             cov = coverage[roi]  # (h, w) 255 * (1 - T)
-            white = np.where(opaque, np.uint16(0), np.uint16(255) - cov)  # T * 255
+            white = np.where(mask, np.uint16(0), np.uint16(255) - cov)  # T * 255
             rgb16 = colour.astype(np.uint16)
             rgb16 += white[..., None]
             rgb = np.minimum(rgb16, 255).astype(np.uint8)
-            mask = opaque | (cov > 0)  # depth stays 0 there, as a Kinect sees through glass
+            mask = mask | (cov > 0)  # depth stays 0 there, as a Kinect sees through glass
         if seg is not None:
             mask = seg[roi].copy()
         return rgb, depth, mask

@@ -18,6 +18,8 @@ import zlib
 import numpy as np
 from isal import isal_zlib
 
+from masslift.datagen import kernels
+
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 DEPTH_PNG_SCALE = 1000.0  # uint16 millimetres, the Kinect convention
 _COLOR_TYPE = {1: 0, 3: 2}  # channels -> PNG colour type (grey, RGB)
@@ -90,30 +92,20 @@ def _filtered_band(
     Where a row and the row above are both fill the filtered bytes are zeros, so only the
     crop's columns are computed (for bit-packed images, the whole bytes around them).
     """
-    h, w = image.shape[:2]
-    fill_bytes = np.frombuffer(fill_row, dtype=np.uint8)
-    filtered = np.zeros((n_band, 1 + len(fill_row)), dtype=np.uint8)
-    filtered[:, 0] = 2  # filter type "Up": each byte minus the byte above it (mod 256)
-    if top == 0:
-        filtered[0, 1:] = fill_bytes  # row 0 has zeros above it: its fill stays as is
+    w = image.shape[1]
     if image.dtype == np.bool_:
-        # Whole bytes around the crop; bits past the image width are 0, as PNG pads them.
-        b0, b1 = left // 8, -(-(left + w) // 8)
-        band = np.full((h, 8 * (b1 - b0)), fill, dtype=bool)
-        band[:, max(0, width - 8 * b0) :] = False
-        band[:, left - 8 * b0 : left - 8 * b0 + w] = image
-        rows, c0 = np.packbits(band, axis=1), 1 + b0  # (h, b1 - b0)
+        rows = kernels.pack_bits(np.ascontiguousarray(image), left, width, bool(fill))
+        c0 = 1 + left // 8
     else:
         rows = _png_rows(image)  # (h, crop's row bytes)
         c0 = 1 + left * rows.shape[1] // w  # first byte column of the crop (after the filter)
-    c1 = c0 + rows.shape[1]
-    region = filtered[:, c0:c1]  # (n_band, crop's row bytes) view
-    fill_c = fill_bytes[c0 - 1 : c1 - 1]
-    np.subtract(rows[:1], fill_c if top else np.uint8(0), out=region[:1])
-    np.subtract(rows[1:], rows[:-1], out=region[1:h])
-    if n_band > h:
-        np.subtract(fill_c, rows[-1], out=region[h])
-    return filtered
+    return kernels.up_filtered_band(rows, c0, _fill_array(fill_row), top, n_band)
+
+
+@functools.lru_cache(maxsize=64)
+def _fill_array(fill_row: bytes) -> np.ndarray:
+    # Writable: numba compiles read-only arrays (np.frombuffer of bytes) separately.
+    return np.frombuffer(fill_row, dtype=np.uint8).copy()
 
 
 def encode_png(
@@ -173,13 +165,31 @@ def encode_png(
     )
 
 
-def depth_to_mm(depth_m: np.ndarray) -> np.ndarray:
+def depth_to_mm(depth_m: np.ndarray, what: str = "depth") -> np.ndarray:
     """(H, W) uint16 millimetres, rounded; 0 stays 0 (no measurement)."""
+    return _depth_mm(depth_m, what)[0]
+
+
+def depth_mm_and_values(depth_m: np.ndarray, what: str = "depth") -> tuple[np.ndarray, np.ndarray]:
+    """(H, W) uint16 millimetres of (H, W) ``depth_m`` and its float values (N,) at the
+    millimetre image's nonzero pixels, row-major: what :func:`scatter_depth` puts back.
+    Refuses depth that the millimetre image cannot index (above 0 but below 0.5 mm)."""
+    mm, values, n_positive = _depth_mm(depth_m, what)
+    if n_positive != len(values):
+        raise ValueError(f"{what}: depth between 0 and 0.5 mm has no PNG pixel to index it")
+    return mm, values
+
+
+def _depth_mm(depth_m: np.ndarray, what: str) -> tuple[np.ndarray, np.ndarray, int]:
     # float32 is exact enough: its spacing at 65535 mm is 0.004 mm.
-    mm = np.rint(np.asarray(depth_m, dtype=np.float32) * np.float32(DEPTH_PNG_SCALE))
-    if mm.max(initial=0.0) > np.iinfo(np.uint16).max:
-        raise ValueError(f"depth {mm.max() / 1000:.3f} m exceeds the 16-bit millimetre range")
-    return mm.astype(np.uint16)
+    depth = np.ascontiguousarray(depth_m, dtype=np.float32)
+    mm, values, n_positive, n_over = kernels.depth_mm(depth, np.float32(DEPTH_PNG_SCALE))
+    if n_over:
+        raise ValueError(
+            f"{what}: {n_over} pixels are NaN or beyond the 16-bit millimetre range "
+            f"(largest {np.nanmax(depth):.3f} m)"
+        )
+    return mm, values, n_positive
 
 
 def scatter_depth(depth_mm: np.ndarray, values: np.ndarray, what: str = "depth") -> np.ndarray:

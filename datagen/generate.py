@@ -34,7 +34,7 @@ import numpy as np
 
 from masslift.assets.object_asset import ObjectAsset
 from masslift.datagen.camera import KinectCamera, RGBDCrop, RGBDRenderer
-from masslift.datagen.encode import PNG_LEVELS, depth_to_mm, encode_png
+from masslift.datagen.encode import PNG_LEVELS, depth_mm_and_values, encode_png
 from masslift.datagen.noise import NOISE_MODELS, KinectNoiseConfig, apply_kinect_v1_noise
 from masslift.datagen.scene import CAMERA_NAME, SCENE_MODES, ObjectScene, build_scene
 from masslift.datagen.views import (
@@ -188,12 +188,19 @@ def asset_digest(asset: ObjectAsset) -> str:
     return sha256_bytes("\n".join(sorted(lines)).encode())
 
 
-def object_fingerprint(asset: ObjectAsset, config: DatagenConfig) -> dict:
-    """What a finished object folder must have been made from (stored in its meta.json)."""
+def object_fingerprint(
+    asset: ObjectAsset, config: DatagenConfig, asset_sha256: str | None = None
+) -> dict:
+    """What a finished object folder must have been made from (stored in its meta.json).
+
+    ``asset_sha256``: the :func:`asset_digest` if the caller has it (the driver computes it to
+    check for a finished folder and hands it to the worker, which need not hash again). Were
+    the asset edited in between, the next run's digest differs and the object is redone.
+    """
     return {
         "format_version": FORMAT_VERSION,
         "config_fingerprint": config.fingerprint(),
-        "asset_sha256": asset_digest(asset),
+        "asset_sha256": asset_sha256 or asset_digest(asset),
     }
 
 
@@ -255,9 +262,16 @@ class _Stopwatch:
 
 
 def render_object(
-    asset: ObjectAsset, out_folder: Path, config: DatagenConfig, renderer_pool: RendererPool
+    asset: ObjectAsset,
+    out_folder: Path,
+    config: DatagenConfig,
+    renderer_pool: RendererPool,
+    asset_sha256: str | None = None,
 ) -> ObjectResult:
-    """Render all views of ``asset`` and write ``out_folder`` atomically (see module docs)."""
+    """Render all views of ``asset`` and write ``out_folder`` atomically (see module docs).
+
+    ``asset_sha256``: the asset's digest if already known (see :func:`object_fingerprint`).
+    """
     clock = _Stopwatch()
     clock.switch("scene")
     t0 = time.perf_counter()
@@ -299,7 +313,7 @@ def render_object(
     files[OBJECT_JSON] = (asset.folder / OBJECT_JSON).read_bytes()
     clock.switch("write")
     meta = {
-        **object_fingerprint(asset, config),
+        **object_fingerprint(asset, config, asset_sha256),
         "views": [v.name for v in views],
         "files": {name: sha256_bytes(data) for name, data in sorted(files.items())},
     }
@@ -378,15 +392,11 @@ def _add_noise(crop: RGBDCrop, config: DatagenConfig, seed: int) -> RGBDCrop:
 def _encode_view(crop: RGBDCrop, name: str, level: int, files: dict[str, bytes]) -> np.ndarray:
     """Add the view's three PNGs to ``files``; returns its float depth values (N,)."""
     at, size = crop.top_left, crop.shape_hw
-    mm = depth_to_mm(crop.depth_m)  # (h, w) uint16
+    mm, view_values = depth_mm_and_values(crop.depth_m, f"view {name!r}")  # (h, w), (N,)
     files[view_png("rgb", name)] = encode_png(crop.rgb, level, at=at, size=size, fill=255)
     files[view_png("depth", name)] = encode_png(mm, level, at=at, size=size)
     files[view_png("mask", name)] = encode_png(crop.mask, level, at=at, size=size)
-    valid = mm > 0
-    view_values = crop.depth_m[valid]  # row-major, as the reader scatters them back
-    if np.count_nonzero(crop.depth_m) != len(view_values):
-        raise ValueError(f"view {name!r}: depth between 0 and 0.5 mm has no PNG pixel to index it")
-    return view_values
+    return view_values  # row-major, as the reader scatters them back
 
 
 def _npy_bytes(array: np.ndarray) -> bytes:

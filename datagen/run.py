@@ -25,10 +25,11 @@ import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 from masslift.assets.object_asset import ASSET_JSON, ObjectAsset
+from masslift.datagen import kernels
 from masslift.datagen.generate import (
     DatagenConfig,
     ObjectResult,
@@ -77,6 +78,7 @@ class RunOptions:
 class _Job:
     object_id: str
     folder: str  # the object's source folder
+    asset_sha256: str | None = None  # its digest, once the driver has checked for a finished one
 
 
 # ---- the worker side -------------------------------------------------------------------------
@@ -88,16 +90,20 @@ def _init_worker() -> None:
     # Mesa's software rasteriser starts one thread per core in every process; with one worker
     # per core that oversubscribes the CPU, so each worker renders on one thread.
     os.environ.setdefault("LP_NUM_THREADS", "1")
+    kernels.warm_up()  # compiled (or loaded from numba's cache) before the first object
 
 
-def render_job(folder: str, out_root: str, config_json: dict) -> dict:
+def render_job(
+    folder: str, out_root: str, config_json: dict, asset_sha256: str | None = None
+) -> dict:
     """Render one object; never raises for a bad object (the error is in the result)."""
     config = DatagenConfig.from_json_dict(config_json)
     object_id = Path(folder).name
     try:
         asset = ObjectAsset.load(folder)
         object_id = asset.id
-        result = render_object(asset, Path(out_root) / OBJECTS_DIR / asset.id, config, _POOL)
+        out_folder = Path(out_root) / OBJECTS_DIR / asset.id
+        result = render_object(asset, out_folder, config, _POOL, asset_sha256)
     except Exception as e:  # one bad object is recorded, never stops the run
         _POOL.close()  # start the next object with a fresh GL context, whatever broke
         result = ObjectResult(
@@ -109,10 +115,12 @@ def render_job(folder: str, out_root: str, config_json: dict) -> dict:
     return asdict(result)
 
 
-def render_chunk(folders: list[str], out_root: str, config_json: dict) -> list[dict]:
-    """Several objects in one task (Ray), sharing one GL context."""
+def render_chunk(
+    jobs: list[tuple[str, str | None]], out_root: str, config_json: dict
+) -> list[dict]:
+    """Several objects (folder, asset digest) in one task (Ray), sharing one GL context."""
     _init_worker()
-    return [render_job(f, out_root, config_json) for f in folders]
+    return [render_job(folder, out_root, config_json, digest) for folder, digest in jobs]
 
 
 # ---- the driver side -------------------------------------------------------------------------
@@ -204,9 +212,10 @@ def remove_scratch(out_dir: Path) -> None:
 
 
 def _serial(jobs: list[_Job], out: str, cfg: dict, _options: RunOptions) -> Iterator[dict]:
+    kernels.warm_up()
     try:
         for job in jobs:
-            yield render_job(job.folder, out, cfg)
+            yield render_job(job.folder, out, cfg, job.asset_sha256)
     finally:
         _POOL.close()
 
@@ -232,7 +241,7 @@ def _local_pool(jobs: list[_Job], out: str, cfg: dict, options: RunOptions) -> I
                 queue, limit = (suspects, 1) if suspects else (pending, 2 * options.n_workers)
                 while queue and len(in_flight) < limit:
                     job = queue.pop(0)
-                    in_flight[pool.submit(render_job, job.folder, out, cfg)] = job
+                    in_flight[pool.submit(render_job, job.folder, out, cfg, job.asset_sha256)] = job
                 done, _ = wait(in_flight, return_when=FIRST_COMPLETED)
                 for future in done:
                     try:
@@ -282,7 +291,10 @@ def _ray(jobs: list[_Job], out: str, cfg: dict, options: RunOptions) -> Iterator
         n_tasks = max(1, min(len(jobs), 4 * int(ray.cluster_resources().get("CPU", 1))))
         chunks = [jobs[i::n_tasks] for i in range(n_tasks)]  # n_tasks <= len(jobs): none empty
         task = ray.remote(num_cpus=1, max_retries=options.crash_retries)(render_chunk)
-        by_ref = {task.remote([j.folder for j in chunk], out, cfg): chunk for chunk in chunks}
+        by_ref = {
+            task.remote([(j.folder, j.asset_sha256) for j in chunk], out, cfg): chunk
+            for chunk in chunks
+        }
         refs = list(by_ref)
         while refs:
             ready, refs = ray.wait(refs, num_returns=1)
@@ -327,7 +339,7 @@ def generate_dataset(
             if is_complete(out_dir / OBJECTS_DIR / job.object_id, expected):
                 skipped += 1
             else:
-                todo.append(job)
+                todo.append(replace(job, asset_sha256=expected["asset_sha256"]))
         stats = _run_jobs(todo, out_dir, config, options, failures, t0)
         remove_scratch(out_dir)  # a worker killed mid-object leaves its scratch folder
         if stats["fatal"] is not None:

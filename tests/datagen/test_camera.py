@@ -7,7 +7,7 @@ import pytest
 from masslift.datagen.camera import (
     KinectCamera,
     RGBDRenderer,
-    _geom_box_corners,
+    _geom_boxes,
     backproject,
     look_at,
     mujoco_to_pose,
@@ -163,18 +163,18 @@ def test_roi_is_the_tight_box_from_near_far_and_partial_views():
 def test_no_box_bound_when_something_drawn_is_not_a_bounded_geom():
     spec = mujoco.MjSpec()
     spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_PLANE, size=[1, 1, 0.1])
-    assert _geom_box_corners(spec.compile(), (0, 1, 2)) is None
+    assert _geom_boxes(spec.compile(), (0, 1, 2)) is None
     spec = mujoco.MjSpec()
     a, b = (spec.worldbody.add_site(name=n, pos=[x, 0, 0]) for n, x in (("a", 0), ("b", 0.1)))
     spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.01])
     tendon = spec.add_tendon(name="t")
     tendon.wrap_site("a")
     tendon.wrap_site("b")
-    assert _geom_box_corners(spec.compile(), (0, 1, 2)) is None
+    assert _geom_boxes(spec.compile(), (0, 1, 2)) is None
     spec = mujoco.MjSpec()
     spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.01])
-    ids, corners = _geom_box_corners(spec.compile(), (0, 1, 2))
-    assert ids.tolist() == [0] and corners.shape == (1, 8, 3)
+    ids, boxes = _geom_boxes(spec.compile(), (0, 1, 2))
+    assert ids.tolist() == [0] and boxes.shape == (1, 6)
 
 
 def test_pose_conversion_roundtrip():

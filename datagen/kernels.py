@@ -1,0 +1,218 @@
+"""Compiled per-pixel loops of the datagen hot path (numba, no fastmath: bit-identical to numpy).
+
+Each view used to go through ~60 small numpy calls (box scan, depth linearisation, white
+background, millimetres, PNG filtering), each allocating temporaries: together they took longer
+than encoding. Here each step is one pass over the object's box. Functions are compiled on
+first use and cached on disk (numba ``cache=True``); :func:`warm_up` does that up front, so a
+worker pays for it at start-up rather than inside its first object.
+
+Buffers read back from OpenGL are bottom-up: image row ``r`` is buffer row ``H - 1 - r``.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+_jit = numba.njit(cache=True, nogil=True)
+
+
+@_jit
+def projected_box(geom_xpos, geom_xmat, ids, aabb, T_world_cam, K, h, w):
+    """Pixel box ``(r0, r1, c0, c1)`` holding the images of the geoms' bounding boxes.
+
+    geom_xpos (ngeom, 3), geom_xmat (ngeom, 9), ids (G,), aabb (G, 6) centre and half sizes in
+    each geom's frame, T_world_cam (4, 4) OpenCV axes, K (3, 3). Returns ``r0 = -1`` when a
+    corner lies on or behind the image plane, where the pinhole projection bounds nothing.
+    One pixel of margin on each side absorbs rounding in the rasteriser.
+    """
+    if ids.shape[0] == 0:
+        return 0, 0, 0, 0
+    u_min, u_max, v_min, v_max = np.inf, -np.inf, np.inf, -np.inf
+    local, cam = np.empty(3), np.empty(3)
+    for g in range(ids.shape[0]):
+        i = ids[g]
+        for corner in range(8):
+            for a in range(3):
+                sign = 1.0 if (corner >> (2 - a)) & 1 else -1.0
+                local[a] = aabb[g, a] + sign * aabb[g, 3 + a]
+            cam[:] = 0.0
+            for a in range(3):  # world = R_geom @ local + pos; cam = R_cam^T (world - t)
+                world = geom_xpos[i, a] - T_world_cam[a, 3]
+                for b in range(3):
+                    world += geom_xmat[i, 3 * a + b] * local[b]
+                for c in range(3):
+                    cam[c] += T_world_cam[a, c] * world
+            if not cam[2] > 1e-6:
+                return -1, -1, -1, -1
+            u = K[0, 0] * cam[0] / cam[2] + K[0, 2]
+            v = K[1, 1] * cam[1] / cam[2] + K[1, 2]
+            u_min, u_max = min(u_min, u), max(u_max, u)
+            v_min, v_max = min(v_min, v), max(v_max, v)
+    r0, r1 = max(0, int(np.floor(v_min)) - 1), min(h, int(np.floor(v_max)) + 2)
+    c0, c1 = max(0, int(np.floor(u_min)) - 1), min(w, int(np.floor(u_max)) + 2)
+    if r0 >= r1 or c0 >= c1:
+        return 0, 0, 0, 0
+    return r0, r1, c0, c1
+
+
+@_jit
+def nonzero_box(hit, r0, r1, c0, c1, bottom_up):
+    """Smallest ``(r0, r1, c0, c1)`` holding every nonzero pixel of (H, W) ``hit`` inside the
+    given box (image rows); ``(0, 0, 0, 0)`` if there is none."""
+    n_rows = hit.shape[0]
+    t0, t1, l0, l1 = r1, r0, c1, c0
+    for r in range(r0, r1):
+        row = hit[n_rows - 1 - r] if bottom_up else hit[r]
+        first = -1
+        for c in range(c0, c1):
+            if row[c] != 0:
+                first = c
+                break
+        if first < 0:
+            continue
+        last = first
+        for c in range(c1 - 1, first, -1):
+            if row[c] != 0:
+                last = c
+                break
+        t0, t1 = min(t0, r), r + 1
+        l0, l1 = min(l0, first), max(l1, last + 1)
+    if t0 >= t1:
+        return 0, 0, 0, 0
+    return t0, t1, l0, l1
+
+
+@_jit
+def crop_view(depth_gl, rgb_gl, top, left, h, w, a, b):
+    """The (h, w) box at (top, left) of the read-back buffers: RGB on white (h, w, 3) uint8,
+    planar depth (h, w) float32 and the mask of pixels with a surface (h, w) bool.
+
+    depth_gl is reversed-Z (0 at the far plane): depth = 1 / (z * a + b), with a and b float32
+    (``a = 1/near - 1/far``, ``b = 1/far``), the same float32 operations as numpy would do.
+    """
+    n_rows = depth_gl.shape[0]
+    rgb = np.empty((h, w, 3), np.uint8)
+    depth = np.empty((h, w), np.float32)
+    mask = np.empty((h, w), np.bool_)
+    one = np.float32(1.0)
+    for i in range(h):
+        src = n_rows - 1 - (top + i)
+        for j in range(w):
+            z = depth_gl[src, left + j]
+            hit = z > 0
+            mask[i, j] = hit
+            depth[i, j] = one / (z * a + b) if hit else np.float32(0.0)
+            for k in range(3):
+                rgb[i, j, k] = rgb_gl[src, left + j, k] if hit else 255
+    return rgb, depth, mask
+
+
+@_jit
+def depth_mm(depth_m, scale):
+    """(h, w) uint16 rounded ``depth_m * scale`` (0 stays 0), the float values (N,) at its
+    nonzero pixels in row-major order, the count of positive depths and the count of values
+    that do not fit 16 bits (>= 65535.5 or NaN: their millimetres are garbage; the caller
+    refuses them). Branch-free, so that it vectorises.
+    """
+    h, w = depth_m.shape
+    mm = np.empty((h, w), np.uint16)
+    values = np.empty(h * w + 1, np.float32)
+    n, n_positive, n_over = 0, 0, 0
+    limit = np.float32(65535.5)
+    magic = np.float32(2.0**23)  # (x + 2^23) - 2^23 == rint(x) for 0 <= x < 2^23, ties to even
+    for i in range(h):
+        row, out = depth_m[i], mm[i]
+        for j in range(w):
+            d = row[j]
+            x = d * scale
+            n_over += not x < limit
+            r = (x + magic) - magic
+            out[j] = np.uint16(np.int32(r))
+            values[n] = d  # kept only if its millimetre value is nonzero
+            n += r > 0
+            n_positive += d > 0
+    return mm, values[:n].copy(), n_positive, n_over
+
+
+@_jit
+def up_filtered_band(rows, c0, fill_row, top, n_band):
+    """(n_band, 1 + L) PNG scanlines with the "Up" filter through a crop whose row bytes
+    (h, cb) start at byte ``c0`` of each scanline (after the filter byte), on rows of
+    ``fill_row`` (L,). Where a byte and the one above are both fill, the filtered byte is 0.
+    ``top`` is the crop's first image row (row 0 has zeros above it); the band ends with the
+    first fill row below the crop when ``n_band > h``.
+    """
+    h, cb = rows.shape
+    n_bytes = fill_row.shape[0]
+    out = np.zeros((n_band, 1 + n_bytes), np.uint8)
+    out[:, 0] = 2
+    if top == 0:
+        out[0, 1:] = fill_row
+    fill_c = fill_row[c0 - 1 : c0 - 1 + cb]
+    for i in range(n_band):
+        line = out[i, c0 : c0 + cb]
+        below = rows[i] if i < h else fill_c
+        if i > 0:
+            above = rows[i - 1]
+            for j in range(cb):
+                line[j] = below[j] - above[j]
+        elif top == 0:
+            line[:] = below
+        else:
+            for j in range(cb):
+                line[j] = below[j] - fill_c[j]
+    return out
+
+
+@_jit
+def pack_bits(image, left, width, fill):
+    """(h, b1 - b0) bytes of the whole bytes of 1-bit scanlines around the (h, w) bool crop
+    at column ``left`` of rows ``width`` pixels wide that are ``fill`` elsewhere: most
+    significant bit first, bits past the row's end 0 (as PNG pads them)."""
+    h, w = image.shape
+    b0, b1 = left // 8, (left + w + 7) // 8
+    out = np.empty((h, b1 - b0), np.uint8)
+    bits = np.full(8 * (b1 - b0), np.uint8(fill))
+    bits[max(0, width - 8 * b0) :] = 0
+    offset = left - 8 * b0
+    for i in range(h):
+        row = image[i]
+        for j in range(w):
+            bits[offset + j] = row[j]
+        for k in range(b1 - b0):
+            b = bits[8 * k : 8 * k + 8]
+            out[i, k] = ((b[0] << 7) | (b[1] << 6) | (b[2] << 5) | (b[3] << 4)
+                         | (b[4] << 3) | (b[5] << 2) | (b[6] << 1) | b[7])  # fmt: skip
+    return out
+
+
+def signatures() -> dict[str, int]:
+    """How many type signatures each kernel has compiled (a new one costs about a second)."""
+    return {name: len(f.signatures) for name, f in _KERNELS.items()}
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) every kernel for the types datagen passes, through
+    the same calls as datagen makes (a test checks that rendering adds no signature)."""
+    from masslift.datagen.encode import depth_mm_and_values, encode_png
+
+    gl_depth = np.zeros((4, 4), np.float32)
+    gl_rgb = np.zeros((4, 4, 3), np.uint8)
+    xmat, pos = np.eye(3).reshape(1, 9), np.zeros((1, 3))
+    T, K = np.eye(4), np.eye(3)
+    T[2, 3] = -5.0
+    projected_box(pos, xmat, np.zeros(1, np.int64), np.ones((1, 6)), T, K, 4, 4)
+    nonzero_box(gl_depth, 0, 4, 0, 4, True)  # the depth buffer
+    nonzero_box(gl_rgb[::-1, :, 0], 0, 4, 0, 4, False)  # transparency coverage
+    nonzero_box(np.zeros((4, 4), np.bool_), 0, 4, 0, 4, False)  # a segmentation mask
+    rgb, depth, mask = crop_view(gl_depth, gl_rgb, 0, 0, 2, 2, np.float32(1.0), np.float32(1.0))
+    mm, _ = depth_mm_and_values(depth)
+    for image, fill in ((rgb, 255), (mm, 0), (mask, False)):
+        encode_png(image, at=(1, 1), size=(4, 4), fill=fill)
+
+
+_KERNELS = {
+    f.__name__: f
+    for f in (projected_box, nonzero_box, crop_view, depth_mm, up_filtered_band, pack_bits)
+}

@@ -1,0 +1,102 @@
+"""The compiled kernels against plain numpy, and their compile-once contract."""
+
+import numpy as np
+import pytest
+
+from masslift.datagen import kernels
+from masslift.datagen.encode import depth_mm_and_values, depth_to_mm
+from masslift.datagen.generate import DatagenConfig, RendererPool, render_object
+from masslift.assets.object_asset import ObjectAsset
+
+
+def _gl_buffers(rng, h=40, w=56):
+    """Bottom-up reversed-Z depth with holes (0 = nothing drawn) and random colour."""
+    depth = rng.uniform(0.0, 1.0, (h, w)).astype(np.float32)
+    depth[rng.random((h, w)) < 0.3] = 0.0
+    depth[:5], depth[:, -7:] = 0.0, 0.0  # background bands on two sides
+    rgb = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
+    return depth, rgb
+
+
+def test_crop_view_matches_numpy():
+    rng = np.random.default_rng(0)
+    depth_gl, rgb_gl = _gl_buffers(rng)
+    a, b = np.float32(9.9), np.float32(0.1)
+    top, left, h, w = 3, 4, 30, 41
+    rgb, depth, mask = kernels.crop_view(depth_gl, rgb_gl, top, left, h, w, a, b)
+    z = depth_gl[::-1][top : top + h, left : left + w]
+    hit = z > 0
+    expected = np.reciprocal(z * a + b) * hit  # the float32 operations the kernel mirrors
+    np.testing.assert_array_equal(mask, hit)
+    np.testing.assert_array_equal(depth, expected)
+    colour = rgb_gl[::-1][top : top + h, left : left + w]
+    np.testing.assert_array_equal(rgb, np.where(hit[..., None], colour, 255))
+
+
+def test_nonzero_box_is_the_tight_box_in_either_row_order():
+    rng = np.random.default_rng(1)
+    for _ in range(50):
+        hit = np.zeros((23, 31), bool)
+        n = int(rng.integers(0, 4))
+        hit[rng.integers(0, 23, n), rng.integers(0, 31, n)] = True
+        rows, cols = np.flatnonzero(hit.any(1)), np.flatnonzero(hit.any(0))
+        want = (rows[0], rows[-1] + 1, cols[0], cols[-1] + 1) if n else (0, 0, 0, 0)
+        assert kernels.nonzero_box(hit, 0, 23, 0, 31, False) == want
+        assert kernels.nonzero_box(hit[::-1].copy(), 0, 23, 0, 31, True) == want
+    hit = np.zeros((10, 10), bool)
+    hit[2, 2] = hit[8, 8] = True
+    assert kernels.nonzero_box(hit, 0, 5, 0, 5, False) == (2, 3, 2, 3)  # only the box given
+
+
+def test_millimetres_round_half_to_even_like_numpy():
+    rng = np.random.default_rng(2)
+    depth = rng.uniform(0.0, 9.0, (17, 29)).astype(np.float32)
+    depth[rng.random(depth.shape) < 0.2] = 0.0
+    depth[0, :6] = [0.0035, 0.0015, 0.0025, 1.0005, 0.0004, 65.5349]  # ties and tiny values
+    depth[0, 4] = 0.0  # a 0.4 mm depth has no pixel to index it: tested below
+    mm, values = depth_mm_and_values(depth)
+    want = np.rint(depth * np.float32(1000)).astype(np.uint16)
+    np.testing.assert_array_equal(mm, want)
+    np.testing.assert_array_equal(values, depth[want > 0])
+    with pytest.raises(ValueError, match="0.5 mm"):
+        depth_mm_and_values(np.array([[0.0004, 1.0]], np.float32))
+    assert depth_to_mm(np.array([[0.0004]], np.float32)).tolist() == [[0]]
+    for too_far in (65.5355, np.inf, np.nan):
+        with pytest.raises(ValueError, match="16-bit"):
+            depth_to_mm(np.array([[1.0, too_far]], np.float32))
+    assert depth_to_mm(np.array([[65.5349]], np.float32)).tolist() == [[65535]]
+
+
+def test_projected_box_holds_every_corner():
+    rng = np.random.default_rng(3)
+    K = np.array([[588.0, 0, 320], [0, 588, 240], [0, 0, 1]])
+    T = np.eye(4)
+    T[2, 3] = -2.0  # camera 2 m behind the origin, looking along +z
+    pos = rng.normal(0, 0.1, (3, 3))
+    xmat = np.stack([np.linalg.qr(rng.normal(size=(3, 3)))[0].reshape(9) for _ in range(3)])
+    aabb = np.concatenate([rng.normal(0, 0.02, (3, 3)), rng.uniform(0.01, 0.1, (3, 3))], 1)
+    ids = np.array([0, 2])
+    r0, r1, c0, c1 = kernels.projected_box(pos, xmat, ids, aabb[ids], T, K, 480, 640)
+    for i, box in zip(ids, aabb[ids], strict=True):
+        for s in np.array(np.meshgrid(*[[-1, 1]] * 3)).reshape(3, -1).T:
+            world = xmat[i].reshape(3, 3) @ (box[:3] + s * box[3:]) + pos[i]
+            cam = world - T[:3, 3]
+            u, v = K[0, 0] * cam[0] / cam[2] + K[0, 2], K[1, 1] * cam[1] / cam[2] + K[1, 2]
+            assert r0 <= v < r1 - 1 and c0 <= u < c1 - 1
+    T[2, 3] = 0.0  # now the geoms straddle the image plane: no bound
+    assert kernels.projected_box(pos, xmat, ids, aabb[ids], T, K, 480, 640)[0] == -1
+
+
+@pytest.mark.parametrize("scene", ["object", "tabletop"])
+def test_warm_up_compiles_everything_datagen_calls(scene, library, tmp_path):
+    """A new type signature costs a second of compiling inside the first object's timing."""
+    kernels.warm_up()
+    before = kernels.signatures()
+    pool = RendererPool()
+    try:
+        asset = ObjectAsset.load(library / "box_a")
+        config = DatagenConfig(scene=scene, view_set="canonical")
+        assert render_object(asset, tmp_path / "box_a", config, pool).error is None
+    finally:
+        pool.close()
+    assert kernels.signatures() == before
