@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
+from masslift.assets.object_asset import ObjectAsset
 from masslift.datagen import kernels
 from masslift.datagen.encode import depth_mm_and_values, depth_to_mm
 from masslift.datagen.generate import DatagenConfig, RendererPool, render_object
-from masslift.assets.object_asset import ObjectAsset
 
 
 def _gl_buffers(rng, h=40, w=56):
