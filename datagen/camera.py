@@ -262,6 +262,7 @@ class RGBDRenderer:
         self._rect = mujoco.MjrRect(0, 0, self.camera.width_px, self.camera.height_px)
         h, w = self.camera.height_px, self.camera.width_px
         self._rgb_gl = np.empty((h, w, 3), dtype=np.uint8)  # bottom-up, as GL returns it
+        self._rgb_gl_rows = self._rgb_gl.reshape(h, 3 * w)  # the same memory, (H, 3 W)
         # The segmentation and transparency passes have their own buffer: reading them into
         # _rgb_gl would replace the colour image (the mask_geoms path returned near-black RGB).
         self._seg_gl = np.empty((h, w, 3), dtype=np.uint8)
@@ -342,10 +343,13 @@ class RGBDRenderer:
         K = self._K[cam_id].copy()
         self._vcam.fixedcamid = cam_id
         saved = (data.cam_xpos[cam_id].copy(), data.cam_xmat[cam_id].copy())
-        if T_world_cam is not None:
-            data.cam_xpos[cam_id], data.cam_xmat[cam_id] = pose_to_mujoco_xmat(T_world_cam)
         try:
-            pose = mujoco_to_pose(data.cam_xpos[cam_id], data.cam_xmat[cam_id])
+            if T_world_cam is None:
+                pose = mujoco_to_pose(data.cam_xpos[cam_id], data.cam_xmat[cam_id])
+            else:
+                # What mujoco_to_pose would give back, exactly (the axis flip is signs only).
+                pose = np.array(T_world_cam, dtype=float)
+                data.cam_xpos[cam_id], data.cam_xmat[cam_id] = pose_to_mujoco_xmat(pose)
             self._gl.make_current()
             t0 = time.perf_counter()
             mujoco.mjv_updateScene(
@@ -399,7 +403,7 @@ class RGBDRenderer:
         a, b = np.float32(1.0 / near - 1.0 / far), np.float32(1.0 / far)
         (r0, r1), (c0, c1) = (roi[0].start, roi[0].stop), (roi[1].start, roi[1].stop)
         rgb, depth, mask = kernels.crop_view(
-            self._depth_gl, self._rgb_gl, r0, c0, r1 - r0, c1 - c0, a, b
+            self._depth_gl, self._rgb_gl_rows, r0, c0, r1 - r0, c1 - c0, a, b
         )
         if coverage is not None:
             # Transparent geoms blend over black: F + T * 0. Adding T * 255 puts them on white.

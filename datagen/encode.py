@@ -167,29 +167,26 @@ def encode_png(
 
 def depth_to_mm(depth_m: np.ndarray, what: str = "depth") -> np.ndarray:
     """(H, W) uint16 millimetres, rounded; 0 stays 0 (no measurement)."""
-    return _depth_mm(depth_m, what)[0]
+    # float32 is exact enough: its spacing at 65535 mm is 0.004 mm.
+    depth = np.ascontiguousarray(depth_m, dtype=np.float32)
+    scale = np.float32(DEPTH_PNG_SCALE)
+    largest = depth.max(initial=0.0) * scale  # NaN if any is NaN
+    if not largest < 65535.5:  # would round to 65536 mm or more
+        raise ValueError(
+            f"{what}: depth {np.nanmax(depth):.3f} m (or NaN) exceeds the 16-bit millimetre range"
+        )
+    return kernels.depth_mm(depth, scale)
 
 
 def depth_mm_and_values(depth_m: np.ndarray, what: str = "depth") -> tuple[np.ndarray, np.ndarray]:
     """(H, W) uint16 millimetres of (H, W) ``depth_m`` and its float values (N,) at the
     millimetre image's nonzero pixels, row-major: what :func:`scatter_depth` puts back.
     Refuses depth that the millimetre image cannot index (above 0 but below 0.5 mm)."""
-    mm, values, n_positive = _depth_mm(depth_m, what)
-    if n_positive != len(values):
+    mm = depth_to_mm(depth_m, what)
+    values = np.asarray(depth_m, dtype=np.float32)[mm > 0]
+    if np.count_nonzero(depth_m) != len(values):
         raise ValueError(f"{what}: depth between 0 and 0.5 mm has no PNG pixel to index it")
     return mm, values
-
-
-def _depth_mm(depth_m: np.ndarray, what: str) -> tuple[np.ndarray, np.ndarray, int]:
-    # float32 is exact enough: its spacing at 65535 mm is 0.004 mm.
-    depth = np.ascontiguousarray(depth_m, dtype=np.float32)
-    mm, values, n_positive, n_over = kernels.depth_mm(depth, np.float32(DEPTH_PNG_SCALE))
-    if n_over:
-        raise ValueError(
-            f"{what}: {n_over} pixels are NaN or beyond the 16-bit millimetre range "
-            f"(largest {np.nanmax(depth):.3f} m)"
-        )
-    return mm, values, n_positive
 
 
 def scatter_depth(depth_mm: np.ndarray, values: np.ndarray, what: str = "depth") -> np.ndarray:

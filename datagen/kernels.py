@@ -14,7 +14,9 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-_jit = numba.njit(cache=True, nogil=True)
+# error_model="numpy": division by zero gives inf (as in numpy) instead of a Python exception,
+# whose checks stop LLVM from vectorising the loops (2.7x slower depth linearisation).
+_jit = numba.njit(cache=True, nogil=True, error_model="numpy")
 
 
 @_jit
@@ -85,54 +87,48 @@ def nonzero_box(hit, r0, r1, c0, c1, bottom_up):
 
 @_jit
 def crop_view(depth_gl, rgb_gl, top, left, h, w, a, b):
-    """The (h, w) box at (top, left) of the read-back buffers: RGB on white (h, w, 3) uint8,
-    planar depth (h, w) float32 and the mask of pixels with a surface (h, w) bool.
+    """The (h, w) box at (top, left) of the read-back buffers, depth_gl (H, W) float32 and
+    rgb_gl (H, 3 W) uint8: RGB on white (h, w, 3) uint8, planar depth (h, w) float32 and the
+    mask of pixels with a surface (h, w) bool.
 
     depth_gl is reversed-Z (0 at the far plane): depth = 1 / (z * a + b), with a and b float32
     (``a = 1/near - 1/far``, ``b = 1/far``), the same float32 operations as numpy would do.
     """
     n_rows = depth_gl.shape[0]
-    rgb = np.empty((h, w, 3), np.uint8)
+    rgb = np.empty((h, 3 * w), np.uint8)
     depth = np.empty((h, w), np.float32)
     mask = np.empty((h, w), np.bool_)
     one = np.float32(1.0)
     for i in range(h):
         src = n_rows - 1 - (top + i)
+        z, d, m = depth_gl[src, left : left + w], depth[i], mask[i]
+        for j in range(w):  # branch-free, so that it vectorises
+            hit = z[j] > 0
+            m[j] = hit
+            d[j] = (one / (z[j] * a + b)) * np.float32(hit)  # b = 1/far > 0: finite
+        colour, out = rgb_gl[src, 3 * left : 3 * (left + w)], rgb[i]
         for j in range(w):
-            z = depth_gl[src, left + j]
-            hit = z > 0
-            mask[i, j] = hit
-            depth[i, j] = one / (z * a + b) if hit else np.float32(0.0)
-            for k in range(3):
-                rgb[i, j, k] = rgb_gl[src, left + j, k] if hit else 255
-    return rgb, depth, mask
+            white = np.uint8(0) if m[j] else np.uint8(255)
+            out[3 * j] = colour[3 * j] | white
+            out[3 * j + 1] = colour[3 * j + 1] | white
+            out[3 * j + 2] = colour[3 * j + 2] | white
+    return rgb.reshape(h, w, 3), depth, mask
 
 
 @_jit
 def depth_mm(depth_m, scale):
-    """(h, w) uint16 rounded ``depth_m * scale`` (0 stays 0), the float values (N,) at its
-    nonzero pixels in row-major order, the count of positive depths and the count of values
-    that do not fit 16 bits (>= 65535.5 or NaN: their millimetres are garbage; the caller
-    refuses them). Branch-free, so that it vectorises.
+    """(h, w) uint16 ``depth_m * scale`` rounded half to even, as ``np.rint``: 0 stays 0.
+
+    Only for values that fit 16 bits (the caller checks the largest); vectorised.
     """
     h, w = depth_m.shape
     mm = np.empty((h, w), np.uint16)
-    values = np.empty(h * w + 1, np.float32)
-    n, n_positive, n_over = 0, 0, 0
-    limit = np.float32(65535.5)
     magic = np.float32(2.0**23)  # (x + 2^23) - 2^23 == rint(x) for 0 <= x < 2^23, ties to even
     for i in range(h):
         row, out = depth_m[i], mm[i]
         for j in range(w):
-            d = row[j]
-            x = d * scale
-            n_over += not x < limit
-            r = (x + magic) - magic
-            out[j] = np.uint16(np.int32(r))
-            values[n] = d  # kept only if its millimetre value is nonzero
-            n += r > 0
-            n_positive += d > 0
-    return mm, values[:n].copy(), n_positive, n_over
+            out[j] = np.uint16(np.int32((row[j] * scale + magic) - magic))
+    return mm
 
 
 @_jit
@@ -206,7 +202,9 @@ def warm_up() -> None:
     nonzero_box(gl_depth, 0, 4, 0, 4, True)  # the depth buffer
     nonzero_box(gl_rgb[::-1, :, 0], 0, 4, 0, 4, False)  # transparency coverage
     nonzero_box(np.zeros((4, 4), np.bool_), 0, 4, 0, 4, False)  # a segmentation mask
-    rgb, depth, mask = crop_view(gl_depth, gl_rgb, 0, 0, 2, 2, np.float32(1.0), np.float32(1.0))
+    rgb, depth, mask = crop_view(
+        gl_depth, gl_rgb.reshape(4, 12), 0, 0, 2, 2, np.float32(1.0), np.float32(1.0)
+    )
     mm, _ = depth_mm_and_values(depth)
     for image, fill in ((rgb, 255), (mm, 0), (mask, False)):
         encode_png(image, at=(1, 1), size=(4, 4), fill=fill)

@@ -15,7 +15,6 @@ import numpy as np
 # MuJoCo camera frame (x right, y up, looking along -z) -> OpenCV (x right, y down, z forward).
 _CV_FROM_MJ = np.diag([1.0, -1.0, -1.0])
 _CV_FROM_MJ_DIAG = np.diag(_CV_FROM_MJ)  # R @ _CV_FROM_MJ == R * this, per column
-_EYE3 = np.eye(3)
 
 
 def backproject(depth_m: np.ndarray, K: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
@@ -88,13 +87,25 @@ def mujoco_to_pose(pos: np.ndarray, xmat: np.ndarray) -> np.ndarray:
 
 
 def check_pose(T: np.ndarray, what: str) -> np.ndarray:
+    """``T`` as a (4, 4) float64 array, refused unless finite with a proper rotation."""
     T = np.asarray(T, dtype=float)
-    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+    if T.shape != (4, 4):
         raise ValueError(f"{what} must be a finite 4x4 matrix, got shape {T.shape}")
-    R = T[:3, :3]
-    # max |R R^T - I| rather than np.allclose: the same test at a tenth of the cost.
-    # The triple product is det(R), without np.linalg.det's ~10 us of overhead.
-    if np.abs(R @ R.T - _EYE3).max() > 1e-6 or _cross(R[:, 0], R[:, 1]) @ R[:, 2] < 0:
+    # On Python floats: the renderer checks every view's pose, and a dozen small numpy calls
+    # took ~30 us where this takes ~5 (NaN fails every comparison below, so it is refused).
+    (a, b, c, _), (d, e, f, _), (g, h, i, _), _ = T.tolist()  # R = [[a b c] [d e f] [g h i]]
+    if not math.isfinite(sum(map(sum, T.tolist()))):
+        raise ValueError(f"{what} must be a finite 4x4 matrix, got non-finite entries")
+    worst = max(
+        abs(a * a + b * b + c * c - 1.0),
+        abs(d * d + e * e + f * f - 1.0),
+        abs(g * g + h * h + i * i - 1.0),
+        abs(a * d + b * e + c * f),
+        abs(a * g + b * h + c * i),
+        abs(d * g + e * h + f * i),
+    )
+    det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+    if not (worst <= 1e-6 and det > 0):
         raise ValueError(f"{what} rotation is not a proper rotation matrix")
     return T
 

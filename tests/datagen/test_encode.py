@@ -1,4 +1,5 @@
 import io
+import struct
 import zlib
 
 import numpy as np
@@ -80,6 +81,20 @@ def test_png_of_a_crop_decodes_to_the_whole_image(dtype, channels, fill):
             _decode(data).astype(dtype), whole, err_msg=f"{top, left, h, w}"
         )
         assert encode_png(crop.copy(), at=(top, left), size=(H, W), fill=fill) == data
+        zlib.decompress(_idat(data))  # checks the combined Adler-32, which PIL skips
+
+
+def _idat(png: bytes) -> bytes:
+    """The zlib stream of a PNG (all IDAT chunks, each chunk's CRC checked)."""
+    pos, stream = 8, b""
+    while pos < len(png):
+        (length,) = struct.unpack(">I", png[pos : pos + 4])
+        tag, payload = png[pos + 4 : pos + 8], png[pos + 8 : pos + 8 + length]
+        (crc,) = struct.unpack(">I", png[pos + 8 + length : pos + 12 + length])
+        assert zlib.crc32(payload, zlib.crc32(tag)) == crc, tag
+        stream += payload if tag == b"IDAT" else b""
+        pos += 12 + length
+    return stream
 
 
 def test_png_crop_outside_the_image_is_refused():

@@ -23,7 +23,8 @@ def test_crop_view_matches_numpy():
     depth_gl, rgb_gl = _gl_buffers(rng)
     a, b = np.float32(9.9), np.float32(0.1)
     top, left, h, w = 3, 4, 30, 41
-    rgb, depth, mask = kernels.crop_view(depth_gl, rgb_gl, top, left, h, w, a, b)
+    flat = rgb_gl.reshape(len(rgb_gl), -1)
+    rgb, depth, mask = kernels.crop_view(depth_gl, flat, top, left, h, w, a, b)
     z = depth_gl[::-1][top : top + h, left : left + w]
     hit = z > 0
     expected = np.reciprocal(z * a + b) * hit  # the float32 operations the kernel mirrors
