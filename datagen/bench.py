@@ -128,7 +128,7 @@ def run_benchmark(
             "python": platform.python_version(),
         },
         "objects": {"kind": kind, "count": one["objects"], "build_s": build_s},
-        "image": "640x480, RGB PNG + uint16 depth PNG + 1-bit mask PNG + float depth, ISA-L level 1",
+        "image": "640x480, RGB PNG + uint16 depth PNG + 1-bit mask PNG + float depth, ISA-L level 0",
         "runs": runs,
         "speedup_wall": (runs[-1]["views_per_s_wall"] / one["views_per_s_wall"]),
         # Excludes process start-up: N busy workers render N x their per-process rate.

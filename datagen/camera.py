@@ -266,6 +266,7 @@ class RGBDRenderer:
         # The segmentation and transparency passes have their own buffer: reading them into
         # _rgb_gl would replace the colour image (the mask_geoms path returned near-black RGB).
         self._seg_gl = np.empty((h, w, 3), dtype=np.uint8)
+        self._seg_gl_rows = self._seg_gl.reshape(h, 3 * w)
         self._depth_gl = np.empty((h, w), dtype=np.float32)
         self.option = mujoco.MjvOption()
         self.option.geomgroup[:] = 0
@@ -370,7 +371,7 @@ class RGBDRenderer:
             coverage = self._transparent_coverage() if self._any_transparent() else None
             if coverage is not None:
                 roi = _union(roi, _bounding_box(coverage, bound))
-            crop = self._crop(roi, coverage, seg)
+            crop = self._crop(roi, coverage is not None, seg)
         finally:
             data.cam_xpos[cam_id], data.cam_xmat[cam_id] = saved
         return RGBDCrop(*crop, roi, (self.camera.height_px, self.camera.width_px), K, pose)
@@ -392,9 +393,10 @@ class RGBDRenderer:
         return cam_id
 
     def _crop(
-        self, roi: tuple[slice, slice], coverage: np.ndarray | None, seg: np.ndarray | None
+        self, roi: tuple[slice, slice], transparent: bool, seg: np.ndarray | None
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """RGB on white, linear depth and mask inside ``roi``, from the read-back buffers."""
+        """RGB on white, linear depth and mask inside ``roi``, from the read-back buffers
+        (and the coverage pass in ``_seg_gl`` if ``transparent``)."""
         # The frustum MuJoCo actually used: robust to how it derives near/far from the model.
         glcam = self._scene.camera[0]
         near, far = float(glcam.frustum_near), float(glcam.frustum_far)
@@ -402,18 +404,10 @@ class RGBDRenderer:
         # float32 and the inversion keeps its ~1e-7 relative precision (0.1 um at 1 m).
         a, b = np.float32(1.0 / near - 1.0 / far), np.float32(1.0 / far)
         (r0, r1), (c0, c1) = (roi[0].start, roi[0].stop), (roi[1].start, roi[1].stop)
+        cover = self._seg_gl_rows if transparent else None
         rgb, depth, mask = kernels.crop_view(
-            self._depth_gl, self._rgb_gl_rows, r0, c0, r1 - r0, c1 - c0, a, b
+            self._depth_gl, self._rgb_gl_rows, cover, r0, c0, r1 - r0, c1 - c0, a, b
         )
-        if coverage is not None:
-            # Transparent geoms blend over black: F + T * 0. Adding T * 255 puts them on white.
-            colour = self._rgb_gl[::-1][roi]  # (h, w, 3) the colour pass over black
-            cov = coverage[roi]  # (h, w) 255 * (1 - T)
-            white = np.where(mask, np.uint16(0), np.uint16(255) - cov)  # T * 255
-            rgb16 = colour.astype(np.uint16)
-            rgb16 += white[..., None]
-            rgb = np.minimum(rgb16, 255).astype(np.uint8)
-            mask = mask | (cov > 0)  # depth stays 0 there, as a Kinect sees through glass
         if seg is not None:
             mask = seg[roi].copy()
         return rgb, depth, mask
@@ -431,31 +425,20 @@ class RGBDRenderer:
         1 - T, so F + T * 255 (the geoms over white) follows exactly, in any draw order.
         """
         scene = self._scene
-        saved = []
+        # Edited in place and not restored: mjv_updateScene rebuilds every geom before the
+        # next render, and nothing after this pass reads them.
         for i in range(scene.ngeom):
             g = scene.geoms[i]
-            saved.append((g.rgba.copy(), g.emission, g.matid, g.texid, g.transparent))
             if g.transparent:
                 g.rgba[:3] = 1.0
                 g.emission, g.matid, g.texid = 1.0, -1, -1
             else:
                 g.rgba[3], g.transparent = 0.0, 1
-        try:
-            t0 = time.perf_counter()
-            mujoco.mjr_render(self._rect, scene, self._con)
-            # Into the spare buffer: _rgb_gl still holds the colour pass.
-            mujoco.mjr_readPixels(self._seg_gl, None, self._rect, self._con)
-            self.render_time_s += time.perf_counter() - t0
-        finally:
-            for i, (rgba, emission, matid, texid, transparent) in enumerate(saved):
-                g = scene.geoms[i]
-                g.rgba[:], g.emission, g.matid, g.texid, g.transparent = (
-                    rgba,
-                    emission,
-                    matid,
-                    texid,
-                    transparent,
-                )
+        t0 = time.perf_counter()
+        mujoco.mjr_render(self._rect, scene, self._con)
+        # Into the spare buffer: _rgb_gl still holds the colour pass.
+        mujoco.mjr_readPixels(self._seg_gl, None, self._rect, self._con)
+        self.render_time_s += time.perf_counter() - t0
         return self._seg_gl[::-1, :, 0]  # the channels are equal
 
     def _segment(self, geom_ids: np.ndarray) -> np.ndarray:

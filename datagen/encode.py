@@ -2,8 +2,8 @@
 
 PIL's PNG writer costs ~8 ms for a 640 x 480 RGB image, more than MuJoCo takes to render it.
 Here every row gets the fixed "Up" filter (rendered images are flat colours on white, so the
-filtered rows are mostly zeros) and the stream is deflated with ISA-L (``isal``), which is
-about 5x faster than zlib at level 1 for a similar size. A rendered view is background except
+filtered rows are mostly zeros) and the stream is deflated with ISA-L (``isal``) level 0,
+about 6x faster than zlib level 1 for ~15% more bytes. A rendered view is background except
 for the object's bounding box, so only the rows through the box are filtered and deflated; the
 rows above and below are cached deflate blocks. The output depends only on the pixels, the box
 (and the isal version); any PNG reader (PIL, OpenCV, imageio) decodes these files.
@@ -23,7 +23,11 @@ from masslift.datagen import kernels
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 DEPTH_PNG_SCALE = 1000.0  # uint16 millimetres, the Kinect convention
 _COLOR_TYPE = {1: 0, 3: 2}  # channels -> PNG colour type (grey, RGB)
-PNG_LEVELS = (0, 1, 2, 3)  # ISA-L's compression levels
+# ISA-L level 0, never 1-3: python-isal hands those levels an uninitialised hash buffer, and
+# the output (valid deflate either way) then differs between processes for the same input:
+# about one test-suite run in three wrote other PNG bytes than a serial run. Level 0 keeps its
+# hash table in the stream, which ISA-L initialises (0 of 7 runs); it is also the fastest.
+_ISAL_LEVEL = 0
 
 
 def _chunk(tag: bytes, payload: bytes) -> bytes:
@@ -56,15 +60,15 @@ def adler32_combine(adler1: int, adler2: int, len2: int) -> int:
     return sum1 | (sum2 << 16)
 
 
-def _deflate(data, level: int, final: bool) -> bytes:
+def _deflate(data, final: bool) -> bytes:
     """Raw deflate blocks of ``data`` that need nothing before them: a fresh compressor, ended
     by a full flush (byte-aligned, so more blocks may follow) or by the final block."""
-    c = isal_zlib.compressobj(level, isal_zlib.DEFLATED, -15)
+    c = isal_zlib.compressobj(_ISAL_LEVEL, isal_zlib.DEFLATED, -15)
     return c.compress(data) + c.flush(isal_zlib.Z_FINISH if final else isal_zlib.Z_FULL_FLUSH)
 
 
 @functools.lru_cache(maxsize=4096)
-def _constant_rows(row: bytes, n_rows: int, first_row_raw: bool, level: int, final: bool):
+def _constant_rows(row: bytes, n_rows: int, first_row_raw: bool, final: bool):
     """Deflated "Up"-filtered scanlines of ``n_rows`` identical rows, and their Adler-32.
 
     Every such row filters to zeros, except the image's first row (``first_row_raw``), whose
@@ -75,7 +79,7 @@ def _constant_rows(row: bytes, n_rows: int, first_row_raw: bool, level: int, fin
     filtered[:, 0] = 2
     if first_row_raw:
         filtered[0, 1:] = np.frombuffer(row, dtype=np.uint8)
-    return _deflate(filtered, level, final), isal_zlib.adler32(filtered), filtered.size
+    return _deflate(filtered, final), isal_zlib.adler32(filtered), filtered.size
 
 
 @functools.lru_cache(maxsize=64)
@@ -110,7 +114,6 @@ def _fill_array(fill_row: bytes) -> np.ndarray:
 
 def encode_png(
     image: np.ndarray,
-    level: int = 1,
     *,
     at: tuple[int, int] = (0, 0),
     size: tuple[int, int] | None = None,
@@ -129,8 +132,6 @@ def encode_png(
     channels = 1 if image.ndim == 2 else image.shape[2]
     if image.ndim not in (2, 3) or channels not in _COLOR_TYPE:
         raise ValueError(f"encode_png: unsupported image shape {image.shape}")
-    if level not in PNG_LEVELS:
-        raise ValueError(f"encode_png: level {level} not in {PNG_LEVELS}")
     h, w = image.shape[:2]
     H, W = (h, w) if size is None else size  # noqa: N806 (the PNG's height and width)
     bit_depth = _BIT_DEPTH.get((image.dtype, channels))
@@ -148,13 +149,13 @@ def encode_png(
     n_below = H - top - n_band
     parts = []  # (deflated, adler32, raw length)
     if top:
-        parts.append(_constant_rows(fill_row, top, True, level, final=not n_band))
+        parts.append(_constant_rows(fill_row, top, True, final=not n_band))
     if n_band:
         filtered = _filtered_band(image, top, left, n_band, W, fill, fill_row)
-        middle = _deflate(filtered, level, final=not n_below)
+        middle = _deflate(filtered, final=not n_below)
         parts.append((middle, isal_zlib.adler32(filtered), filtered.size))
     if n_below:
-        parts.append(_constant_rows(fill_row, n_below, False, level, final=True))
+        parts.append(_constant_rows(fill_row, n_below, False, final=True))
     adler = 1
     for _, part_adler, length in parts:
         adler = adler32_combine(adler, part_adler, length)

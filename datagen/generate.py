@@ -34,7 +34,7 @@ import numpy as np
 
 from masslift.assets.object_asset import ObjectAsset
 from masslift.datagen.camera import KinectCamera, RGBDCrop, RGBDRenderer
-from masslift.datagen.encode import PNG_LEVELS, depth_mm_and_values, encode_png
+from masslift.datagen.encode import depth_mm_and_values, encode_png
 from masslift.datagen.noise import NOISE_MODELS, KinectNoiseConfig, apply_kinect_v1_noise
 from masslift.datagen.scene import CAMERA_NAME, SCENE_MODES, ObjectScene, build_scene
 from masslift.datagen.views import (
@@ -82,7 +82,6 @@ class DatagenConfig:
     seed: int = 0
     surface_points: int = 2048
     test_fraction: float = 0.1
-    png_level: int = 1  # ISA-L deflate level (0..3); 1 is fast and as small as zlib level 1
 
     def __post_init__(self) -> None:
         choices = {
@@ -100,8 +99,6 @@ class DatagenConfig:
             raise ValueError(f"test_fraction must lie in [0, 1), got {self.test_fraction}")
         if self.surface_points < 1:
             raise ValueError(f"surface_points must be >= 1, got {self.surface_points}")
-        if self.png_level not in PNG_LEVELS:
-            raise ValueError(f"png_level must be one of {PNG_LEVELS}, got {self.png_level}")
 
     def to_json_dict(self) -> dict:
         return {"format_version": FORMAT_VERSION, **asdict(self)}
@@ -120,6 +117,8 @@ class DatagenConfig:
     def from_json_dict(cls, d: dict) -> DatagenConfig:
         d = dict(d)
         d.pop("format_version", None)
+        # Datasets made before PNG deflate was fixed to ISA-L level 0 stored its level here.
+        d.pop("png_level", None)
         d["noise_config"] = KinectNoiseConfig(**d.get("noise_config", {}))
         d["camera"] = KinectCamera(**d.get("camera", {}))
         return cls(**d)
@@ -364,7 +363,7 @@ def _render_views(
             clock.switch("noise")
             crop = _add_noise(crop, config, derive_seed(config.seed, asset.id, view.name, "noise"))
         clock.switch("encode")
-        view_values = _encode_view(crop, view.name, config.png_level, files)
+        view_values = _encode_view(crop, view.name, files)
         values.append(view_values)
         camera_views[view.name] = {
             "T_obj_cam": (T_obj_world @ crop.T_world_cam).tolist(),
@@ -389,13 +388,13 @@ def _add_noise(crop: RGBDCrop, config: DatagenConfig, seed: int) -> RGBDCrop:
     return RGBDCrop(frame.rgb, depth, frame.mask, full, crop.shape_hw, frame.K, frame.T_world_cam)
 
 
-def _encode_view(crop: RGBDCrop, name: str, level: int, files: dict[str, bytes]) -> np.ndarray:
+def _encode_view(crop: RGBDCrop, name: str, files: dict[str, bytes]) -> np.ndarray:
     """Add the view's three PNGs to ``files``; returns its float depth values (N,)."""
     at, size = crop.top_left, crop.shape_hw
     mm, view_values = depth_mm_and_values(crop.depth_m, f"view {name!r}")  # (h, w), (N,)
-    files[view_png("rgb", name)] = encode_png(crop.rgb, level, at=at, size=size, fill=255)
-    files[view_png("depth", name)] = encode_png(mm, level, at=at, size=size)
-    files[view_png("mask", name)] = encode_png(crop.mask, level, at=at, size=size)
+    files[view_png("rgb", name)] = encode_png(crop.rgb, at=at, size=size, fill=255)
+    files[view_png("depth", name)] = encode_png(mm, at=at, size=size)
+    files[view_png("mask", name)] = encode_png(crop.mask, at=at, size=size)
     return view_values  # row-major, as the reader scatters them back
 
 

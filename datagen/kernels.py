@@ -86,13 +86,15 @@ def nonzero_box(hit, r0, r1, c0, c1, bottom_up):
 
 
 @_jit
-def crop_view(depth_gl, rgb_gl, top, left, h, w, a, b):
-    """The (h, w) box at (top, left) of the read-back buffers, depth_gl (H, W) float32 and
-    rgb_gl (H, 3 W) uint8: RGB on white (h, w, 3) uint8, planar depth (h, w) float32 and the
-    mask of pixels with a surface (h, w) bool.
+def crop_view(depth_gl, rgb_gl, cover_gl, top, left, h, w, a, b):
+    """The (h, w) box at (top, left) of the read-back buffers: RGB on white (h, w, 3) uint8,
+    planar depth (h, w) float32 and the mask (h, w) bool of pixels showing a geom.
 
-    depth_gl is reversed-Z (0 at the far plane): depth = 1 / (z * a + b), with a and b float32
-    (``a = 1/near - 1/far``, ``b = 1/far``), the same float32 operations as numpy would do.
+    depth_gl (H, W) float32 is reversed-Z (0 at the far plane): depth = 1 / (z * a + b) with
+    a and b float32 (``a = 1/near - 1/far``, ``b = 1/far``), the float32 operations numpy does.
+    rgb_gl (H, 3 W) uint8 is the colour pass over black. cover_gl (H, 3 W) uint8, or None
+    when nothing transparent is drawn, is 255 (1 - T) with T the transmittance of transparent
+    geoms (which write no depth): adding 255 T puts them over white, and they are in the mask.
     """
     n_rows = depth_gl.shape[0]
     rgb = np.empty((h, 3 * w), np.uint8)
@@ -107,11 +109,20 @@ def crop_view(depth_gl, rgb_gl, top, left, h, w, a, b):
             m[j] = hit
             d[j] = (one / (z[j] * a + b)) * np.float32(hit)  # b = 1/far > 0: finite
         colour, out = rgb_gl[src, 3 * left : 3 * (left + w)], rgb[i]
-        for j in range(w):
-            white = np.uint8(0) if m[j] else np.uint8(255)
-            out[3 * j] = colour[3 * j] | white
-            out[3 * j + 1] = colour[3 * j + 1] | white
-            out[3 * j + 2] = colour[3 * j + 2] | white
+        if cover_gl is None:  # numba compiles this case apart: no cost for the other
+            for j in range(w):
+                white = np.uint8(0) if m[j] else np.uint8(255)
+                out[3 * j] = colour[3 * j] | white
+                out[3 * j + 1] = colour[3 * j + 1] | white
+                out[3 * j + 2] = colour[3 * j + 2] | white
+        else:
+            cover = cover_gl[src, 3 * left : 3 * (left + w)]  # the channels are equal
+            for j in range(w):
+                seen = np.uint16(cover[3 * j])
+                white = np.uint16(0) if m[j] else np.uint16(255) - seen
+                for k in range(3):
+                    out[3 * j + k] = min(np.uint16(colour[3 * j + k]) + white, 255)
+                m[j] = m[j] or seen > 0  # depth stays 0 there: a Kinect sees through glass
     return rgb.reshape(h, w, 3), depth, mask
 
 
@@ -202,9 +213,9 @@ def warm_up() -> None:
     nonzero_box(gl_depth, 0, 4, 0, 4, True)  # the depth buffer
     nonzero_box(gl_rgb[::-1, :, 0], 0, 4, 0, 4, False)  # transparency coverage
     nonzero_box(np.zeros((4, 4), np.bool_), 0, 4, 0, 4, False)  # a segmentation mask
-    rgb, depth, mask = crop_view(
-        gl_depth, gl_rgb.reshape(4, 12), 0, 0, 2, 2, np.float32(1.0), np.float32(1.0)
-    )
+    flat, a = gl_rgb.reshape(4, 12), np.float32(1.0)
+    crop_view(gl_depth, flat, flat, 0, 0, 2, 2, a, a)  # with transparent geoms
+    rgb, depth, mask = crop_view(gl_depth, flat, None, 0, 0, 2, 2, a, a)
     mm, _ = depth_mm_and_values(depth)
     for image, fill in ((rgb, 255), (mm, 0), (mask, False)):
         encode_png(image, at=(1, 1), size=(4, 4), fill=fill)

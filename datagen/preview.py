@@ -79,4 +79,4 @@ def contact_sheet(dataset_root: str | Path, object_id: str | None = None) -> np.
 def write_contact_sheet(
     dataset_root: str | Path, out_png: str | Path, object_id: str | None = None
 ) -> Path:
-    return atomic_write_bytes(out_png, encode_png(contact_sheet(dataset_root, object_id), level=3))
+    return atomic_write_bytes(out_png, encode_png(contact_sheet(dataset_root, object_id)))

@@ -38,8 +38,6 @@ def test_png_rejects_unsupported_input():
         encode_png(np.zeros((4, 4, 4), dtype=np.uint8))
     with pytest.raises(ValueError, match="unsupported dtype"):
         encode_png(np.zeros((4, 4), dtype=np.float32))
-    with pytest.raises(ValueError, match="level"):
-        encode_png(np.zeros((4, 4), dtype=np.uint8), level=9)
 
 
 def test_depth_mm_rounding_and_range():

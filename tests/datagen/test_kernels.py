@@ -24,7 +24,7 @@ def test_crop_view_matches_numpy():
     a, b = np.float32(9.9), np.float32(0.1)
     top, left, h, w = 3, 4, 30, 41
     flat = rgb_gl.reshape(len(rgb_gl), -1)
-    rgb, depth, mask = kernels.crop_view(depth_gl, flat, top, left, h, w, a, b)
+    rgb, depth, mask = kernels.crop_view(depth_gl, flat, None, top, left, h, w, a, b)
     z = depth_gl[::-1][top : top + h, left : left + w]
     hit = z > 0
     expected = np.reciprocal(z * a + b) * hit  # the float32 operations the kernel mirrors
@@ -32,6 +32,23 @@ def test_crop_view_matches_numpy():
     np.testing.assert_array_equal(depth, expected)
     colour = rgb_gl[::-1][top : top + h, left : left + w]
     np.testing.assert_array_equal(rgb, np.where(hit[..., None], colour, 255))
+
+
+def test_crop_view_puts_transparent_geoms_over_white():
+    rng = np.random.default_rng(4)
+    depth_gl, rgb_gl = _gl_buffers(rng)
+    cover = np.repeat(rng.integers(0, 256, depth_gl.shape, dtype=np.uint8)[..., None], 3, 2)
+    cover[rng.random(depth_gl.shape) < 0.4] = 0  # no transparent geom there
+    flat, cover_flat = rgb_gl.reshape(len(rgb_gl), -1), cover.reshape(len(cover), -1)
+    a, b = np.float32(4.0), np.float32(0.25)
+    rgb, depth, mask = kernels.crop_view(depth_gl, flat, cover_flat, 2, 3, 33, 45, a, b)
+    box = (slice(2, 35), slice(3, 48))
+    hit, seen = depth_gl[::-1][box] > 0, cover[::-1][box][..., 0]
+    white = np.where(hit, 0, 255 - seen.astype(np.uint16))  # 255 T where nothing opaque
+    want = np.minimum(rgb_gl[::-1][box].astype(np.uint16) + white[..., None], 255)
+    np.testing.assert_array_equal(rgb, want)
+    np.testing.assert_array_equal(mask, hit | (seen > 0))
+    np.testing.assert_array_equal(depth, np.reciprocal(depth_gl[::-1][box] * a + b) * hit)
 
 
 def test_nonzero_box_is_the_tight_box_in_either_row_order():
