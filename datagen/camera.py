@@ -305,8 +305,7 @@ class RGBDRenderer:
         # Reversed-Z float depth: 0 at the far plane, full float precision near the camera.
         self._con.readDepthMap = int(mujoco.mjtDepthMap.mjDEPTH_ZEROFAR)
         self.model = model
-        self._K: dict[int, np.ndarray] = {}  # checked intrinsics per camera id
-        self._cam_ids: dict[str | int, int] = {}  # name or id -> id, once K is checked
+        self._cameras: dict[str | int, tuple[int, np.ndarray]] = {}  # name or id -> id, K
         self._scene = mujoco.MjvScene(model, maxgeom=max(100, 2 * model.ngeom))
         self._geom_boxes = _geom_boxes(model, self.geom_groups)
         for flag in ("mjRND_SHADOW", "mjRND_REFLECTION", "mjRND_SKYBOX", "mjRND_FOG"):
@@ -340,8 +339,8 @@ class RGBDRenderer:
         mask_geoms: np.ndarray | None = None,
     ) -> RGBDCrop:
         """As :meth:`render`, but only the box around everything that is not background."""
-        cam_id = self._camera_id(camera)
-        K = self._K[cam_id].copy()
+        cam_id, K = self._camera(camera)
+        K = K.copy()
         self._vcam.fixedcamid = cam_id
         saved = (data.cam_xpos[cam_id].copy(), data.cam_xmat[cam_id].copy())
         try:
@@ -376,11 +375,11 @@ class RGBDRenderer:
             data.cam_xpos[cam_id], data.cam_xmat[cam_id] = saved
         return RGBDCrop(*crop, roi, (self.camera.height_px, self.camera.width_px), K, pose)
 
-    def _camera_id(self, camera: str | int) -> int:
-        """The model camera's id, its intrinsics checked against ``self.camera`` once."""
-        cam_id = self._cam_ids.get(camera)
-        if cam_id is not None:
-            return cam_id
+    def _camera(self, camera: str | int) -> tuple[int, np.ndarray]:
+        """The model camera's id and K (3, 3), checked against ``self.camera`` once."""
+        known = self._cameras.get(camera)
+        if known is not None:
+            return known
         cam_id = camera if isinstance(camera, int) else self.model.camera(camera).id
         K = model_camera_K(self.model, cam_id, self.camera.width_px, self.camera.height_px)
         if not np.allclose(K, self.camera.K, atol=1e-3):
@@ -388,9 +387,8 @@ class RGBDRenderer:
                 f"model camera {camera!r} renders with K {K.round(3).tolist()}, not the "
                 f"configured {self.camera.K.tolist()} (add it with KinectCamera.add_to_spec)"
             )
-        self._K[cam_id] = K
-        self._cam_ids[camera] = cam_id
-        return cam_id
+        self._cameras[camera] = (cam_id, K)
+        return cam_id, K
 
     def _crop(
         self, roi: tuple[slice, slice], transparent: bool, seg: np.ndarray | None

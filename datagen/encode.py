@@ -183,9 +183,10 @@ def depth_mm_and_values(depth_m: np.ndarray, what: str = "depth") -> tuple[np.nd
     """(H, W) uint16 millimetres of (H, W) ``depth_m`` and its float values (N,) at the
     millimetre image's nonzero pixels, row-major: what :func:`scatter_depth` puts back.
     Refuses depth that the millimetre image cannot index (above 0 but below 0.5 mm)."""
-    mm = depth_to_mm(depth_m, what)
-    values = np.asarray(depth_m, dtype=np.float32)[mm > 0]
-    if np.count_nonzero(depth_m) != len(values):
+    depth = np.ascontiguousarray(depth_m, dtype=np.float32)  # converted once for both uses
+    mm = depth_to_mm(depth, what)
+    values = depth[mm > 0]
+    if np.count_nonzero(depth) != len(values):
         raise ValueError(f"{what}: depth between 0 and 0.5 mm has no PNG pixel to index it")
     return mm, values
 

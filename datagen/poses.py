@@ -93,8 +93,9 @@ def check_pose(T: np.ndarray, what: str) -> np.ndarray:
         raise ValueError(f"{what} must be a finite 4x4 matrix, got shape {T.shape}")
     # On Python floats: the renderer checks every view's pose, and a dozen small numpy calls
     # took ~30 us where this takes ~5 (NaN fails every comparison below, so it is refused).
-    (a, b, c, _), (d, e, f, _), (g, h, i, _), _ = T.tolist()  # R = [[a b c] [d e f] [g h i]]
-    if not math.isfinite(sum(map(sum, T.tolist()))):
+    rows = T.tolist()
+    (a, b, c, _), (d, e, f, _), (g, h, i, _), _ = rows  # R = [[a b c] [d e f] [g h i]]
+    if not math.isfinite(sum(map(sum, rows))):
         raise ValueError(f"{what} must be a finite 4x4 matrix, got non-finite entries")
     worst = max(
         abs(a * a + b * b + c * c - 1.0),
