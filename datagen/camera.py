@@ -256,8 +256,10 @@ class RGBDRenderer:
         self.geom_groups = tuple(geom_groups)
         self.headlight = headlight
         self.render_time_s = 0.0
+        t0 = time.perf_counter()
         self._gl = mujoco.GLContext(self.camera.width_px, self.camera.height_px)
         self._gl.make_current()
+        self.render_time_s += time.perf_counter() - t0
         self._con: mujoco.MjrContext | None = None
         self._rect = mujoco.MjrRect(0, 0, self.camera.width_px, self.camera.height_px)
         h, w = self.camera.height_px, self.camera.width_px
@@ -297,16 +299,18 @@ class RGBDRenderer:
         # which took 65 of the 77 ms that switching to a new object cost on llvmpipe.
         model.vis.quality.shadowsize = 0
         model.vis.headlight.active = int(self.headlight)
+        t0 = time.perf_counter()  # MuJoCo's part: the model's upload and scene buffers
         self._gl.make_current()
         if self._con is not None:
             self._con.free()
         self._con = mujoco.MjrContext(model, int(mujoco.mjtFontScale.mjFONTSCALE_100))
         mujoco.mjr_setBuffer(int(mujoco.mjtFramebuffer.mjFB_OFFSCREEN), self._con)
+        self._scene = mujoco.MjvScene(model, maxgeom=max(100, 2 * model.ngeom))
+        self.render_time_s += time.perf_counter() - t0
         # Reversed-Z float depth: 0 at the far plane, full float precision near the camera.
         self._con.readDepthMap = int(mujoco.mjtDepthMap.mjDEPTH_ZEROFAR)
         self.model = model
         self._cameras: dict[str | int, tuple[int, np.ndarray]] = {}  # name or id -> id, K
-        self._scene = mujoco.MjvScene(model, maxgeom=max(100, 2 * model.ngeom))
         self._geom_boxes = _geom_boxes(model, self.geom_groups)
         for flag in ("mjRND_SHADOW", "mjRND_REFLECTION", "mjRND_SKYBOX", "mjRND_FOG"):
             self._scene.flags[int(getattr(mujoco.mjtRndFlag, flag))] = 0
@@ -411,6 +415,14 @@ class RGBDRenderer:
         return rgb, depth, mask
 
     def _any_transparent(self) -> bool:
+        # MuJoCo draws a geom transparent when its colour's or its material's alpha is below 1.
+        # Read from the model each time (a caller may change colours): the per-geom loop below
+        # costs ~15 us a view, this ~2.
+        model = self.model
+        if not (
+            model.geom_rgba[:, 3].min(initial=1.0) < 1 or model.mat_rgba[:, 3].min(initial=1.0) < 1
+        ):
+            return False
         geoms = self._scene.geoms
         return any(geoms[i].transparent for i in range(self._scene.ngeom))
 

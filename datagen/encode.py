@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import functools
 import struct
-import zlib
 
 import numpy as np
 from isal import isal_zlib
@@ -31,7 +30,8 @@ _ISAL_LEVEL = 0
 
 
 def _chunk(tag: bytes, payload: bytes) -> bytes:
-    crc = zlib.crc32(payload, zlib.crc32(tag))
+    # ISA-L's CRC-32 (the same polynomial as zlib's) runs at ~11 GB/s here, zlib's at ~3.5.
+    crc = isal_zlib.crc32(payload, isal_zlib.crc32(tag))
     return b"".join((struct.pack(">I", len(payload)), tag, payload, struct.pack(">I", crc)))
 
 
@@ -89,27 +89,39 @@ def _fill_row(dtype: str, tail: tuple[int, ...], width: int, fill) -> bytes:
 
 
 def _filtered_band(
-    image: np.ndarray, top: int, left: int, n_band: int, width: int, fill, fill_row: bytes
+    image: np.ndarray, top: int, left: int, n_band: int, width: int, fill_row: bytes
 ) -> np.ndarray:
     """(n_band, 1 + row bytes) "Up"-filtered scanlines through the crop ``image`` at (top, left).
 
     Where a row and the row above are both fill the filtered bytes are zeros, so only the
     crop's columns are computed (for bit-packed images, the whole bytes around them).
     """
-    w = image.shape[1]
+    fill = _fill_array(fill_row)
     if image.dtype == np.bool_:
-        rows = kernels.pack_bits(np.ascontiguousarray(image), left, width, bool(fill))
-        c0 = 1 + left // 8
-    else:
-        rows = _png_rows(image)  # (h, crop's row bytes)
-        c0 = 1 + left * rows.shape[1] // w  # first byte column of the crop (after the filter)
-    return kernels.up_filtered_band(rows, c0, _fill_array(fill_row), top, n_band)
+        return kernels.bits_band(np.ascontiguousarray(image), left, fill, top, n_band)
+    rows = _png_rows(image)  # (h, crop's row bytes)
+    c0 = 1 + left * rows.shape[1] // image.shape[1]  # the crop's first byte (after the filter)
+    return kernels.up_filtered_band(rows, c0, fill, top, n_band)
 
 
 @functools.lru_cache(maxsize=64)
 def _fill_array(fill_row: bytes) -> np.ndarray:
     # Writable: numba compiles read-only arrays (np.frombuffer of bytes) separately.
     return np.frombuffer(fill_row, dtype=np.uint8).copy()
+
+
+def _placement(image: np.ndarray, at, size, what: str = "encode_png"):
+    """(top, left, H, W, n_band) of a crop placed at ``at`` in a ``size`` image (see below)."""
+    h, w = image.shape[:2]
+    H, W = (h, w) if size is None else size  # noqa: N806 (the PNG's height and width)
+    top, left = at
+    if not (0 <= top and 0 <= left and top + h <= H and left + w <= W):
+        raise ValueError(f"{what}: a {h} x {w} crop at {at} does not fit in {H} x {W}")
+    if h == 0 or w == 0:
+        top, h = H, 0  # nothing but fill
+    # The crop's rows at full width, plus the first fill row below it (it filters to the fill
+    # minus the crop's last row, not to zeros); everything else is constant rows.
+    return top, left, H, W, h + (1 if top + h < H else 0)
 
 
 def encode_png(
@@ -132,35 +144,73 @@ def encode_png(
     channels = 1 if image.ndim == 2 else image.shape[2]
     if image.ndim not in (2, 3) or channels not in _COLOR_TYPE:
         raise ValueError(f"encode_png: unsupported image shape {image.shape}")
-    h, w = image.shape[:2]
-    H, W = (h, w) if size is None else size  # noqa: N806 (the PNG's height and width)
     bit_depth = _BIT_DEPTH.get((image.dtype, channels))
     if bit_depth is None:
         raise ValueError(f"encode_png: unsupported dtype {image.dtype} for shape {image.shape}")
-    top, left = at
-    if not (0 <= top and 0 <= left and top + h <= H and left + w <= W):
-        raise ValueError(f"encode_png: a {h} x {w} crop at {at} does not fit in {H} x {W}")
-    if h == 0 or w == 0:
-        top, h = H, 0  # nothing but fill
+    top, left, H, W, n_band = _placement(image, at, size)  # noqa: N806
     fill_row = _fill_row(image.dtype.str, image.shape[2:], W, fill)
-    # The crop's rows at full width, plus the first fill row below it (it filters to the fill
-    # minus the crop's last row, not to zeros); everything else is constant rows.
-    n_band = h + (1 if top + h < H else 0)
-    n_below = H - top - n_band
+    band = _filtered_band(image, top, left, n_band, W, fill_row) if n_band else None
+    return _png(band, fill_row, top, H, W, bit_depth, _COLOR_TYPE[channels])
+
+
+def encode_depth_png(
+    depth_m: np.ndarray,
+    *,
+    at: tuple[int, int] = (0, 0),
+    size: tuple[int, int] | None = None,
+    what: str = "depth",
+) -> tuple[bytes, np.ndarray]:
+    """The 16-bit PNG of ``depth_m`` (H, W) in millimetres (0 stays 0), placed as in
+    :func:`encode_png` with fill 0, and its float32 values (N,) at the PNG's nonzero pixels in
+    row-major order (what :func:`scatter_depth` puts back). The bytes equal
+    ``encode_png(depth_to_mm(depth_m), ...)``; this is one pass over the pixels.
+
+    Refuses depth that is NaN, negative, beyond the 16-bit range, or above 0 but below
+    0.5 mm (the millimetre image could not index it); ``what`` names the image in the message.
+    """
+    depth = np.ascontiguousarray(depth_m, dtype=np.float32)
+    if depth.ndim != 2:
+        raise ValueError(f"{what}: depth must be (H, W), got shape {depth.shape}")
+    top, left, H, W, n_band = _placement(depth, at, size, what)  # noqa: N806
+    fill_row = _fill_row("<u2", (), W, 0)
+    band, values, bad, n_below_half = kernels.depth_mm_band(
+        depth, np.float32(DEPTH_PNG_SCALE), left, 2 * W, top, n_band
+    )
+    if bad:
+        raise ValueError(f"{what}: depth {_worst(depth)} is outside the 16-bit millimetre range")
+    if n_below_half:
+        raise ValueError(f"{what}: depth between 0 and 0.5 mm has no PNG pixel to index it")
+    return _png(band if n_band else None, fill_row, top, H, W, 16, 0), values
+
+
+def _worst(depth: np.ndarray) -> str:
+    if np.isnan(depth).any():
+        return "NaN"
+    worst = depth.min() if depth.min() < 0 else depth.max()
+    return f"{worst:.3f} m"
+
+
+def _png(
+    band: np.ndarray | None, fill_row: bytes, top: int, height: int, width: int,
+    bit_depth: int, color: int,
+) -> bytes:  # fmt: skip
+    """The PNG of a ``height`` x ``width`` image: constant ``fill_row`` rows, except the
+    filtered ``band`` (rows from ``top``; None if none), each part its own deflate block."""
+    n_band = 0 if band is None else len(band)
+    n_below = height - top - n_band
     parts = []  # (deflated, adler32, raw length)
     if top:
         parts.append(_constant_rows(fill_row, top, True, final=not n_band))
     if n_band:
-        filtered = _filtered_band(image, top, left, n_band, W, fill, fill_row)
-        middle = _deflate(filtered, final=not n_below)
-        parts.append((middle, isal_zlib.adler32(filtered), filtered.size))
+        middle = _deflate(band, final=not n_below)
+        parts.append((middle, isal_zlib.adler32(band), band.size))
     if n_below:
         parts.append(_constant_rows(fill_row, n_below, False, final=True))
     adler = 1
     for _, part_adler, length in parts:
         adler = adler32_combine(adler, part_adler, length)
     idat = b"".join((b"\x78\x01", *(p[0] for p in parts), struct.pack(">I", adler)))
-    header = struct.pack(">IIBBBBB", W, H, bit_depth, _COLOR_TYPE[channels], 0, 0, 0)
+    header = struct.pack(">IIBBBBB", width, height, bit_depth, color, 0, 0, 0)
     return b"".join(
         (PNG_SIGNATURE, _chunk(b"IHDR", header), _chunk(b"IDAT", idat), _chunk(b"IEND", b""))
     )
@@ -172,23 +222,10 @@ def depth_to_mm(depth_m: np.ndarray, what: str = "depth") -> np.ndarray:
     depth = np.ascontiguousarray(depth_m, dtype=np.float32)
     scale = np.float32(DEPTH_PNG_SCALE)
     largest = depth.max(initial=0.0) * scale  # NaN if any is NaN
-    if not largest < 65535.5:  # would round to 65536 mm or more
-        raise ValueError(
-            f"{what}: depth {np.nanmax(depth):.3f} m (or NaN) exceeds the 16-bit millimetre range"
-        )
+    # 65535.5 would round to 65536 mm; a negative depth would wrap around.
+    if not (largest < 65535.5 and depth.min(initial=0.0) >= 0):
+        raise ValueError(f"{what}: depth {_worst(depth)} is outside the 16-bit millimetre range")
     return kernels.depth_mm(depth, scale)
-
-
-def depth_mm_and_values(depth_m: np.ndarray, what: str = "depth") -> tuple[np.ndarray, np.ndarray]:
-    """(H, W) uint16 millimetres of (H, W) ``depth_m`` and its float values (N,) at the
-    millimetre image's nonzero pixels, row-major: what :func:`scatter_depth` puts back.
-    Refuses depth that the millimetre image cannot index (above 0 but below 0.5 mm)."""
-    depth = np.ascontiguousarray(depth_m, dtype=np.float32)  # converted once for both uses
-    mm = depth_to_mm(depth, what)
-    values = depth[mm > 0]
-    if np.count_nonzero(depth) != len(values):
-        raise ValueError(f"{what}: depth between 0 and 0.5 mm has no PNG pixel to index it")
-    return mm, values
 
 
 def scatter_depth(depth_mm: np.ndarray, values: np.ndarray, what: str = "depth") -> np.ndarray:

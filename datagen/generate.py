@@ -12,7 +12,7 @@ Folder layout (``DATA/objects/<id>/``)::
     surface_points.npy  # (N, 3) float32 points uniform on the object's surface, object frame
     object.json         # the ObjectAsset record the views were rendered from
     meta.json           # format version, fingerprint of options + object and every file's
-                        # SHA-256: written last, so a matching meta.json means "complete"
+                        # CRC-32: written last, so a matching meta.json means "complete"
 
 The folder is built in a scratch directory and renamed into place, so a killed run never
 leaves a half-written object visible. Everything depends only on the object, the options and
@@ -31,10 +31,12 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
+from isal import isal_zlib
 
 from masslift.assets.object_asset import ObjectAsset
+from masslift.datagen import kernels
 from masslift.datagen.camera import KinectCamera, RGBDCrop, RGBDRenderer
-from masslift.datagen.encode import depth_mm_and_values, encode_png
+from masslift.datagen.encode import encode_depth_png, encode_png
 from masslift.datagen.noise import NOISE_MODELS, KinectNoiseConfig, apply_kinect_v1_noise
 from masslift.datagen.scene import CAMERA_NAME, SCENE_MODES, ObjectScene, build_scene
 from masslift.datagen.views import (
@@ -54,7 +56,8 @@ from masslift.fileio import (
 
 # 2: surface points sampled from the compiled model's meshes (same distribution, other bytes).
 # 3: float depth as one depth_m.npy per object, indexed by the depth PNGs (was depth_m.npz).
-FORMAT_VERSION = 3
+# 4: meta.json checks each file by CRC-32 (was SHA-256; the files are the same).
+FORMAT_VERSION = 4
 META_JSON = "meta.json"
 CAMERAS_JSON = "cameras.json"
 DEPTH_NPY = "depth_m.npy"
@@ -144,33 +147,26 @@ def sample_surface(scene: ObjectScene, n: int, rng: np.random.Generator) -> np.n
     The triangles come from the compiled model (MuJoCo re-centres mesh vertices; the geom
     poses undo that), which saves parsing the mesh files a second time.
     """
-    model, data = scene.model, scene.data
-    T_obj_world = np.linalg.inv(scene.T_world_obj)
-    parts = []
-    for g in scene.object_geoms:
+    model, data, geoms = scene.model, scene.data, scene.object_geoms
+    if len(geoms) == 0:
+        raise ValueError("the scene has no visual geoms of the object")
+    for g in geoms:
         if int(model.geom_type[g]) != int(mujoco.mjtGeom.mjGEOM_MESH):
             raise ValueError(f"{model.geom(g).name}: visual geom is not a mesh")
-        m = int(model.geom_dataid[g])
-        v0, nv = int(model.mesh_vertadr[m]), int(model.mesh_vertnum[m])
-        f0, nf = int(model.mesh_faceadr[m]), int(model.mesh_facenum[m])
-        verts = model.mesh_vert[v0 : v0 + nv].astype(np.float64)  # (V, 3) mesh frame
-        world = verts @ data.geom_xmat[g].reshape(3, 3).T + data.geom_xpos[g]
-        obj = world @ T_obj_world[:3, :3].T + T_obj_world[:3, 3]
-        parts.append(obj[model.mesh_face[f0 : f0 + nf]])  # (F, 3, 3)
-    if not parts:
-        raise ValueError("the scene has no visual geoms of the object")
-    triangles = np.concatenate(parts)  # (F, 3, 3)
-    area = np.linalg.norm(
-        np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0]), axis=1
-    )
-    if not area.sum() > 0:
+    meshes = model.geom_dataid[geoms]
+    # The geoms' poses in the object frame: T_obj_world @ T_world_geom.
+    T_obj_world = np.linalg.inv(scene.T_world_obj)
+    R = T_obj_world[:3, :3]
+    xmat = (R @ data.geom_xmat[geoms].reshape(-1, 3, 3)).reshape(-1, 9)  # (G, 9)
+    xpos = data.geom_xpos[geoms] @ R.T + T_obj_world[:3, 3]  # (G, 3)
+    u, r1, r2 = rng.random(n), rng.random(n), rng.random(n)
+    points, area_m2 = kernels.surface_points(
+        model.mesh_vert, model.mesh_face, model.mesh_vertadr[meshes], model.mesh_faceadr[meshes],
+        model.mesh_facenum[meshes], xmat, xpos, u, r1, r2,
+    )  # fmt: skip
+    if not area_m2 > 0:
         raise ValueError("the object's visual meshes have no surface area")
-    face = rng.choice(len(triangles), size=n, p=area / area.sum())
-    r1, r2 = rng.random(n), rng.random(n)
-    s = np.sqrt(r1)  # uniform barycentric sampling (Osada et al. 2002)
-    a, b, c = triangles[face, 0], triangles[face, 1], triangles[face, 2]
-    points = (1 - s)[:, None] * a + (s * (1 - r2))[:, None] * b + (s * r2)[:, None] * c
-    return points.astype(np.float32)
+    return points
 
 
 def asset_digest(asset: ObjectAsset) -> str:
@@ -203,11 +199,21 @@ def object_fingerprint(
     }
 
 
+def file_check(data: bytes) -> str:
+    """What meta.json records of a file to tell that it is whole: its CRC-32.
+
+    A check against truncation and damage (a power cut before the page cache reached the
+    disk), not against tampering: ISA-L's CRC-32 runs at ~11 GB/s, SHA-256 at ~1.4 here, and
+    hashing an object's ~1.8 MB with SHA-256 took 1.3 ms of every object's 100.
+    """
+    return f"crc32:{isal_zlib.crc32(data):08x}"
+
+
 def is_complete(folder: Path, expected: dict) -> bool:
     """True if ``folder`` holds a finished object made with the ``expected`` fingerprint.
 
-    Every file's SHA-256 recorded in meta.json is checked, so a truncated or edited file (a
-    power cut before the page cache reached the disk) makes the object count as unfinished.
+    Every file's check recorded in meta.json is verified, so a truncated or edited file makes
+    the object count as unfinished.
     """
     try:
         meta = json.loads((folder / META_JSON).read_text())
@@ -219,7 +225,7 @@ def is_complete(folder: Path, expected: dict) -> bool:
     if not isinstance(files, dict) or not files:
         return False
     try:
-        return all(sha256_file(folder / name) == digest for name, digest in files.items())
+        return all(file_check((folder / name).read_bytes()) == c for name, c in files.items())
     except OSError:
         return False
 
@@ -229,11 +235,13 @@ def _json_bytes(obj) -> bytes:
     return (json.dumps(obj, sort_keys=True, separators=(",", ":")) + "\n").encode()
 
 
-def _write_plain(path: Path, data: bytes) -> None:
+def _write_plain(folder_fd: int, name: str, data: bytes) -> None:
+    """Write a new file ``name`` in the folder open as ``folder_fd``."""
     # Inside the scratch directory: the folder rename publishes the files atomically and
-    # meta.json's hashes catch anything a crash corrupted, so no fsync per file (~1 ms each).
-    # os.write on a raw descriptor: half the cost of a buffered file object per small file.
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o666)
+    # meta.json's checks catch anything a crash corrupted, so no fsync per file (~1 ms each).
+    # A raw descriptor relative to the folder's: half the cost of a buffered file object,
+    # and half again of opening by full path (~18 us per file instead of ~36 here).
+    fd = os.open(name, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666, dir_fd=folder_fd)
     try:
         view = memoryview(data)
         while view:
@@ -287,8 +295,10 @@ def render_object(
             znear_m=config.camera.znear_m,
         )
     check_clip_range(asset.dims_m, views, config.camera, where)
-    clock.switch("render")
+    clock.switch("context")  # the renderer switching to this model: MuJoCo's calls are render
+    before = renderer_pool.render_time_s
     renderer = renderer_pool.get(scene.model, config.camera)
+    clock.move(renderer_pool.render_time_s - before, "context", "render")
     files, camera_views = _render_views(asset, scene, views, config, renderer, clock)
     clock.switch("encode")
     files[CAMERAS_JSON] = _json_bytes(
@@ -314,14 +324,18 @@ def render_object(
     meta = {
         **object_fingerprint(asset, config, asset_sha256),
         "views": [v.name for v in views],
-        "files": {name: sha256_bytes(data) for name, data in sorted(files.items())},
+        "files": {name: file_check(data) for name, data in sorted(files.items())},
     }
     with atomic_directory(out_folder) as tmp:
-        for name, data in files.items():
-            _write_plain(tmp / name, data)
-        # Last. Not fsynced (that was ~5 ms per object): is_complete re-hashes every file on
-        # resume, so an object that a power cut left damaged or empty is rendered again.
-        _write_plain(tmp / META_JSON, _json_bytes(meta))
+        folder_fd = os.open(tmp, os.O_RDONLY | os.O_DIRECTORY)
+        try:
+            for name, data in files.items():
+                _write_plain(folder_fd, name, data)
+            # Last. Not fsynced (that was ~5 ms per object): is_complete checks every file on
+            # resume, so an object that a power cut left damaged or empty is rendered again.
+            _write_plain(folder_fd, META_JSON, _json_bytes(meta))
+        finally:
+            os.close(folder_fd)
     clock.switch(None)
     return ObjectResult(
         object_id=asset.id,
@@ -347,6 +361,10 @@ def _render_views(
     files: dict[str, bytes] = {}
     values, n_values = [], 0
     camera_views = {}
+    # All views are rendered before any is encoded: alternating the rasteriser and the
+    # encoders evicted each other's code and tables from the caches (encoding took 0.83 ms
+    # a view that way, 0.69 like this).
+    crops = []
     for view in views:
         clock.switch("postprocess")  # what render_crop() does besides MuJoCo's calls
         before = renderer.render_time_s
@@ -362,7 +380,9 @@ def _render_views(
         if config.noise == "kinect_v1":
             clock.switch("noise")
             crop = _add_noise(crop, config, derive_seed(config.seed, asset.id, view.name, "noise"))
-        clock.switch("encode")
+        crops.append(crop)
+    clock.switch("encode")
+    for view, crop in zip(views, crops, strict=True):
         view_values = _encode_view(crop, view.name, files)
         values.append(view_values)
         camera_views[view.name] = {
@@ -391,9 +411,10 @@ def _add_noise(crop: RGBDCrop, config: DatagenConfig, seed: int) -> RGBDCrop:
 def _encode_view(crop: RGBDCrop, name: str, files: dict[str, bytes]) -> np.ndarray:
     """Add the view's three PNGs to ``files``; returns its float depth values (N,)."""
     at, size = crop.top_left, crop.shape_hw
-    mm, view_values = depth_mm_and_values(crop.depth_m, f"view {name!r}")  # (h, w), (N,)
+    what = f"view {name!r}"
+    depth_png, view_values = encode_depth_png(crop.depth_m, at=at, size=size, what=what)
     files[view_png("rgb", name)] = encode_png(crop.rgb, at=at, size=size, fill=255)
-    files[view_png("depth", name)] = encode_png(mm, at=at, size=size)
+    files[view_png("depth", name)] = depth_png
     files[view_png("mask", name)] = encode_png(crop.mask, at=at, size=size)
     return view_values  # row-major, as the reader scatters them back
 
@@ -409,6 +430,13 @@ class RendererPool:
 
     def __init__(self) -> None:
         self._renderer: RGBDRenderer | None = None
+        self._closed_render_s = 0.0  # render time of the renderers closed so far
+
+    @property
+    def render_time_s(self) -> float:
+        """Seconds inside MuJoCo's GL calls over every renderer this pool has made."""
+        current = 0.0 if self._renderer is None else self._renderer.render_time_s
+        return self._closed_render_s + current
 
     def get(self, model, camera: KinectCamera) -> RGBDRenderer:
         if self._renderer is None or self._renderer.camera != camera:
@@ -420,5 +448,6 @@ class RendererPool:
 
     def close(self) -> None:
         if self._renderer is not None:
+            self._closed_render_s += self._renderer.render_time_s
             self._renderer.close()
             self._renderer = None

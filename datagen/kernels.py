@@ -173,25 +173,137 @@ def up_filtered_band(rows, c0, fill_row, top, n_band):
 
 
 @_jit
-def pack_bits(image, left, width, fill):
-    """(h, b1 - b0) bytes of the whole bytes of 1-bit scanlines around the (h, w) bool crop
-    at column ``left`` of rows ``width`` pixels wide that are ``fill`` elsewhere: most
-    significant bit first, bits past the row's end 0 (as PNG pads them)."""
+def bits_band(image, left, fill_row, top, n_band):
+    """(n_band, 1 + L) "Up"-filtered 1-bit PNG scanlines through the (h, w) bool crop at column
+    ``left``, on packed rows of ``fill_row`` (L,) (the fill's bits, the row's padding 0): as
+    :func:`up_filtered_band` gives for the packed crop, in one pass. Most significant bit
+    first; only the bytes that the crop touches are computed."""
     h, w = image.shape
+    n_bytes = fill_row.shape[0]
     b0, b1 = left // 8, (left + w + 7) // 8
-    out = np.empty((h, b1 - b0), np.uint8)
-    bits = np.full(8 * (b1 - b0), np.uint8(fill))
-    bits[max(0, width - 8 * b0) :] = 0
-    offset = left - 8 * b0
-    for i in range(h):
-        row = image[i]
-        for j in range(w):
-            bits[offset + j] = row[j]
-        for k in range(b1 - b0):
-            b = bits[8 * k : 8 * k + 8]
-            out[i, k] = ((b[0] << 7) | (b[1] << 6) | (b[2] << 5) | (b[3] << 4)
-                         | (b[4] << 3) | (b[5] << 2) | (b[6] << 1) | b[7])  # fmt: skip
+    out = np.zeros((n_band, 1 + n_bytes), np.uint8)
+    out[:, 0] = 2
+    if top == 0:
+        out[0, 1:] = fill_row
+    prev = fill_row[b0:b1].copy()  # the packed row above: fill above the crop
+    cur = np.empty(b1 - b0, np.uint8)
+    for i in range(n_band):
+        if i < h:
+            row = image[i].view(np.uint8)
+            for k in range(b0, b1):
+                p = 8 * k - left  # the crop column of the byte's first bit
+                if 0 <= p and p + 8 <= w:  # a whole byte of crop pixels
+                    cur[k - b0] = ((row[p] << 7) | (row[p + 1] << 6) | (row[p + 2] << 5)
+                                   | (row[p + 3] << 4) | (row[p + 4] << 3) | (row[p + 5] << 2)
+                                   | (row[p + 6] << 1) | row[p + 7])  # fmt: skip
+                    continue
+                byte = fill_row[k]  # an edge byte: the fill's bits where the crop is not
+                for bit in range(8):
+                    if 0 <= p + bit < w:
+                        mask = np.uint8(0x80 >> bit)
+                        byte = (byte | mask) if row[p + bit] else (byte & ~mask)
+                cur[k - b0] = byte
+        else:
+            cur[:] = fill_row[b0:b1]  # the fill row below the crop
+        line = out[i, 1 + b0 : 1 + b1]
+        if i == 0 and top == 0:
+            line[:] = cur  # the image's first row: zeros above it
+        else:
+            for k in range(b1 - b0):
+                line[k] = cur[k] - prev[k]
+        prev[:] = cur
     return out
+
+
+@_jit
+def depth_mm_band(depth_m, scale, left, n_bytes, top, n_band):
+    """The 16-bit millimetre PNG of the (h, w) float32 crop ``depth_m`` at column ``left`` of
+    rows of ``n_bytes`` zero bytes, in one pass: its (n_band, 1 + n_bytes) "Up"-filtered
+    scanlines (big-endian samples), the depth values (N,) at its nonzero pixels in row-major
+    order, whether any value is NaN, negative or at least 65535.5 mm (its millimetres are then
+    meaningless: the caller refuses the crop) and how many pixels above 0 round to 0 mm.
+    Millimetres round half to even, as ``np.rint(depth_m * scale)``.
+    """
+    h, w = depth_m.shape
+    out = np.zeros((n_band, 1 + n_bytes), np.uint8)
+    out[:, 0] = 2
+    values = np.empty(h * w, np.float32)
+    n_values, n_below_half, bad = 0, 0, False
+    magic = np.float32(2.0**23)  # (x + 2^23) - 2^23 == rint(x) for 0 <= x < 2^23, ties to even
+    zero, limit = np.float32(0.0), np.float32(65535.5)  # float32: float64 would not round
+    prev = np.zeros(w, np.uint16)  # zeros above the crop (its fill, and the image's top)
+    cur = np.zeros(w, np.uint16)
+    c0 = 1 + 2 * left
+    for i in range(n_band):
+        if i < h:
+            row = depth_m[i]
+            for j in range(w):  # branch-free, so that it vectorises
+                x = row[j] * scale
+                ok = (x >= 0) & (x < limit)  # NaN fails both
+                bad |= not ok
+                cur[j] = np.uint16(np.int32((min(max(x, zero), limit) + magic) - magic))
+            for j in range(w):
+                if cur[j] > 0:
+                    values[n_values] = row[j]
+                    n_values += 1
+                elif row[j] > 0:
+                    n_below_half += 1
+        else:
+            cur[:] = 0  # the zero row below the crop
+        line = out[i, c0 : c0 + 2 * w]
+        for j in range(w):
+            line[2 * j] = np.uint8(cur[j] >> 8) - np.uint8(prev[j] >> 8)
+            line[2 * j + 1] = np.uint8(cur[j] & 0xFF) - np.uint8(prev[j] & 0xFF)
+        prev[:] = cur
+    return out, values[:n_values].copy(), bad, n_below_half
+
+
+@_jit
+def surface_points(mesh_vert, mesh_face, vert0, face0, n_faces, xmat, xpos, u, r1, r2):
+    """(n, 3) float32 points uniform over the area of the triangles of G meshes, and the area.
+
+    mesh_vert (V, 3) float32 and mesh_face (F, 3) int32 are the model's arrays; mesh g has
+    ``n_faces[g]`` faces from ``face0[g]``, indexing vertices from ``vert0[g]``, and is placed by
+    rotation ``xmat[g]`` (9,) and position ``xpos[g]`` (3,) in the frame the points are for.
+    u, r1, r2 (n,) uniform in [0, 1): u picks a face by area (a binary search of the cumulative
+    areas, so a face without area is never picked), r1 and r2 the barycentric point in it
+    (Osada et al. 2002: s = sqrt(r1), p = (1 - s) a + s (1 - r2) b + s r2 c).
+    """
+    total_faces = 0
+    for g in range(n_faces.shape[0]):
+        total_faces += n_faces[g]
+    tri = np.empty((total_faces, 3, 3))
+    cdf = np.empty(total_faces)
+    k, area_sum = 0, 0.0
+    for g in range(n_faces.shape[0]):
+        for f in range(face0[g], face0[g] + n_faces[g]):
+            for corner in range(3):
+                v = vert0[g] + mesh_face[f, corner]
+                for a in range(3):
+                    x = xpos[g, a]
+                    for b in range(3):
+                        x += xmat[g, 3 * a + b] * np.float64(mesh_vert[v, b])
+                    tri[k, corner, a] = x
+            e1 = tri[k, 1] - tri[k, 0]
+            e2 = tri[k, 2] - tri[k, 0]
+            cx = e1[1] * e2[2] - e1[2] * e2[1]
+            cy = e1[2] * e2[0] - e1[0] * e2[2]
+            cz = e1[0] * e2[1] - e1[1] * e2[0]
+            area_sum += np.sqrt(cx * cx + cy * cy + cz * cz)  # twice the area: ratios count
+            cdf[k] = area_sum
+            k += 1
+    n = u.shape[0]
+    points = np.empty((n, 3), np.float32)
+    if not area_sum > 0:
+        return points, 0.0
+    for i in range(n):
+        f = np.searchsorted(cdf, u[i] * area_sum, side="right")
+        f = min(f, total_faces - 1)  # u * sum rounding up to the last entry
+        s = np.sqrt(r1[i])
+        wa, wb, wc = 1.0 - s, s * (1.0 - r2[i]), s * r2[i]
+        for a in range(3):
+            points[i, a] = wa * tri[f, 0, a] + wb * tri[f, 1, a] + wc * tri[f, 2, a]
+    return points, 0.5 * area_sum
 
 
 def signatures() -> dict[str, int]:
@@ -202,7 +314,7 @@ def signatures() -> dict[str, int]:
 def warm_up() -> None:
     """Compile (or load from numba's cache) every kernel for the types datagen passes, through
     the same calls as datagen makes (a test checks that rendering adds no signature)."""
-    from masslift.datagen.encode import depth_mm_and_values, encode_png
+    from masslift.datagen.encode import depth_to_mm, encode_depth_png, encode_png
 
     gl_depth = np.zeros((4, 4), np.float32)
     gl_rgb = np.zeros((4, 4, 3), np.uint8)
@@ -216,12 +328,25 @@ def warm_up() -> None:
     flat, a = gl_rgb.reshape(4, 12), np.float32(1.0)
     crop_view(gl_depth, flat, flat, 0, 0, 2, 2, a, a)  # with transparent geoms
     rgb, depth, mask = crop_view(gl_depth, flat, None, 0, 0, 2, 2, a, a)
-    mm, _ = depth_mm_and_values(depth)
-    for image, fill in ((rgb, 255), (mm, 0), (mask, False)):
+    encode_depth_png(depth, at=(1, 1), size=(4, 4))
+    for image, fill in ((rgb, 255), (depth_to_mm(depth), 0), (mask, False)):
         encode_png(image, at=(1, 1), size=(4, 4), fill=fill)
+    # The model's mesh arrays: float32 vertices, int32 faces and addresses.
+    one, u = np.zeros(1, np.int32), np.full(2, 0.5)
+    verts, faces = np.eye(3, dtype=np.float32), np.arange(3, dtype=np.int32).reshape(1, 3)
+    surface_points(verts, faces, one, one, one + 1, xmat, pos, u, u, u)
 
 
 _KERNELS = {
     f.__name__: f
-    for f in (projected_box, nonzero_box, crop_view, depth_mm, up_filtered_band, pack_bits)
+    for f in (
+        projected_box,
+        nonzero_box,
+        crop_view,
+        depth_mm,
+        up_filtered_band,
+        bits_band,
+        depth_mm_band,
+        surface_points,
+    )  # fmt: skip
 }

@@ -14,6 +14,7 @@ used is recorded with every view.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -80,27 +81,38 @@ def object_views(
     if znear_m > 0:
         radius = 0.5 * float(np.linalg.norm(dims_m))
         distance = max(distance, znear_m + radius + NEAR_MARGIN_M)
+    return tuple(
+        View(name, _at_distance(T_unit, distance), azimuth, elevation, distance)
+        for name, T_unit, azimuth, elevation in _unit_views(view_set)
+    )
+
+
+def _at_distance(T_unit: np.ndarray, distance_m: float) -> np.ndarray:
+    T = T_unit.copy()  # the cached pose stays untouched
+    T[:3, 3] *= distance_m
+    return T
+
+
+@functools.cache
+def _unit_views(view_set: str) -> tuple[tuple[str, np.ndarray, float, float], ...]:
+    """(name, pose (4, 4) at unit distance, azimuth, elevation) of each view of ``view_set``.
+
+    The orientations do not depend on the object, only the distance does: computed once per
+    process (14 look_at calls were ~0.6 ms of every object)."""
     views = []
     if view_set in ("paper", "turntable"):
         for azimuth in range(0, 360, 45):
-            eye = distance * _direction(azimuth, TURNTABLE_ELEVATION_DEG)
-            views.append(
-                View(
-                    f"turntable_{azimuth:03d}",
-                    look_at(eye, (0.0, 0.0, 0.0)),
-                    float(azimuth),
-                    TURNTABLE_ELEVATION_DEG,
-                    distance,
-                )
-            )
+            eye = _direction(azimuth, TURNTABLE_ELEVATION_DEG)
+            views.append((f"turntable_{azimuth:03d}", look_at(eye, (0.0, 0.0, 0.0)),
+                          float(azimuth), TURNTABLE_ELEVATION_DEG))  # fmt: skip
     if view_set in ("paper", "canonical"):
         for name, (direction, up) in _CANONICAL.items():
             d = np.asarray(direction)
             elevation = math.degrees(math.asin(d[2]))
             azimuth = math.degrees(math.atan2(d[0], -d[1])) % 360 if abs(d[2]) < 1 else 0.0
-            views.append(
-                View(name, look_at(distance * d, (0.0, 0.0, 0.0), up), azimuth, elevation, distance)
-            )
+            views.append((name, look_at(d, (0.0, 0.0, 0.0), up), azimuth, elevation))
+    for _, T, _, _ in views:
+        T.flags.writeable = False
     return tuple(views)
 
 

@@ -156,11 +156,11 @@ def test_full_or_read_only_disk_stops_cleanly_and_rerun_finishes(
     real_write = generate._write_plain
     calls = {"n": 0}
 
-    def failing_write(path, data):
+    def failing_write(folder_fd, name, data):
         calls["n"] += 1
         if calls["n"] > 60:  # the first object (~50 files) is written, the second is not
-            raise OSError(code, "simulated disk failure", str(path))
-        real_write(path, data)
+            raise OSError(code, "simulated disk failure", name)
+        real_write(folder_fd, name, data)
 
     monkeypatch.setattr(generate, "_write_plain", failing_write)
     with pytest.raises(RuntimeError, match=r"simulated disk failure.*rerun the same command"):

@@ -5,7 +5,7 @@ import pytest
 
 from masslift.assets.object_asset import ObjectAsset
 from masslift.datagen import kernels
-from masslift.datagen.encode import depth_mm_and_values, depth_to_mm
+from masslift.datagen.encode import depth_to_mm, encode_depth_png, encode_png
 from masslift.datagen.generate import DatagenConfig, RendererPool, render_object
 
 
@@ -72,17 +72,42 @@ def test_millimetres_round_half_to_even_like_numpy():
     depth[rng.random(depth.shape) < 0.2] = 0.0
     depth[0, :6] = [0.0035, 0.0015, 0.0025, 1.0005, 0.0004, 65.5349]  # ties and tiny values
     depth[0, 4] = 0.0  # a 0.4 mm depth has no pixel to index it: tested below
-    mm, values = depth_mm_and_values(depth)
     want = np.rint(depth * np.float32(1000)).astype(np.uint16)
-    np.testing.assert_array_equal(mm, want)
+    np.testing.assert_array_equal(depth_to_mm(depth), want)
+    png, values = encode_depth_png(depth)
+    assert png == encode_png(want)
     np.testing.assert_array_equal(values, depth[want > 0])
-    with pytest.raises(ValueError, match="0.5 mm"):
-        depth_mm_and_values(np.array([[0.0004, 1.0]], np.float32))
     assert depth_to_mm(np.array([[0.0004]], np.float32)).tolist() == [[0]]
-    for too_far in (65.5355, np.inf, np.nan):
-        with pytest.raises(ValueError, match="16-bit"):
-            depth_to_mm(np.array([[1.0, too_far]], np.float32))
     assert depth_to_mm(np.array([[65.5349]], np.float32)).tolist() == [[65535]]
+
+
+@pytest.mark.parametrize(
+    ("bad", "message"),
+    [(0.0004, "0.5 mm"), (65.5355, "16-bit"), (np.inf, "16-bit"), (np.nan, "NaN"),
+     (-0.002, "-0.002 m")],
+)  # fmt: skip
+def test_depth_that_millimetres_cannot_hold_is_refused(bad, message):
+    depth = np.array([[1.0, bad], [0.0, 2.0]], np.float32)
+    with pytest.raises(ValueError, match=f"view 'top'.*{message}"):
+        encode_depth_png(depth, what="view 'top'")
+    if message != "0.5 mm":  # depth_to_mm gives 0 there: it does not index float values
+        with pytest.raises(ValueError, match=message):
+            depth_to_mm(depth)
+
+
+def test_depth_png_of_a_crop_is_the_millimetre_png_anywhere_in_the_frame():
+    rng = np.random.default_rng(7)
+    H, W = 13, 19  # noqa: N806
+    boxes = [(0, 0, 13, 19), (0, 0, 0, 0), (12, 18, 1, 1), (0, 5, 4, 3), (9, 0, 4, 19)]
+    boxes += [tuple(int(x) for x in rng.integers(0, 8, 4)) for _ in range(20)]
+    for top, left, h, w in boxes:
+        h, w = min(h, H - top), min(w, W - left)
+        crop = rng.uniform(0.3, 60.0, (h, w)).astype(np.float32)
+        crop[rng.random((h, w)) < 0.3] = 0.0
+        png, values = encode_depth_png(crop, at=(top, left), size=(H, W))
+        mm = depth_to_mm(crop)
+        assert png == encode_png(mm, at=(top, left), size=(H, W)), (top, left, h, w)
+        np.testing.assert_array_equal(values, crop[mm > 0])
 
 
 def test_projected_box_holds_every_corner():
@@ -118,3 +143,33 @@ def test_warm_up_compiles_everything_datagen_calls(scene, library, tmp_path):
     finally:
         pool.close()
     assert kernels.signatures() == before
+
+
+def test_surface_points_are_area_uniform_on_the_placed_meshes():
+    # Mesh 0: a unit right triangle (area 0.5) and a degenerate one; mesh 1: a triangle of
+    # area 1.5, placed by a rotation of 90 deg about z and a shift of +5 in x.
+    verts = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [2, 2, 0],  # mesh 0
+                      [0, 0, 0], [3, 0, 0], [0, 1, 0]], np.float32)  # fmt: skip
+    faces = np.array([[0, 1, 2], [0, 3, 3], [0, 1, 2]], np.int32)
+    vert0, face0, n_faces = (np.array(x, np.int32) for x in ([0, 4], [0, 2], [2, 1]))
+    rz = np.array([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]])
+    xmat, xpos = np.stack([np.eye(3).reshape(9), rz.reshape(9)]), np.array([[0.0] * 3, [5, 0, 0]])
+    rng = np.random.default_rng(8)
+    n = 40000
+    points, area = kernels.surface_points(
+        verts, faces, vert0, face0, n_faces, xmat, xpos, rng.random(n), rng.random(n),
+        rng.random(n),
+    )  # fmt: skip
+    assert area == pytest.approx(2.0) and points.dtype == np.float32
+    on_second = points[:, 0] > 2.5
+    assert on_second.mean() == pytest.approx(0.75, abs=0.01)  # 1.5 of the 2 m^2
+    first, second = points[~on_second], points[on_second] - [5, 0, 0]
+    assert (first[:, :2] >= 0).all() and (first[:, :2].sum(1) <= 1 + 1e-6).all()
+    local = second @ rz  # back into mesh 1's frame: x in [0, 3], y in [0, 1], x / 3 + y <= 1
+    assert (local[:, 0] >= -1e-6).all() and (local[:, 1] >= -1e-6).all()
+    assert (local[:, 0] / 3 + local[:, 1] <= 1 + 1e-5).all()
+    assert np.abs(first[:, 0].mean() - 1 / 3) < 0.01  # uniform: the centroid of the triangle
+    flat = np.zeros((3, 3), np.float32)
+    _, none = kernels.surface_points(flat, faces[:1], vert0[:1], face0[:1], n_faces[:1] - 1,
+                                     xmat[:1], xpos[:1], *rng.random((3, 4)))  # fmt: skip
+    assert none == 0.0
