@@ -205,9 +205,13 @@ def _geom_boxes(
     field, tendons, flexes or skins)."""
     if model.ntendon or model.nflex or model.nskin:
         return None  # drawn too, but not geoms: no box bounds them here
-    ids = np.flatnonzero(np.isin(model.geom_group, groups))
-    unbounded = (int(mujoco.mjtGeom.mjGEOM_PLANE), int(mujoco.mjtGeom.mjGEOM_HFIELD))
-    if np.isin(model.geom_type[ids], unbounded).any():
+    shown = np.zeros(mujoco.mjNGROUP, bool)  # a lookup: np.isin took ~0.15 ms a model
+    shown[list(groups)] = True
+    ids = np.flatnonzero(shown[model.geom_group])
+    types = model.geom_type[ids]
+    if (
+        (types == int(mujoco.mjtGeom.mjGEOM_PLANE)) | (types == int(mujoco.mjtGeom.mjGEOM_HFIELD))
+    ).any():
         return None
     return ids, model.geom_aabb[ids].copy()
 
@@ -343,41 +347,82 @@ class RGBDRenderer:
         mask_geoms: np.ndarray | None = None,
     ) -> RGBDCrop:
         """As :meth:`render`, but only the box around everything that is not background."""
+        return self.render_crops(data, camera, [T_world_cam], mask_geoms=mask_geoms)[0]
+
+    def render_crops(
+        self,
+        data: mujoco.MjData,
+        camera: str | int,
+        poses: list[np.ndarray | None],
+        *,
+        mask_geoms: np.ndarray | None = None,
+    ) -> list[RGBDCrop]:
+        """:meth:`render_crop` at each of ``poses`` (``T_world_cam`` (4, 4), or None for the
+        camera's pose in ``data``). Every pose is checked before the first render, and what
+        happens between two renders is kept short: code run right after the rasteriser runs
+        from cold caches (this saved ~0.1 ms a view against one render_crop per view)."""
         cam_id, K = self._camera(camera)
-        K = K.copy()
-        self._vcam.fixedcamid = cam_id
         saved = (data.cam_xpos[cam_id].copy(), data.cam_xmat[cam_id].copy())
-        try:
-            if T_world_cam is None:
-                pose = mujoco_to_pose(data.cam_xpos[cam_id], data.cam_xmat[cam_id])
+        targets = []  # (pose (4, 4), MuJoCo's cam_xpos (3,) and cam_xmat (9,))
+        for T in poses:
+            if T is None:
+                targets.append((mujoco_to_pose(*saved), saved))
             else:
                 # What mujoco_to_pose would give back, exactly (the axis flip is signs only).
-                pose = np.array(T_world_cam, dtype=float)
-                data.cam_xpos[cam_id], data.cam_xmat[cam_id] = pose_to_mujoco_xmat(pose)
+                pose = np.array(T, dtype=float)
+                targets.append((pose, pose_to_mujoco_xmat(pose)))
+        seg_ids = None if mask_geoms is None else np.asarray(mask_geoms, int)
+        self._vcam.fixedcamid = cam_id
+        crops = []
+        try:
             self._gl.make_current()
-            t0 = time.perf_counter()
-            mujoco.mjv_updateScene(
-                self.model, data, self.option, self._pert, self._vcam, _CATMASK, self._scene
-            )
-            mujoco.mjr_render(self._rect, self._scene, self._con)
-            mujoco.mjr_readPixels(self._rgb_gl, self._depth_gl, self._rect, self._con)
-            self.render_time_s += time.perf_counter() - t0
-            # Everything drawn lies in the projection of the geoms' boxes: only that part of
-            # the frame needs scanning for the tight box.
-            bound = _projected_box(self._geom_boxes, data, pose, K, self._depth_gl.shape)
-            roi = _bounding_box(self._depth_gl, bound, bottom_up=True)
-            # The segmentation first: both passes read back into _seg_gl, and coverage is a
-            # view of it.
-            seg = None if mask_geoms is None else self._segment(np.asarray(mask_geoms, int))
-            if seg is not None:
-                roi = _union(roi, _bounding_box(seg, bound))
-            coverage = self._transparent_coverage() if self._any_transparent() else None
-            if coverage is not None:
-                roi = _union(roi, _bounding_box(coverage, bound))
-            crop = self._crop(roi, coverage is not None, seg)
+            for i, (pose, (xpos, xmat)) in enumerate(targets):
+                data.cam_xpos[cam_id], data.cam_xmat[cam_id] = xpos, xmat
+                self._draw(data)
+                if i == 0:  # the geoms drawn, their colours and the frustum: not pose-dependent
+                    transparent, ab = self._any_transparent(), self._depth_coefficients()
+                crops.append(self._extract(data, pose, K, seg_ids, transparent, ab))
         finally:
             data.cam_xpos[cam_id], data.cam_xmat[cam_id] = saved
-        return RGBDCrop(*crop, roi, (self.camera.height_px, self.camera.width_px), K, pose)
+        shape = (self.camera.height_px, self.camera.width_px)
+        return [
+            RGBDCrop(*crop, shape, K.copy(), pose)
+            for crop, (pose, _) in zip(crops, targets, strict=True)
+        ]
+
+    def _draw(self, data: mujoco.MjData) -> None:
+        """Render the posed camera into the read-back buffers (MuJoCo's calls only)."""
+        t0 = time.perf_counter()
+        mujoco.mjv_updateScene(
+            self.model, data, self.option, self._pert, self._vcam, _CATMASK, self._scene
+        )
+        mujoco.mjr_render(self._rect, self._scene, self._con)
+        mujoco.mjr_readPixels(self._rgb_gl, self._depth_gl, self._rect, self._con)
+        self.render_time_s += time.perf_counter() - t0
+
+    def _extract(self, data, pose, K, seg_ids, transparent: bool, ab) -> tuple:
+        """(rgb, depth, mask, roi) of the view just drawn, with the extra passes it needs;
+        ``ab``: the depth buffer's coefficients (see :meth:`_depth_coefficients`)."""
+        if seg_ids is None and not transparent and self._geom_boxes is not None:
+            # One pass: the projected geom boxes, the tight box inside them, the crop.
+            rgb, depth, mask, r0, r1, c0, c1 = kernels.crop_bounded(
+                self._depth_gl, self._rgb_gl_rows, data.geom_xpos, data.geom_xmat,
+                *self._geom_boxes, pose, K, *ab,
+            )  # fmt: skip
+            return rgb, depth, mask, _box_slices(r0, r1, c0, c1)
+        # Everything drawn lies in the projection of the geoms' boxes: only that part of the
+        # frame needs scanning for the tight box.
+        bound = _projected_box(self._geom_boxes, data, pose, K, self._depth_gl.shape)
+        roi = _bounding_box(self._depth_gl, bound, bottom_up=True)
+        # The segmentation first: both passes read back into _seg_gl, and coverage is a view
+        # of it.
+        seg = None if seg_ids is None else self._segment(seg_ids)
+        if seg is not None:
+            roi = _union(roi, _bounding_box(seg, bound))
+        coverage = self._transparent_coverage() if transparent else None
+        if coverage is not None:
+            roi = _union(roi, _bounding_box(coverage, bound))
+        return (*self._crop(roi, coverage is not None, seg, ab), roi)
 
     def _camera(self, camera: str | int) -> tuple[int, np.ndarray]:
         """The model camera's id and K (3, 3), checked against ``self.camera`` once."""
@@ -395,16 +440,11 @@ class RGBDRenderer:
         return cam_id, K
 
     def _crop(
-        self, roi: tuple[slice, slice], transparent: bool, seg: np.ndarray | None
+        self, roi: tuple[slice, slice], transparent: bool, seg: np.ndarray | None, ab
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """RGB on white, linear depth and mask inside ``roi``, from the read-back buffers
         (and the coverage pass in ``_seg_gl`` if ``transparent``)."""
-        # The frustum MuJoCo actually used: robust to how it derives near/far from the model.
-        glcam = self._scene.camera[0]
-        near, far = float(glcam.frustum_near), float(glcam.frustum_far)
-        # Reversed Z: z = (1/d - 1/far) / (1/near - 1/far). float32 is enough: the buffer is
-        # float32 and the inversion keeps its ~1e-7 relative precision (0.1 um at 1 m).
-        a, b = np.float32(1.0 / near - 1.0 / far), np.float32(1.0 / far)
+        a, b = ab
         (r0, r1), (c0, c1) = (roi[0].start, roi[0].stop), (roi[1].start, roi[1].stop)
         cover = self._seg_gl_rows if transparent else None
         rgb, depth, mask = kernels.crop_view(
@@ -414,10 +454,19 @@ class RGBDRenderer:
             mask = seg[roi].copy()
         return rgb, depth, mask
 
+    def _depth_coefficients(self) -> tuple[np.float32, np.float32]:
+        """``a, b`` of the reversed-Z buffer: depth = 1 / (z * a + b) (see kernels.crop_view)."""
+        # The frustum MuJoCo actually used: robust to how it derives near/far from the model.
+        glcam = self._scene.camera[0]
+        near, far = float(glcam.frustum_near), float(glcam.frustum_far)
+        # Reversed Z: z = (1/d - 1/far) / (1/near - 1/far). float32 is enough: the buffer is
+        # float32 and the inversion keeps its ~1e-7 relative precision (0.1 um at 1 m).
+        return np.float32(1.0 / near - 1.0 / far), np.float32(1.0 / far)
+
     def _any_transparent(self) -> bool:
-        # MuJoCo draws a geom transparent when its colour's or its material's alpha is below 1.
-        # Read from the model each time (a caller may change colours): the per-geom loop below
-        # costs ~15 us a view, this ~2.
+        """Whether the scene just updated holds a transparent geom."""
+        # MuJoCo draws a geom transparent when its colour's or its material's alpha is below 1:
+        # checked on the model first, because the loop over the scene's geoms costs ~15 us.
         model = self.model
         if not (
             model.geom_rgba[:, 3].min(initial=1.0) < 1 or model.mat_rgba[:, 3].min(initial=1.0) < 1

@@ -35,6 +35,7 @@ def _chunk(tag: bytes, payload: bytes) -> bytes:
     return b"".join((struct.pack(">I", len(payload)), tag, payload, struct.pack(">I", crc)))
 
 
+_IEND = _chunk(b"IEND", b"")
 _BIT_DEPTH = {(np.dtype(bool), 1): 1, (np.dtype(np.uint8), 1): 8, (np.dtype(np.uint8), 3): 8,
               (np.dtype(np.uint16), 1): 16}  # (dtype, channels) -> PNG bit depth  # fmt: skip
 
@@ -200,20 +201,24 @@ def _png(
     n_below = height - top - n_band
     parts = []  # (deflated, adler32, raw length)
     if top:
-        parts.append(_constant_rows(fill_row, top, True, final=not n_band))
+        parts.append(_constant_rows(fill_row, top, True, not n_band))
     if n_band:
         middle = _deflate(band, final=not n_below)
         parts.append((middle, isal_zlib.adler32(band), band.size))
     if n_below:
-        parts.append(_constant_rows(fill_row, n_below, False, final=True))
+        parts.append(_constant_rows(fill_row, n_below, False, True))
     adler = 1
     for _, part_adler, length in parts:
         adler = adler32_combine(adler, part_adler, length)
     idat = b"".join((b"\x78\x01", *(p[0] for p in parts), struct.pack(">I", adler)))
-    header = struct.pack(">IIBBBBB", width, height, bit_depth, color, 0, 0, 0)
-    return b"".join(
-        (PNG_SIGNATURE, _chunk(b"IHDR", header), _chunk(b"IDAT", idat), _chunk(b"IEND", b""))
-    )
+    return b"".join((_png_header(width, height, bit_depth, color), _chunk(b"IDAT", idat), _IEND))
+
+
+@functools.lru_cache(maxsize=64)
+def _png_header(width: int, height: int, bit_depth: int, color: int) -> bytes:
+    """The signature and IHDR chunk (the same for every view of a kind)."""
+    ihdr = struct.pack(">IIBBBBB", width, height, bit_depth, color, 0, 0, 0)
+    return PNG_SIGNATURE + _chunk(b"IHDR", ihdr)
 
 
 def depth_to_mm(depth_m: np.ndarray, what: str = "depth") -> np.ndarray:
@@ -238,3 +243,16 @@ def scatter_depth(depth_mm: np.ndarray, values: np.ndarray, what: str = "depth")
     depth = np.zeros(valid.shape, dtype=np.float32)
     depth[valid] = values
     return depth
+
+
+def encode_npy(array: np.ndarray) -> bytes:
+    """The bytes ``np.save`` writes for ``array`` (format 1.0, C order), without its ~0.2 ms of
+    argument handling and file-object writes per call: a header naming dtype and shape,
+    padded with spaces to a multiple of 64 bytes, then the raw data."""
+    array = np.ascontiguousarray(array)
+    if array.dtype.hasobject:
+        raise ValueError(f"encode_npy: {array.dtype} arrays need pickling")
+    header = f"{{'descr': {array.dtype.str!r}, 'fortran_order': False, 'shape': {array.shape!r}, }}"
+    header += " " * (-(10 + len(header) + 1) % 64) + "\n"
+    magic = b"\x93NUMPY\x01\x00" + len(header).to_bytes(2, "little")
+    return magic + header.encode("latin1") + array.tobytes()

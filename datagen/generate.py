@@ -22,7 +22,6 @@ the seed, so any worker (process, Ray task) writes the same bytes.
 from __future__ import annotations
 
 import functools
-import io
 import json
 import os
 import time
@@ -36,7 +35,7 @@ from isal import isal_zlib
 from masslift.assets.object_asset import ObjectAsset
 from masslift.datagen import kernels
 from masslift.datagen.camera import KinectCamera, RGBDCrop, RGBDRenderer
-from masslift.datagen.encode import encode_depth_png, encode_png
+from masslift.datagen.encode import encode_depth_png, encode_npy, encode_png
 from masslift.datagen.noise import NOISE_MODELS, KinectNoiseConfig, apply_kinect_v1_noise
 from masslift.datagen.scene import CAMERA_NAME, SCENE_MODES, ObjectScene, build_scene
 from masslift.datagen.views import (
@@ -318,7 +317,7 @@ def render_object(
         surface = sample_surface(scene, config.surface_points, rng)
     except ValueError as e:
         raise ValueError(f"{where}: {e}") from None
-    files[SURFACE_NPY] = _npy_bytes(surface)
+    files[SURFACE_NPY] = encode_npy(surface)
     files[OBJECT_JSON] = (asset.folder / OBJECT_JSON).read_bytes()
     clock.switch("write")
     meta = {
@@ -364,23 +363,22 @@ def _render_views(
     # All views are rendered before any is encoded: alternating the rasteriser and the
     # encoders evicted each other's code and tables from the caches (encoding took 0.83 ms
     # a view that way, 0.69 like this).
-    crops = []
-    for view in views:
-        clock.switch("postprocess")  # what render_crop() does besides MuJoCo's calls
-        before = renderer.render_time_s
-        crop = renderer.render_crop(
-            scene.data,
-            CAMERA_NAME,
-            T_world_cam=view.T_ref_cam,  # object views: world = object frame
-            mask_geoms=mask_geoms,
-        )
-        clock.move(renderer.render_time_s - before, "postprocess", "render")
+    clock.switch("postprocess")  # what render_crops() does besides MuJoCo's calls
+    before = renderer.render_time_s
+    crops = renderer.render_crops(
+        scene.data,
+        CAMERA_NAME,
+        [view.T_ref_cam for view in views],  # object views: world = object frame
+        mask_geoms=mask_geoms,
+    )
+    clock.move(renderer.render_time_s - before, "postprocess", "render")
+    for i, (view, crop) in enumerate(zip(views, crops, strict=True)):
         if not crop.mask.any():
             raise RuntimeError(f"{asset.folder}: the object is not visible in view {view.name!r}")
         if config.noise == "kinect_v1":
             clock.switch("noise")
-            crop = _add_noise(crop, config, derive_seed(config.seed, asset.id, view.name, "noise"))
-        crops.append(crop)
+            seed = derive_seed(config.seed, asset.id, view.name, "noise")
+            crops[i] = _add_noise(crop, config, seed)
     clock.switch("encode")
     for view, crop in zip(views, crops, strict=True):
         view_values = _encode_view(crop, view.name, files)
@@ -393,7 +391,7 @@ def _render_views(
             "depth_values": [n_values, n_values + len(view_values)],
         }
         n_values += len(view_values)
-    files[DEPTH_NPY] = _npy_bytes(np.concatenate(values))
+    files[DEPTH_NPY] = encode_npy(np.concatenate(values))
     return files, camera_views
 
 
@@ -417,12 +415,6 @@ def _encode_view(crop: RGBDCrop, name: str, files: dict[str, bytes]) -> np.ndarr
     files[view_png("depth", name)] = depth_png
     files[view_png("mask", name)] = encode_png(crop.mask, at=at, size=size)
     return view_values  # row-major, as the reader scatters them back
-
-
-def _npy_bytes(array: np.ndarray) -> bytes:
-    buf = io.BytesIO()
-    np.save(buf, array, allow_pickle=False)
-    return buf.getvalue()
 
 
 class RendererPool:

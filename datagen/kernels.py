@@ -127,6 +127,19 @@ def crop_view(depth_gl, rgb_gl, cover_gl, top, left, h, w, a, b):
 
 
 @_jit
+def crop_bounded(depth_gl, rgb_gl, geom_xpos, geom_xmat, ids, aabb, T_world_cam, K, a, b):
+    """:func:`projected_box`, :func:`nonzero_box` of the depth buffer inside it, then
+    :func:`crop_view` of that box (no transparent geoms): (rgb, depth, mask, r0, r1, c0, c1)."""
+    h, w = depth_gl.shape
+    r0, r1, c0, c1 = projected_box(geom_xpos, geom_xmat, ids, aabb, T_world_cam, K, h, w)
+    if r0 < 0:  # a geom reaches behind the image plane: scan the whole frame
+        r0, r1, c0, c1 = 0, h, 0, w
+    t0, t1, l0, l1 = nonzero_box(depth_gl, r0, r1, c0, c1, True)
+    rgb, depth, mask = crop_view(depth_gl, rgb_gl, None, t0, l0, t1 - t0, l1 - l0, a, b)
+    return rgb, depth, mask, t0, t1, l0, l1
+
+
+@_jit
 def depth_mm(depth_m, scale):
     """(h, w) uint16 ``depth_m * scale`` rounded half to even, as ``np.rint``: 0 stays 0.
 
@@ -327,6 +340,7 @@ def warm_up() -> None:
     nonzero_box(np.zeros((4, 4), np.bool_), 0, 4, 0, 4, False)  # a segmentation mask
     flat, a = gl_rgb.reshape(4, 12), np.float32(1.0)
     crop_view(gl_depth, flat, flat, 0, 0, 2, 2, a, a)  # with transparent geoms
+    crop_bounded(gl_depth, flat, pos, xmat, np.zeros(1, np.int64), np.ones((1, 6)), T, K, a, a)
     rgb, depth, mask = crop_view(gl_depth, flat, None, 0, 0, 2, 2, a, a)
     encode_depth_png(depth, at=(1, 1), size=(4, 4))
     for image, fill in ((rgb, 255), (depth_to_mm(depth), 0), (mask, False)):
@@ -343,6 +357,7 @@ _KERNELS = {
         projected_box,
         nonzero_box,
         crop_view,
+        crop_bounded,
         depth_mm,
         up_filtered_band,
         bits_band,

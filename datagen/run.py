@@ -97,13 +97,18 @@ def render_job(
     folder: str, out_root: str, config_json: dict, asset_sha256: str | None = None
 ) -> dict:
     """Render one object; never raises for a bad object (the error is in the result)."""
+    t0 = time.perf_counter()
     config = DatagenConfig.from_json_dict(config_json)
     object_id = Path(folder).name
     try:
         asset = ObjectAsset.load(folder)
         object_id = asset.id
         out_folder = Path(out_root) / OBJECTS_DIR / asset.id
+        load_s = time.perf_counter() - t0
         result = render_object(asset, out_folder, config, _POOL, asset_sha256)
+        # The worker's whole time on the job: what the benchmark divides by.
+        result = replace(result, total_s=result.total_s + load_s,
+                         stages_s={"load": load_s, **result.stages_s})  # fmt: skip
     except Exception as e:  # one bad object is recorded, never stops the run
         _POOL.close()  # start the next object with a fresh GL context, whatever broke
         result = ObjectResult(

@@ -6,7 +6,13 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from masslift.datagen.encode import adler32_combine, depth_to_mm, encode_png, scatter_depth
+from masslift.datagen.encode import (
+    adler32_combine,
+    depth_to_mm,
+    encode_npy,
+    encode_png,
+    scatter_depth,
+)
 
 
 def _decode(data: bytes) -> np.ndarray:
@@ -109,3 +115,16 @@ def test_scatter_depth_puts_values_on_the_png_pixels():
     )
     with pytest.raises(ValueError, match="3 pixels with depth but 2 float values"):
         scatter_depth(depth_mm, values[:2], "view x")
+
+
+@pytest.mark.parametrize(
+    "array",
+    [np.arange(6144, dtype=np.float32).reshape(2048, 3), np.zeros(0, np.float32),
+     np.array([1.5], ">f8"), np.arange(12, dtype=np.uint16).reshape(3, 4)[:, ::2],
+     np.zeros((2, 3, 4), np.int64)],
+)  # fmt: skip
+def test_npy_bytes_are_what_numpy_saves(array):
+    buf = io.BytesIO()
+    np.save(buf, array, allow_pickle=False)
+    assert encode_npy(array) == buf.getvalue()
+    np.testing.assert_array_equal(np.load(io.BytesIO(encode_npy(array))), array)
