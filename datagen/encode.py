@@ -177,11 +177,56 @@ def encode_depth_png(
     band, values, bad, n_below_half = kernels.depth_mm_band(
         depth, np.float32(DEPTH_PNG_SCALE), left, 2 * W, top, n_band
     )
+    _check_depth(depth, bad, n_below_half, what)
+    return _png(band if n_band else None, fill_row, top, H, W, 16, 0), values
+
+
+def encode_view(
+    rgb: np.ndarray,
+    depth_m: np.ndarray,
+    mask: np.ndarray,
+    *,
+    at: tuple[int, int] = (0, 0),
+    size: tuple[int, int] | None = None,
+    what: str = "view",
+) -> tuple[bytes, bytes, bytes, np.ndarray]:
+    """A view's three PNGs and float depth values from its (h, w, 3) uint8 RGB, (h, w) depth
+    and (h, w) bool mask, placed as in :func:`encode_png`: the RGB on white, the millimetre
+    depth with its values (:func:`encode_depth_png`) and the 1-bit mask, the same bytes as
+    those functions give, from one kernel call (datagen's per-view path)."""
+    depth = np.ascontiguousarray(depth_m, dtype=np.float32)
+    rgb, mask = np.ascontiguousarray(rgb), np.ascontiguousarray(mask)
+    shape = depth.shape
+    if depth.ndim != 2 or rgb.shape != (*shape, 3) or mask.shape != shape:
+        raise ValueError(f"{what}: RGB {rgb.shape}, depth {shape} and mask {mask.shape} differ")
+    if rgb.dtype != np.uint8 or mask.dtype != np.bool_:
+        raise ValueError(
+            f"{what}: RGB must be uint8 and the mask bool, got {rgb.dtype}, {mask.dtype}"
+        )
+    top, left, H, W, n_band = _placement(depth, at, size, what)  # noqa: N806
+    rgb_fill, depth_fill, mask_fill = (
+        _fill_row("|u1", (3,), W, 255), _fill_row("<u2", (), W, 0), _fill_row("|b1", (), W, False)
+    )  # fmt: skip
+    rgb_band, depth_band, mask_band, values, bad, n_below_half = kernels.view_bands(
+        rgb.reshape(shape[0], 3 * shape[1]), depth, mask, np.float32(DEPTH_PNG_SCALE), left, W,
+        top, n_band, _fill_array(rgb_fill), _fill_array(mask_fill),
+    )  # fmt: skip
+    _check_depth(depth, bad, n_below_half, what)
+    if not n_band:
+        rgb_band = depth_band = mask_band = None
+    return (
+        _png(rgb_band, rgb_fill, top, H, W, 8, _COLOR_TYPE[3]),
+        _png(depth_band, depth_fill, top, H, W, 16, _COLOR_TYPE[1]),
+        _png(mask_band, mask_fill, top, H, W, 1, _COLOR_TYPE[1]),
+        values,
+    )
+
+
+def _check_depth(depth: np.ndarray, bad: bool, n_below_half: int, what: str) -> None:
     if bad:
         raise ValueError(f"{what}: depth {_worst(depth)} is outside the 16-bit millimetre range")
     if n_below_half:
         raise ValueError(f"{what}: depth between 0 and 0.5 mm has no PNG pixel to index it")
-    return _png(band if n_band else None, fill_row, top, H, W, 16, 0), values
 
 
 def _worst(depth: np.ndarray) -> str:
@@ -250,9 +295,22 @@ def encode_npy(array: np.ndarray) -> bytes:
     argument handling and file-object writes per call: a header naming dtype and shape,
     padded with spaces to a multiple of 64 bytes, then the raw data."""
     array = np.ascontiguousarray(array)
-    if array.dtype.hasobject:
-        raise ValueError(f"encode_npy: {array.dtype} arrays need pickling")
-    header = f"{{'descr': {array.dtype.str!r}, 'fortran_order': False, 'shape': {array.shape!r}, }}"
+    return _npy_header(array.dtype, array.shape) + array.tobytes()
+
+
+def encode_npy_concat(parts: list[np.ndarray]) -> bytes:
+    """``encode_npy(np.concatenate(parts))`` of 1-D arrays of one dtype, copying the data once."""
+    dtypes = {p.dtype for p in parts}
+    if len(dtypes) != 1 or any(p.ndim != 1 for p in parts):
+        raise ValueError(f"encode_npy_concat: needs 1-D arrays of one dtype, got {dtypes}")
+    n = sum(len(p) for p in parts)
+    parts = [np.ascontiguousarray(p) for p in parts]
+    return b"".join((_npy_header(dtypes.pop(), (n,)), *parts))
+
+
+def _npy_header(dtype: np.dtype, shape: tuple[int, ...]) -> bytes:
+    if dtype.hasobject:
+        raise ValueError(f"encode_npy: {dtype} arrays need pickling")
+    header = f"{{'descr': {dtype.str!r}, 'fortran_order': False, 'shape': {shape!r}, }}"
     header += " " * (-(10 + len(header) + 1) % 64) + "\n"
-    magic = b"\x93NUMPY\x01\x00" + len(header).to_bytes(2, "little")
-    return magic + header.encode("latin1") + array.tobytes()
+    return b"\x93NUMPY\x01\x00" + len(header).to_bytes(2, "little") + header.encode("latin1")

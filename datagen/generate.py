@@ -35,9 +35,15 @@ from isal import isal_zlib
 from masslift.assets.object_asset import ObjectAsset
 from masslift.datagen import kernels
 from masslift.datagen.camera import KinectCamera, RGBDCrop, RGBDRenderer
-from masslift.datagen.encode import encode_depth_png, encode_npy, encode_png
+from masslift.datagen.encode import encode_npy, encode_npy_concat, encode_view
 from masslift.datagen.noise import NOISE_MODELS, KinectNoiseConfig, apply_kinect_v1_noise
-from masslift.datagen.scene import CAMERA_NAME, SCENE_MODES, ObjectScene, build_scene
+from masslift.datagen.scene import (
+    CAMERA_NAME,
+    SCENE_MODES,
+    ObjectScene,
+    build_scene,
+    probe_scene,
+)
 from masslift.datagen.views import (
     DISTANCE_MODES,
     VIEW_SETS,
@@ -391,7 +397,7 @@ def _render_views(
             "depth_values": [n_values, n_values + len(view_values)],
         }
         n_values += len(view_values)
-    files[DEPTH_NPY] = encode_npy(np.concatenate(values))
+    files[DEPTH_NPY] = encode_npy_concat(values)
     return files, camera_views
 
 
@@ -408,13 +414,32 @@ def _add_noise(crop: RGBDCrop, config: DatagenConfig, seed: int) -> RGBDCrop:
 
 def _encode_view(crop: RGBDCrop, name: str, files: dict[str, bytes]) -> np.ndarray:
     """Add the view's three PNGs to ``files``; returns its float depth values (N,)."""
-    at, size = crop.top_left, crop.shape_hw
-    what = f"view {name!r}"
-    depth_png, view_values = encode_depth_png(crop.depth_m, at=at, size=size, what=what)
-    files[view_png("rgb", name)] = encode_png(crop.rgb, at=at, size=size, fill=255)
-    files[view_png("depth", name)] = depth_png
-    files[view_png("mask", name)] = encode_png(crop.mask, at=at, size=size)
-    return view_values  # row-major, as the reader scatters them back
+    rgb, depth, mask, values = encode_view(
+        crop.rgb, crop.depth_m, crop.mask, at=crop.top_left, size=crop.shape_hw,
+        what=f"view {name!r}",
+    )  # fmt: skip
+    files[view_png("rgb", name)] = rgb
+    files[view_png("depth", name)] = depth
+    files[view_png("mask", name)] = mask
+    return values  # row-major, as the reader scatters them back
+
+
+def warm_up(pool: RendererPool, config: DatagenConfig) -> None:
+    """Make ``pool``'s renderer and encode one view of :func:`probe_scene` before any object:
+    a worker's first object otherwise paid the GL context, the shader compiles and the
+    encoders' first calls (~150 ms, mostly inside render calls, which flattered the
+    benchmark's overhead figure)."""
+    scene = probe_scene(config.camera, config.scene)
+    if config.scene == "tabletop":
+        view = tabletop_views(scene.table_top_z_m, 0.1)[0]
+    else:
+        view = object_views((0.1, 0.08, 0.11), znear_m=config.camera.znear_m)[0]
+    renderer = pool.get(scene.model, config.camera)
+    mask_geoms = scene.object_geoms if config.scene == "tabletop" else None
+    (crop,) = renderer.render_crops(
+        scene.data, CAMERA_NAME, [view.T_ref_cam], mask_geoms=mask_geoms
+    )
+    _encode_view(crop, view.name, {})
 
 
 class RendererPool:

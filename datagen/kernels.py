@@ -268,7 +268,19 @@ def depth_mm_band(depth_m, scale, left, n_bytes, top, n_band):
             line[2 * j] = np.uint8(cur[j] >> 8) - np.uint8(prev[j] >> 8)
             line[2 * j + 1] = np.uint8(cur[j] & 0xFF) - np.uint8(prev[j] & 0xFF)
         prev[:] = cur
-    return out, values[:n_values].copy(), bad, n_below_half
+    return out, values[:n_values], bad, n_below_half  # a view: the caller copies it once
+
+
+@_jit
+def view_bands(rgb_rows, depth_m, mask, scale, left, width, top, n_band, rgb_fill, mask_fill):
+    """The three bands of a view's crop at (top, left) in rows ``width`` pixels wide, in one
+    call: :func:`up_filtered_band` of the (h, 3 w) RGB rows on ``rgb_fill``,
+    :func:`depth_mm_band` of the depth (its band, values and checks) and :func:`bits_band` of
+    the mask on ``mask_fill``."""
+    rgb = up_filtered_band(rgb_rows, 1 + 3 * left, rgb_fill, top, n_band)
+    depth, values, bad, n_below_half = depth_mm_band(depth_m, scale, left, 2 * width, top, n_band)
+    bits = bits_band(mask, left, mask_fill, top, n_band)
+    return rgb, depth, bits, values, bad, n_below_half
 
 
 @_jit
@@ -327,7 +339,7 @@ def signatures() -> dict[str, int]:
 def warm_up() -> None:
     """Compile (or load from numba's cache) every kernel for the types datagen passes, through
     the same calls as datagen makes (a test checks that rendering adds no signature)."""
-    from masslift.datagen.encode import depth_to_mm, encode_depth_png, encode_png
+    from masslift.datagen.encode import depth_to_mm, encode_depth_png, encode_png, encode_view
 
     gl_depth = np.zeros((4, 4), np.float32)
     gl_rgb = np.zeros((4, 4, 3), np.uint8)
@@ -343,6 +355,7 @@ def warm_up() -> None:
     crop_bounded(gl_depth, flat, pos, xmat, np.zeros(1, np.int64), np.ones((1, 6)), T, K, a, a)
     rgb, depth, mask = crop_view(gl_depth, flat, None, 0, 0, 2, 2, a, a)
     encode_depth_png(depth, at=(1, 1), size=(4, 4))
+    encode_view(rgb, depth, mask, at=(1, 1), size=(4, 4))
     for image, fill in ((rgb, 255), (depth_to_mm(depth), 0), (mask, False)):
         encode_png(image, at=(1, 1), size=(4, 4), fill=fill)
     # The model's mesh arrays: float32 vertices, int32 faces and addresses.
@@ -362,6 +375,7 @@ _KERNELS = {
         up_filtered_band,
         bits_band,
         depth_mm_band,
+        view_bands,
         surface_points,
     )  # fmt: skip
 }

@@ -37,6 +37,7 @@ from masslift.datagen.generate import (
     is_complete,
     object_fingerprint,
     render_object,
+    warm_up,
 )
 from masslift.datagen.index import OBJECTS_DIR, build_index
 from masslift.fileio import atomic_write_json, read_json
@@ -86,11 +87,22 @@ class _Job:
 _POOL = RendererPool()
 
 
-def _init_worker() -> None:
+def _init_worker(config_json: dict) -> None:
     # Mesa's software rasteriser starts one thread per core in every process; with one worker
     # per core that oversubscribes the CPU, so each worker renders on one thread.
     os.environ.setdefault("LP_NUM_THREADS", "1")
     kernels.warm_up()  # compiled (or loaded from numba's cache) before the first object
+    _warm_up_renderer(config_json)
+
+
+def _warm_up_renderer(config_json: dict) -> None:
+    # The GL context and shaders too: start-up, not the first object's render time. Best
+    # effort: if rendering cannot work here, every object records why (a broken initializer
+    # would instead look like dead workers).
+    try:
+        warm_up(_POOL, DatagenConfig.from_json_dict(config_json))
+    except Exception:
+        _POOL.close()
 
 
 def render_job(
@@ -124,7 +136,7 @@ def render_chunk(
     jobs: list[tuple[str, str | None]], out_root: str, config_json: dict
 ) -> list[dict]:
     """Several objects (folder, asset digest) in one task (Ray), sharing one GL context."""
-    _init_worker()
+    _init_worker(config_json)
     return [render_job(folder, out_root, config_json, digest) for folder, digest in jobs]
 
 
@@ -217,8 +229,9 @@ def remove_scratch(out_dir: Path) -> None:
 
 
 def _serial(jobs: list[_Job], out: str, cfg: dict, _options: RunOptions) -> Iterator[dict]:
-    kernels.warm_up()
     try:
+        kernels.warm_up()
+        _warm_up_renderer(cfg)
         for job in jobs:
             yield render_job(job.folder, out, cfg, job.asset_sha256)
     finally:
@@ -237,7 +250,9 @@ def _local_pool(jobs: list[_Job], out: str, cfg: dict, options: RunOptions) -> I
     crashes: dict[str, int] = {}
     ctx = multiprocessing.get_context("spawn")
     while pending or suspects:
-        pool = ProcessPoolExecutor(options.n_workers, ctx, initializer=_init_worker)
+        pool = ProcessPoolExecutor(
+            options.n_workers, ctx, initializer=_init_worker, initargs=(cfg,)
+        )
         in_flight = {}
         broken = False
         try:

@@ -8,6 +8,7 @@ is the object frame; in the ``tabletop`` scene the object's origin stands at
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -67,6 +68,23 @@ def table_top_z_m(table: mujoco.MjSpec) -> float:
     return float(data.site("table_surface").xpos[2])
 
 
+@functools.lru_cache(maxsize=8)
+def _base_scene(mode: str, camera: KinectCamera) -> tuple[mujoco.MjSpec, float | None]:
+    """The ``mode`` scene without the object (lights, camera, the table), and the table top's
+    height; copied for every object, never edited."""
+    if mode == "tabletop":
+        if not TABLE_XML.exists():
+            raise FileNotFoundError(f"{TABLE_XML}: table scene not found")
+        spec = mujoco.MjSpec.from_file(str(TABLE_XML))
+        top_z = table_top_z_m(mujoco.MjSpec.from_file(str(TABLE_XML)))
+    else:
+        spec, top_z = mujoco.MjSpec(), None
+    spec.modelname = f"datagen_{mode}"
+    _add_lights(spec)
+    camera.add_to_spec(spec, CAMERA_NAME)
+    return spec, top_z
+
+
 def build_scene(
     asset: ObjectAsset, camera: KinectCamera | None = None, mode: str = "object"
 ) -> ObjectScene:
@@ -79,19 +97,10 @@ def build_scene(
         child = load_object_spec(asset, visual_only=True)  # nothing collides in a render scene
     except ValueError as e:
         raise ValueError(f"{where}: cannot read {asset.mjcf}: {e}") from None
-    if mode == "tabletop":
-        if not TABLE_XML.exists():
-            raise FileNotFoundError(f"{TABLE_XML}: table scene not found")
-        spec = mujoco.MjSpec.from_file(str(TABLE_XML))
-        top_z = table_top_z_m(mujoco.MjSpec.from_file(str(TABLE_XML)))
-        origin = np.array([0.0, 0.0, top_z + asset.dims_m[2] / 2.0])
-    else:
-        spec = mujoco.MjSpec()
-        top_z = None
-        origin = np.zeros(3)
-    spec.modelname = f"datagen_{mode}"
-    _add_lights(spec)
-    camera.add_to_spec(spec, CAMERA_NAME)
+    base, top_z = _base_scene(mode, camera)
+    spec = base.copy()  # ~10 us; building it took ~0.2 ms an object (the table: a compile)
+    height = 0.0 if top_z is None else top_z + asset.dims_m[2] / 2.0
+    origin = np.array([0.0, 0.0, height])
     frame = spec.worldbody.add_frame(pos=origin.tolist())
     try:
         frame.attach_body(child.body("object"), OBJECT_PREFIX, "")
@@ -107,3 +116,33 @@ def build_scene(
     T = np.eye(4)
     T[:3, 3] = origin
     return ObjectScene(model, data, T, geoms, top_z)
+
+
+def probe_scene(camera: KinectCamera | None = None, mode: str = "object") -> ObjectScene:
+    """The ``mode`` scene with a textured box and a plain sphere as "the object".
+
+    A worker renders it once before its first object, so that creating the GL context and
+    compiling the rasteriser's shaders (~130 ms) are not counted in that object's time.
+    """
+    camera = camera or KinectCamera()
+    base, top_z = _base_scene(mode, camera)
+    spec = base.copy()
+    spec.add_texture(
+        name="probe", type=mujoco.mjtTexture.mjTEXTURE_2D, width=32, height=32,
+        builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER, rgb1=[0.8, 0.2, 0.2], rgb2=[0.2, 0.2, 0.8],
+    )  # fmt: skip
+    material = spec.add_material(name="probe", specular=0.1)
+    material.textures[int(mujoco.mjtTextureRole.mjTEXROLE_RGB)] = "probe"
+    origin = [0.0, 0.0, 0.0 if top_z is None else top_z + 0.05]
+    body = spec.worldbody.add_body(name=f"{OBJECT_PREFIX}object", pos=origin)
+    body.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.05, 0.04, 0.05], material="probe",
+                  group=VISUAL_GROUP)  # fmt: skip
+    body.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.03], pos=[0, 0, 0.06],
+                  rgba=[0.3, 0.6, 0.3, 1], group=VISUAL_GROUP)  # fmt: skip
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    geoms = np.flatnonzero(model.geom_bodyid == model.body(f"{OBJECT_PREFIX}object").id)
+    T = np.eye(4)
+    T[:3, 3] = origin
+    return ObjectScene(model, data, T, geoms.astype(np.int64), top_z)

@@ -227,3 +227,21 @@ def test_tabletop_scene_masks_only_the_object(tmp_path, library_factory):
         T = item["T_obj_cam"]
         obj = pts @ T[:3, :3].T + T[:3, 3]
         assert (np.abs(obj) <= np.asarray(asset.dims_m) / 2 + 3e-3).all()
+
+
+@pytest.mark.parametrize("scene", ["object", "tabletop"])
+def test_renderer_warm_up_changes_no_byte_and_keeps_its_gl_context(library, tmp_path, scene):
+    config = DatagenConfig(scene=scene, view_set="canonical")
+    asset = ObjectAsset.load(library / "box_a")
+    cold, warm = generate.RendererPool(), generate.RendererPool()
+    try:
+        generate.warm_up(warm, config)
+        assert warm.render_time_s > 0  # the probe was drawn
+        renderer = warm.get(generate.build_scene(asset, config.camera, scene).model, config.camera)
+        generate.render_object(asset, tmp_path / "cold" / "box_a", config, cold)
+        generate.render_object(asset, tmp_path / "warm" / "box_a", config, warm)
+        assert warm.get(renderer.model, config.camera) is renderer  # one GL context throughout
+    finally:
+        cold.close()
+        warm.close()
+    assert tree_bytes(tmp_path / "cold") == tree_bytes(tmp_path / "warm")

@@ -9,8 +9,11 @@ from PIL import Image
 from masslift.datagen.encode import (
     adler32_combine,
     depth_to_mm,
+    encode_depth_png,
     encode_npy,
+    encode_npy_concat,
     encode_png,
+    encode_view,
     scatter_depth,
 )
 
@@ -128,3 +131,36 @@ def test_npy_bytes_are_what_numpy_saves(array):
     np.save(buf, array, allow_pickle=False)
     assert encode_npy(array) == buf.getvalue()
     np.testing.assert_array_equal(np.load(io.BytesIO(encode_npy(array))), array)
+
+
+def test_encode_view_gives_the_bytes_of_the_separate_encoders():
+    rng = np.random.default_rng(10)
+    H, W = 14, 21  # noqa: N806
+    boxes = [(0, 0, 14, 21), (0, 0, 0, 0), (13, 20, 1, 1), (2, 3, 5, 9), (8, 0, 6, 21)]
+    boxes += [tuple(int(x) for x in rng.integers(0, 9, 4)) for _ in range(15)]
+    for top, left, h, w in boxes:
+        h, w = min(h, H - top), min(w, W - left)
+        rgb = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
+        mask = rng.random((h, w)) > 0.4
+        depth = np.where(mask, rng.uniform(0.2, 5.0, (h, w)), 0).astype(np.float32)
+        got = encode_view(rgb, depth, mask, at=(top, left), size=(H, W))
+        depth_png, values = encode_depth_png(depth, at=(top, left), size=(H, W))
+        assert got[0] == encode_png(rgb, at=(top, left), size=(H, W), fill=255)
+        assert got[1] == depth_png
+        assert got[2] == encode_png(mask, at=(top, left), size=(H, W))
+        np.testing.assert_array_equal(got[3], values)
+    rgb, mask = np.zeros((3, 4, 3), np.uint8), np.ones((3, 4), bool)
+    with pytest.raises(ValueError, match="view 'top'.*differ"):
+        encode_view(rgb, np.ones((2, 4), np.float32), mask, what="view 'top'")
+    with pytest.raises(ValueError, match="view 'top'.*16-bit"):
+        encode_view(rgb, np.full((3, 4), np.nan, np.float32), mask, what="view 'top'")
+
+
+def test_npy_of_concatenated_parts_copies_what_numpy_would_save():
+    rng = np.random.default_rng(11)
+    parts = [rng.random(n).astype(np.float32) for n in (5, 0, 17)] + [np.ones(40, np.float32)[::2]]
+    buf = io.BytesIO()
+    np.save(buf, np.concatenate(parts), allow_pickle=False)
+    assert encode_npy_concat(parts) == buf.getvalue()
+    with pytest.raises(ValueError, match="one dtype"):
+        encode_npy_concat([np.ones(2, np.float32), np.ones(2)])
