@@ -68,14 +68,11 @@ def test_adler32_combine_matches_zlib():
     [(np.uint8, 3, 255), (np.uint8, 1, 7), (np.uint16, 1, 0), (np.uint16, 1, 300),
      (np.bool_, 1, False), (np.bool_, 1, True)],
 )  # fmt: skip
-def test_png_of_a_crop_decodes_to_the_whole_image(dtype, channels, fill):
+def test_png_of_a_crop_decodes_to_the_whole_image(dtype, channels, fill, boxes_of):
     """A crop at any place (edges, full frame, empty) decodes to the crop on a fill frame."""
     rng = np.random.default_rng(6)
-    boxes = [(0, 0, 12, 17), (0, 0, 0, 0), (3, 4, 0, 5), (0, 3, 5, 6), (7, 2, 5, 9), (11, 16, 1, 1)]
-    boxes += [tuple(int(x) for x in rng.integers(0, 6, 4)) for _ in range(20)]
     H, W = 12, 17  # noqa: N806
-    for top, left, h, w in boxes:
-        h, w = min(h, H - top), min(w, W - left)
+    for top, left, h, w in boxes_of(rng, H, W):
         shape = (h, w) if channels == 1 else (h, w, 3)
         if dtype == np.bool_:
             crop = rng.random(shape) > 0.5
@@ -133,13 +130,10 @@ def test_npy_bytes_are_what_numpy_saves(array):
     np.testing.assert_array_equal(np.load(io.BytesIO(encode_npy(array))), array)
 
 
-def test_encode_view_gives_the_bytes_of_the_separate_encoders():
+def test_encode_view_gives_the_bytes_of_the_separate_encoders(boxes_of):
     rng = np.random.default_rng(10)
     H, W = 14, 21  # noqa: N806
-    boxes = [(0, 0, 14, 21), (0, 0, 0, 0), (13, 20, 1, 1), (2, 3, 5, 9), (8, 0, 6, 21)]
-    boxes += [tuple(int(x) for x in rng.integers(0, 9, 4)) for _ in range(15)]
-    for top, left, h, w in boxes:
-        h, w = min(h, H - top), min(w, W - left)
+    for top, left, h, w in boxes_of(rng, H, W, n_random=15):
         rgb = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
         mask = rng.random((h, w)) > 0.4
         depth = np.where(mask, rng.uniform(0.2, 5.0, (h, w)), 0).astype(np.float32)

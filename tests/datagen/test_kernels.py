@@ -95,13 +95,10 @@ def test_depth_that_millimetres_cannot_hold_is_refused(bad, message):
             depth_to_mm(depth)
 
 
-def test_depth_png_of_a_crop_is_the_millimetre_png_anywhere_in_the_frame():
+def test_depth_png_of_a_crop_is_the_millimetre_png_anywhere_in_the_frame(boxes_of):
     rng = np.random.default_rng(7)
     H, W = 13, 19  # noqa: N806
-    boxes = [(0, 0, 13, 19), (0, 0, 0, 0), (12, 18, 1, 1), (0, 5, 4, 3), (9, 0, 4, 19)]
-    boxes += [tuple(int(x) for x in rng.integers(0, 8, 4)) for _ in range(20)]
-    for top, left, h, w in boxes:
-        h, w = min(h, H - top), min(w, W - left)
+    for top, left, h, w in boxes_of(rng, H, W):
         crop = rng.uniform(0.3, 60.0, (h, w)).astype(np.float32)
         crop[rng.random((h, w)) < 0.3] = 0.0
         png, values = encode_depth_png(crop, at=(top, left), size=(H, W))
