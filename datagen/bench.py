@@ -1,8 +1,10 @@
 """``masslift bench datagen``: end-to-end RGB-D views/s per process, 1 vs N workers, overhead.
 
 Each configuration renders the same objects into a fresh dataset through the real pipeline
-(render, depth linearisation, PNG encoding, hashing, writing, manifest) in worker processes
-with one rasteriser thread each, so "per process" is "per core". Reported per run:
+(render, depth linearisation, PNG encoding, file checks, writing, manifest) in worker processes
+rasterising in their own thread (Mesa llvmpipe, ``LP_NUM_THREADS=0``), so "per process" is
+"per core". Each worker draws a probe scene before its first object (GL context, shader
+compiles), so the figures are steady state. Reported per run:
 - ``views_per_s_per_process``: views / seconds the workers spent on objects;
 - ``views_per_s_wall``: views / wall time of the whole run (process start-up included);
 - ``render_fraction``: share of worker time inside MuJoCo's own render calls (context setup,
@@ -126,6 +128,9 @@ def run_benchmark(
             "load_average_1_5_15min": [round(x, 2) for x in os.getloadavg()],
             "platform": platform.platform(),
             "python": platform.python_version(),
+            # What the workers rasterise with: their default unless the caller's environment
+            # sets it (it is inherited).
+            "LP_NUM_THREADS": os.environ.get("LP_NUM_THREADS", "0"),
         },
         "objects": {"kind": kind, "count": one["objects"], "build_s": build_s},
         "image": "640x480, RGB PNG + uint16 depth PNG + 1-bit mask PNG + float depth, ISA-L level 0",

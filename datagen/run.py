@@ -89,8 +89,10 @@ _POOL = RendererPool()
 
 def _init_worker(config_json: dict) -> None:
     # Mesa's software rasteriser starts one thread per core in every process; with one worker
-    # per core that oversubscribes the CPU, so each worker renders on one thread.
-    os.environ.setdefault("LP_NUM_THREADS", "1")
+    # per core that oversubscribes the CPU. 0 rasterises in the worker's own thread: one
+    # worker rendered 15% faster than with one rasteriser thread (no hand-off between
+    # threads per draw), and two workers on two cores as fast.
+    os.environ.setdefault("LP_NUM_THREADS", "0")
     kernels.warm_up()  # compiled (or loaded from numba's cache) before the first object
     _warm_up_renderer(config_json)
 

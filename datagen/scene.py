@@ -80,6 +80,9 @@ def _base_scene(mode: str, camera: KinectCamera) -> tuple[mujoco.MjSpec, float |
     else:
         spec, top_z = mujoco.MjSpec(), None
     spec.modelname = f"datagen_{mode}"
+    # One thread: MuJoCo's threaded mesh processing made these small models compile slower
+    # (2.6 ms against 2.2 an object here), and a worker is meant to use one core.
+    spec.compiler.usethread = False
     _add_lights(spec)
     camera.add_to_spec(spec, CAMERA_NAME)
     return spec, top_z
