@@ -74,13 +74,44 @@ def _constant_rows(row: bytes, n_rows: int, first_row_raw: bool, final: bool):
 
     Every such row filters to zeros, except the image's first row (``first_row_raw``), whose
     row above counts as zeros. Rows of background above and below an object repeat between
-    views, so their compressed form is computed once per process.
+    views, so their compressed form is computed once per process; a first-time height costs
+    only the deflate (a run of 24 objects meets ~450 of them): the rows are a slice of a
+    cached block, and their Adler-32 is composed from one row's.
     """
-    filtered = np.zeros((n_rows, 1 + len(row)), dtype=np.uint8)
-    filtered[:, 0] = 2
+    capacity = 1 << max(0, n_rows - 1).bit_length()  # a power of two: few blocks per row
+    filtered = _rows_block(row, first_row_raw, capacity)[:n_rows]
+    raw_adler, zero_adler = _row_adlers(row)
+    adler = _repeat_adler(zero_adler, 1 + len(row), n_rows - first_row_raw)
     if first_row_raw:
-        filtered[0, 1:] = np.frombuffer(row, dtype=np.uint8)
-    return _deflate(filtered, final), isal_zlib.adler32(filtered), filtered.size
+        adler = adler32_combine(raw_adler, adler, (n_rows - 1) * (1 + len(row)))
+    return _deflate(filtered, final), adler, filtered.size
+
+
+@functools.lru_cache(maxsize=32)
+def _rows_block(row: bytes, first_row_raw: bool, n_rows: int) -> np.ndarray:
+    """(n_rows, 1 + L) filtered constant rows (see :func:`_constant_rows`), read-only."""
+    block = np.zeros((n_rows, 1 + len(row)), dtype=np.uint8)
+    block[:, 0] = 2
+    if first_row_raw:
+        block[0, 1:] = np.frombuffer(row, dtype=np.uint8)
+    block.flags.writeable = False
+    return block
+
+
+@functools.lru_cache(maxsize=64)
+def _row_adlers(row: bytes) -> tuple[int, int]:
+    """Adler-32 of the filtered first row (``row`` itself) and of a row that filters to 0."""
+    return isal_zlib.adler32(b"\x02" + row), isal_zlib.adler32(b"\x02" + bytes(len(row)))
+
+
+def _repeat_adler(adler: int, length: int, count: int) -> int:
+    """Adler-32 of ``count`` copies of a ``length``-byte string whose Adler-32 is ``adler``."""
+    result = 1  # the empty string's
+    while count:
+        if count & 1:
+            result = adler32_combine(result, adler, length)
+        adler, length, count = adler32_combine(adler, adler, length), 2 * length, count >> 1
+    return result
 
 
 @functools.lru_cache(maxsize=64)

@@ -158,3 +158,20 @@ def test_npy_of_concatenated_parts_copies_what_numpy_would_save():
     assert encode_npy_concat(parts) == buf.getvalue()
     with pytest.raises(ValueError, match="one dtype"):
         encode_npy_concat([np.ones(2, np.float32), np.ones(2)])
+
+
+def test_constant_rows_adler32_is_composed_exactly():
+    from masslift.datagen.encode import _constant_rows, _repeat_adler
+
+    piece = bytes(range(7)) * 3
+    for count in (0, 1, 2, 5, 64, 1000):
+        assert _repeat_adler(zlib.adler32(piece), len(piece), count) == zlib.adler32(piece * count)
+    row = bytes([255] * 30)
+    for n_rows, first in [(1, True), (1, False), (7, True), (300, False), (300, True)]:
+        filtered = np.zeros((n_rows, 31), np.uint8)
+        filtered[:, 0] = 2
+        if first:
+            filtered[0, 1:] = 255
+        deflated, adler, size = _constant_rows(row, n_rows, first, True)
+        assert adler == zlib.adler32(filtered.tobytes()) and size == filtered.size
+        assert zlib.decompress(deflated, -15) == filtered.tobytes()
