@@ -36,6 +36,7 @@ def _chunk(tag: bytes, payload: bytes) -> bytes:
 
 
 _IEND = _chunk(b"IEND", b"")
+_IDAT_CRC = isal_zlib.crc32(b"IDAT")
 _BIT_DEPTH = {(np.dtype(bool), 1): 1, (np.dtype(np.uint8), 1): 8, (np.dtype(np.uint8), 3): 8,
               (np.dtype(np.uint16), 1): 16}  # (dtype, channels) -> PNG bit depth  # fmt: skip
 
@@ -286,8 +287,14 @@ def _png(
     adler = 1
     for _, part_adler, length in parts:
         adler = adler32_combine(adler, part_adler, length)
-    idat = b"".join((b"\x78\x01", *(p[0] for p in parts), struct.pack(">I", adler)))
-    return b"".join((_png_header(width, height, bit_depth, color), _chunk(b"IDAT", idat), _IEND))
+    # The IDAT chunk's pieces are joined once, with the file; its CRC runs over them in turn.
+    idat = (b"\x78\x01", *(p[0] for p in parts), struct.pack(">I", adler))
+    crc = _IDAT_CRC
+    for piece in idat:
+        crc = isal_zlib.crc32(piece, crc)
+    size = struct.pack(">I", sum(map(len, idat)))
+    return b"".join((_png_header(width, height, bit_depth, color), size, b"IDAT", *idat,
+                     struct.pack(">I", crc), _IEND))  # fmt: skip
 
 
 @functools.lru_cache(maxsize=64)

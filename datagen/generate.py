@@ -155,15 +155,15 @@ def sample_surface(scene: ObjectScene, n: int, rng: np.random.Generator) -> np.n
     model, data, geoms = scene.model, scene.data, scene.object_geoms
     if len(geoms) == 0:
         raise ValueError("the scene has no visual geoms of the object")
-    for g in geoms:
-        if int(model.geom_type[g]) != int(mujoco.mjtGeom.mjGEOM_MESH):
-            raise ValueError(f"{model.geom(g).name}: visual geom is not a mesh")
+    not_mesh = geoms[model.geom_type[geoms] != int(mujoco.mjtGeom.mjGEOM_MESH)]
+    if len(not_mesh):
+        raise ValueError(f"{model.geom(int(not_mesh[0])).name}: visual geom is not a mesh")
     meshes = model.geom_dataid[geoms]
-    # The geoms' poses in the object frame: T_obj_world @ T_world_geom.
-    T_obj_world = np.linalg.inv(scene.T_world_obj)
-    R = T_obj_world[:3, :3]
+    # The geoms' poses in the object frame: T_obj_world @ T_world_geom (rigid: R^T, -R^T t).
+    R = scene.T_world_obj[:3, :3].T
+    t = -R @ scene.T_world_obj[:3, 3]
     xmat = (R @ data.geom_xmat[geoms].reshape(-1, 3, 3)).reshape(-1, 9)  # (G, 9)
-    xpos = data.geom_xpos[geoms] @ R.T + T_obj_world[:3, 3]  # (G, 3)
+    xpos = data.geom_xpos[geoms] @ R.T + t  # (G, 3)
     u, r1, r2 = rng.random(n), rng.random(n), rng.random(n)
     points, area_m2 = kernels.surface_points(
         model.mesh_vert, model.mesh_face, model.mesh_vertadr[meshes], model.mesh_faceadr[meshes],
