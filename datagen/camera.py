@@ -255,10 +255,14 @@ class RGBDRenderer:
         *,
         geom_groups: tuple[int, ...] = (0, 1, 2),
         headlight: bool = False,
+        box_readback: bool = True,
     ) -> None:
         self.camera = camera or KinectCamera()
         self.geom_groups = tuple(geom_groups)
         self.headlight = headlight
+        # Read back only the projection of the geoms' boxes when it bounds everything drawn;
+        # False reads whole frames (the same images, slower: the reference for tests).
+        self.box_readback = box_readback
         self.render_time_s = 0.0
         t0 = time.perf_counter()
         self._gl = mujoco.GLContext(self.camera.width_px, self.camera.height_px)
@@ -274,6 +278,9 @@ class RGBDRenderer:
         self._seg_gl = np.empty((h, w, 3), dtype=np.uint8)
         self._seg_gl_rows = self._seg_gl.reshape(h, 3 * w)
         self._depth_gl = np.empty((h, w), dtype=np.float32)
+        # Read-back of one box of the frame (any size up to the frame): flat, sliced per view.
+        self._rgb_box = np.empty(3 * h * w, dtype=np.uint8)
+        self._depth_box = np.empty(h * w, dtype=np.float32)
         self.option = mujoco.MjvOption()
         self.option.geomgroup[:] = 0
         for g in self.geom_groups:
@@ -381,7 +388,13 @@ class RGBDRenderer:
                 self._draw(data)
                 if i == 0:  # the geoms drawn, their colours and the frustum: not pose-dependent
                     transparent, ab = self._any_transparent(), self._depth_coefficients()
-                crops.append(self._extract(data, pose, K, seg_ids, transparent, ab))
+                crop = None
+                if self.box_readback and seg_ids is None and not transparent:
+                    crop = self._read_box(data, pose, K, ab)
+                if crop is None:  # the whole frame: unbounded, segmented or see-through
+                    self._read(self._rect, self._rgb_gl, self._depth_gl)
+                    crop = self._extract(data, pose, K, seg_ids, transparent, ab)
+                crops.append(crop)
         finally:
             data.cam_xpos[cam_id], data.cam_xmat[cam_id] = saved
         shape = (self.camera.height_px, self.camera.width_px)
@@ -391,25 +404,44 @@ class RGBDRenderer:
         ]
 
     def _draw(self, data: mujoco.MjData) -> None:
-        """Render the posed camera into the read-back buffers (MuJoCo's calls only)."""
+        """Render the posed camera (MuJoCo's calls only; read back with :meth:`_read`)."""
         t0 = time.perf_counter()
         mujoco.mjv_updateScene(
             self.model, data, self.option, self._pert, self._vcam, _CATMASK, self._scene
         )
         mujoco.mjr_render(self._rect, self._scene, self._con)
-        mujoco.mjr_readPixels(self._rgb_gl, self._depth_gl, self._rect, self._con)
         self.render_time_s += time.perf_counter() - t0
 
+    def _read(self, rect: mujoco.MjrRect, rgb: np.ndarray, depth: np.ndarray | None) -> None:
+        t0 = time.perf_counter()
+        mujoco.mjr_readPixels(rgb, depth, rect, self._con)
+        self.render_time_s += time.perf_counter() - t0
+
+    def _read_box(self, data, pose, K, ab) -> tuple | None:
+        """(rgb, depth, mask, roi) read back from the projection of the geoms' boxes only,
+        which holds everything drawn; None when nothing bounds the drawing."""
+        if self._geom_boxes is None:
+            return None
+        H, W = self._depth_gl.shape  # noqa: N806
+        r0, r1, c0, c1 = kernels.projected_box(
+            data.geom_xpos, data.geom_xmat, *self._geom_boxes, pose, K, H, W
+        )
+        if r0 < 0:  # a geom reaches behind the image plane
+            return None
+        h, w = r1 - r0, c1 - c0
+        if h == 0 or w == 0:  # nothing in view
+            empty = np.zeros((0, 0), np.float32)
+            return np.zeros((0, 0, 3), np.uint8), empty, empty.astype(bool), _EMPTY_BOX
+        # The box alone: reading back the whole frame cost ~0.75 ms more per view.
+        depth_box = self._depth_box[: h * w].reshape(h, w)  # bottom-up, like the frame
+        rgb_box = self._rgb_box[: 3 * h * w].reshape(h, 3 * w)
+        self._read(mujoco.MjrRect(c0, H - r1, w, h), rgb_box, depth_box)
+        rgb, depth, mask, t0, t1, l0, l1 = kernels.crop_tight(depth_box, rgb_box, *ab)
+        return rgb, depth, mask, _box_slices(r0 + t0, r0 + t1, c0 + l0, c0 + l1)
+
     def _extract(self, data, pose, K, seg_ids, transparent: bool, ab) -> tuple:
-        """(rgb, depth, mask, roi) of the view just drawn, with the extra passes it needs;
-        ``ab``: the depth buffer's coefficients (see :meth:`_depth_coefficients`)."""
-        if seg_ids is None and not transparent and self._geom_boxes is not None:
-            # One pass: the projected geom boxes, the tight box inside them, the crop.
-            rgb, depth, mask, r0, r1, c0, c1 = kernels.crop_bounded(
-                self._depth_gl, self._rgb_gl_rows, data.geom_xpos, data.geom_xmat,
-                *self._geom_boxes, pose, K, *ab,
-            )  # fmt: skip
-            return rgb, depth, mask, _box_slices(r0, r1, c0, c1)
+        """(rgb, depth, mask, roi) of the view just drawn and read back whole, with the extra
+        passes it needs; ``ab``: the depth buffer's coefficients (see :meth:`_depth_coefficients`)."""
         # Everything drawn lies in the projection of the geoms' boxes: only that part of the
         # frame needs scanning for the tight box.
         bound = _projected_box(self._geom_boxes, data, pose, K, self._depth_gl.shape)

@@ -127,14 +127,11 @@ def crop_view(depth_gl, rgb_gl, cover_gl, top, left, h, w, a, b):
 
 
 @_jit
-def crop_bounded(depth_gl, rgb_gl, geom_xpos, geom_xmat, ids, aabb, T_world_cam, K, a, b):
-    """:func:`projected_box`, :func:`nonzero_box` of the depth buffer inside it, then
-    :func:`crop_view` of that box (no transparent geoms): (rgb, depth, mask, r0, r1, c0, c1)."""
+def crop_tight(depth_gl, rgb_gl, a, b):
+    """:func:`nonzero_box` of a whole bottom-up read-back (no transparent geoms), then
+    :func:`crop_view` of that box: (rgb, depth, mask, r0, r1, c0, c1) in its coordinates."""
     h, w = depth_gl.shape
-    r0, r1, c0, c1 = projected_box(geom_xpos, geom_xmat, ids, aabb, T_world_cam, K, h, w)
-    if r0 < 0:  # a geom reaches behind the image plane: scan the whole frame
-        r0, r1, c0, c1 = 0, h, 0, w
-    t0, t1, l0, l1 = nonzero_box(depth_gl, r0, r1, c0, c1, True)
+    t0, t1, l0, l1 = nonzero_box(depth_gl, 0, h, 0, w, True)
     rgb, depth, mask = crop_view(depth_gl, rgb_gl, None, t0, l0, t1 - t0, l1 - l0, a, b)
     return rgb, depth, mask, t0, t1, l0, l1
 
@@ -352,7 +349,7 @@ def warm_up() -> None:
     nonzero_box(np.zeros((4, 4), np.bool_), 0, 4, 0, 4, False)  # a segmentation mask
     flat, a = gl_rgb.reshape(4, 12), np.float32(1.0)
     crop_view(gl_depth, flat, flat, 0, 0, 2, 2, a, a)  # with transparent geoms
-    crop_bounded(gl_depth, flat, pos, xmat, np.zeros(1, np.int64), np.ones((1, 6)), T, K, a, a)
+    crop_tight(gl_depth, flat, a, a)
     rgb, depth, mask = crop_view(gl_depth, flat, None, 0, 0, 2, 2, a, a)
     encode_depth_png(depth, at=(1, 1), size=(4, 4))
     encode_view(rgb, depth, mask, at=(1, 1), size=(4, 4))
@@ -370,7 +367,7 @@ _KERNELS = {
         projected_box,
         nonzero_box,
         crop_view,
-        crop_bounded,
+        crop_tight,
         depth_mm,
         up_filtered_band,
         bits_band,

@@ -153,11 +153,14 @@ def test_roi_is_the_tight_box_from_near_far_and_partial_views():
     # vertical edges, so every row and column of the box's projection holds pixels.
     for dx, dz in rng.uniform(-0.003, 0.003, (12, 2)):
         poses.append(look_at([0.5 + dx, -0.6, 0.3 + dz], [0.5 + dx, 0.0, 0.3 + dz]))
-    with RGBDRenderer(model, CAM) as renderer:
+    with RGBDRenderer(model, CAM) as boxed, RGBDRenderer(model, CAM, box_readback=False) as full:
         for i, T in enumerate(poses):
-            frame = renderer.render(data, "kinect", T_world_cam=T)
+            frame = boxed.render(data, "kinect", T_world_cam=T)  # reads back the box only
+            reference = full.render(data, "kinect", T_world_cam=T)
             # Against the whole read-back depth buffer, not the frame built from the crop.
-            assert frame.roi == _full_frame_box(renderer._depth_gl[::-1] > 0), (i, T)
+            assert frame.roi == _full_frame_box(full._depth_gl[::-1] > 0), (i, T)
+            for name in ("rgb", "depth_m", "mask"):
+                np.testing.assert_array_equal(getattr(frame, name), getattr(reference, name))
 
 
 def test_no_box_bound_when_something_drawn_is_not_a_bounded_geom():
