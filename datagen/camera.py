@@ -240,7 +240,8 @@ def _union(a: tuple[slice, slice], b: tuple[slice, slice]) -> tuple[slice, slice
 
 
 class RGBDRenderer:
-    """Offscreen RGB + planar depth from one ``mjr_render`` pass and one ``mjr_readPixels``.
+    """Offscreen RGB + planar depth from one ``mjr_render`` pass and one ``mjr_readPixels``
+    (of the box the geoms can cover when their boxes bound everything drawn, else the frame).
 
     Owns a GL context (reused across models with :meth:`set_model`) and the MuJoCo render
     context of the current model. Use as a context manager or call :meth:`close`.
