@@ -23,10 +23,9 @@ from PIL import Image
 
 from masslift.assets.massprops import SolidPart, check_inertia, mass_properties
 from masslift.assets.object_asset import ASSET_MJCF, ObjectAsset, PartRecord
+from masslift.assets.object_spec import COLLISION_GROUP, VISUAL_GROUP
 from masslift.fileio import atomic_directory
 
-VISUAL_GROUP = 2
-COLLISION_GROUP = 3
 MASS_RTOL = 1e-6
 
 
@@ -235,43 +234,3 @@ def verify_compiled_mass(model: mujoco.MjModel, asset: ObjectAsset) -> None:
             f"object {asset.id!r}: compiled body mass {body_mass!r} kg differs from "
             f"mass_kg {asset.mass_kg!r}"
         )
-
-
-def load_object_spec(asset: ObjectAsset, *, visual_only: bool = False) -> mujoco.MjSpec:
-    """The object's MjSpec with absolute file paths, ready for ``MjSpec.attach`` into a scene.
-
-    ``visual_only`` leaves out the collision geoms and their hull meshes (render scenes):
-    compiling the hulls was more than half of a render scene's compile time. They are cut
-    from the XML, because ``MjSpec.delete`` costs more than compiling them.
-    """
-    if visual_only:
-        spec = mujoco.MjSpec.from_string(_visual_only_xml(asset.mjcf_path))
-    else:
-        spec = mujoco.MjSpec.from_file(str(asset.mjcf_path))
-    # resolve(): MuJoCo reads a relative file name against the spec's own folder, so a library
-    # given as a relative path (``--objects objects/``) would have it prefixed twice.
-    folder = asset.folder.resolve()
-    for mesh in spec.meshes:
-        mesh.file = str(folder / mesh.file)
-    for tex in spec.textures:
-        if tex.file:
-            tex.file = str(folder / tex.file)
-    return spec
-
-
-def _visual_only_xml(mjcf_path: Path) -> str:
-    """The object MJCF without geoms of the collision group and the meshes only they used."""
-    try:
-        root = ET.parse(mjcf_path).getroot()
-    except (OSError, ET.ParseError) as e:
-        raise ValueError(f"{mjcf_path}: {e}") from None
-    for parent in root.iter():
-        for geom in parent.findall("geom"):
-            if geom.get("group") == str(COLLISION_GROUP):
-                parent.remove(geom)
-    used = {g.get("mesh") for g in root.iter("geom")}
-    for asset_el in root.iter("asset"):
-        for mesh in asset_el.findall("mesh"):
-            if mesh.get("name") not in used:
-                asset_el.remove(mesh)
-    return ET.tostring(root, encoding="unicode")

@@ -17,7 +17,7 @@ import numpy as np
 
 import masslift.assets
 from masslift.assets.object_asset import ObjectAsset
-from masslift.assets.writer import VISUAL_GROUP, load_object_spec
+from masslift.assets.object_spec import VISUAL_GROUP, load_object_spec
 from masslift.datagen.camera import KinectCamera
 
 SCENE_MODES = ("object", "tabletop")

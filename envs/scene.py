@@ -20,7 +20,7 @@ import mujoco
 import numpy as np
 
 from masslift.assets.object_asset import ObjectAsset
-from masslift.assets.writer import COLLISION_GROUP, VISUAL_GROUP, load_object_spec
+from masslift.assets.object_spec import COLLISION_GROUP, VISUAL_GROUP, load_object_spec
 from masslift.datagen.camera import KinectCamera, look_at
 from masslift.envs.config import TIMESTEP_S
 

@@ -9,6 +9,7 @@ import trimesh
 
 from masslift.assets.massprops import check_inertia
 from masslift.assets.object_asset import ObjectAsset
+from masslift.assets.object_spec import load_object_spec
 from masslift.assets.procedural import (
     CATEGORIES,
     MASS_RANGE_KG,
@@ -23,7 +24,6 @@ from masslift.assets.procedural_design import (
     design_solids,
     solid_mesh,
 )
-from masslift.assets.writer import load_object_spec
 
 N_OBJECTS = 50
 SEED = 7

@@ -5,8 +5,8 @@ import trimesh
 
 from masslift.assets.massprops import SolidPart, check_inertia, mass_properties
 from masslift.assets.object_asset import ObjectAsset, load_library
+from masslift.assets.object_spec import COLLISION_GROUP, load_object_spec
 from masslift.assets.primitives import closed_form_volume_m3, write_primitive
-from masslift.assets.writer import COLLISION_GROUP, load_object_spec
 
 
 @pytest.mark.parametrize(
