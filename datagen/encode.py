@@ -12,10 +12,12 @@ rows above and below are cached deflate blocks. The output depends only on the p
 from __future__ import annotations
 
 import functools
+import io
 import struct
 
 import numpy as np
 from isal import isal_zlib
+from numpy.lib import format as npy_format
 
 from masslift.datagen import kernels
 
@@ -330,8 +332,7 @@ def scatter_depth(depth_mm: np.ndarray, values: np.ndarray, what: str = "depth")
 
 def encode_npy(array: np.ndarray) -> bytes:
     """The bytes ``np.save`` writes for ``array`` (format 1.0, C order), without its ~0.2 ms of
-    argument handling and file-object writes per call: a header naming dtype and shape,
-    padded with spaces to a multiple of 64 bytes, then the raw data."""
+    argument handling and file-object writes per call: numpy's header, then the raw data."""
     array = np.ascontiguousarray(array)
     return _npy_header(array.dtype, array.shape) + array.tobytes()
 
@@ -347,8 +348,10 @@ def encode_npy_concat(parts: list[np.ndarray]) -> bytes:
 
 
 def _npy_header(dtype: np.dtype, shape: tuple[int, ...]) -> bytes:
+    """numpy's own format-1.0 header for a C-ordered array of ``dtype`` and ``shape``."""
     if dtype.hasobject:
         raise ValueError(f"encode_npy: {dtype} arrays need pickling")
-    header = f"{{'descr': {dtype.str!r}, 'fortran_order': False, 'shape': {shape!r}, }}"
-    header += " " * (-(10 + len(header) + 1) % 64) + "\n"
-    return b"\x93NUMPY\x01\x00" + len(header).to_bytes(2, "little") + header.encode("latin1")
+    buf = io.BytesIO()
+    header = {"descr": npy_format.dtype_to_descr(dtype), "fortran_order": False, "shape": shape}
+    npy_format.write_array_header_1_0(buf, header)
+    return buf.getvalue()
