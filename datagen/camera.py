@@ -421,16 +421,13 @@ class RGBDRenderer:
     def _read_box(self, data, pose, K, ab) -> tuple | None:
         """(rgb, depth, mask, roi) read back from the projection of the geoms' boxes only,
         which holds everything drawn; None when nothing bounds the drawing."""
-        if self._geom_boxes is None:
+        H = self._depth_gl.shape[0]  # noqa: N806
+        bound = _projected_box(self._geom_boxes, data, pose, K, self._depth_gl.shape)
+        if bound is None:
             return None
-        H, W = self._depth_gl.shape  # noqa: N806
-        r0, r1, c0, c1 = kernels.projected_box(
-            data.geom_xpos, data.geom_xmat, *self._geom_boxes, pose, K, H, W
-        )
-        if r0 < 0:  # a geom reaches behind the image plane
-            return None
+        (r0, r1), (c0, c1) = (bound[0].start, bound[0].stop), (bound[1].start, bound[1].stop)
         h, w = r1 - r0, c1 - c0
-        if h == 0 or w == 0:  # nothing in view
+        if h == 0:  # nothing in view (an empty box is _EMPTY_BOX)
             empty = np.zeros((0, 0), np.float32)
             return np.zeros((0, 0, 3), np.uint8), empty, empty.astype(bool), _EMPTY_BOX
         # The box alone: reading back the whole frame cost ~0.75 ms more per view.
