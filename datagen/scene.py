@@ -76,7 +76,7 @@ def _base_scene(mode: str, camera: KinectCamera) -> tuple[mujoco.MjSpec, float |
         if not TABLE_XML.exists():
             raise FileNotFoundError(f"{TABLE_XML}: table scene not found")
         spec = mujoco.MjSpec.from_file(str(TABLE_XML))
-        top_z = table_top_z_m(mujoco.MjSpec.from_file(str(TABLE_XML)))
+        top_z = table_top_z_m(spec)  # compiling leaves the spec as it was
     else:
         spec, top_z = mujoco.MjSpec(), None
     spec.modelname = f"datagen_{mode}"
@@ -102,11 +102,23 @@ def build_scene(
         raise ValueError(f"{where}: cannot read {asset.mjcf}: {e}") from None
     base, top_z = _base_scene(mode, camera)
     spec = base.copy()  # ~10 us; building it took ~0.2 ms an object (the table: a compile)
-    height = 0.0 if top_z is None else top_z + asset.dims_m[2] / 2.0
-    origin = np.array([0.0, 0.0, height])
+    origin = _object_origin(top_z, asset.dims_m[2])
     frame = spec.worldbody.add_frame(pos=origin.tolist())
     try:
         frame.attach_body(child.body("object"), OBJECT_PREFIX, "")
+    except ValueError as e:
+        raise ValueError(f"{where}: scene does not compile: {e}") from None
+    return _compiled(spec, origin, top_z, where)
+
+
+def _object_origin(top_z: float | None, height_m: float) -> np.ndarray:
+    """(3,) where the object's origin goes: the world origin, or standing on the table."""
+    return np.array([0.0, 0.0, 0.0 if top_z is None else top_z + height_m / 2.0])
+
+
+def _compiled(spec: mujoco.MjSpec, origin: np.ndarray, top_z: float | None, where: str):
+    """The :class:`ObjectScene` of a scene spec whose object body sits at ``origin``."""
+    try:
         model = spec.compile()
     except ValueError as e:
         raise ValueError(f"{where}: scene does not compile: {e}") from None
@@ -136,16 +148,10 @@ def probe_scene(camera: KinectCamera | None = None, mode: str = "object") -> Obj
     )  # fmt: skip
     material = spec.add_material(name="probe", specular=0.1)
     material.textures[int(mujoco.mjtTextureRole.mjTEXROLE_RGB)] = "probe"
-    origin = [0.0, 0.0, 0.0 if top_z is None else top_z + 0.05]
-    body = spec.worldbody.add_body(name=f"{OBJECT_PREFIX}object", pos=origin)
+    origin = _object_origin(top_z, 0.1)
+    body = spec.worldbody.add_body(name=f"{OBJECT_PREFIX}object", pos=origin.tolist())
     body.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.05, 0.04, 0.05], material="probe",
                   group=VISUAL_GROUP)  # fmt: skip
     body.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.03], pos=[0, 0, 0.06],
                   rgba=[0.3, 0.6, 0.3, 1], group=VISUAL_GROUP)  # fmt: skip
-    model = spec.compile()
-    data = mujoco.MjData(model)
-    mujoco.mj_forward(model, data)
-    geoms = np.flatnonzero(model.geom_bodyid == model.body(f"{OBJECT_PREFIX}object").id)
-    T = np.eye(4)
-    T[:3, 3] = origin
-    return ObjectScene(model, data, T, geoms.astype(np.int64), top_z)
+    return _compiled(spec, origin, top_z, "the probe scene")
