@@ -39,6 +39,7 @@ from masslift.datagen.encode import encode_npy, encode_npy_concat, encode_view
 from masslift.datagen.noise import NOISE_MODELS, KinectNoiseConfig, apply_kinect_v1_noise
 from masslift.datagen.scene import (
     CAMERA_NAME,
+    PROBE_DIMS_M,
     SCENE_MODES,
     ObjectScene,
     build_scene,
@@ -289,16 +290,7 @@ def render_object(
     t0 = time.perf_counter()
     where = f"{asset.folder}"
     scene = build_scene(asset, config.camera, config.scene)
-    if config.scene == "tabletop":
-        views = tabletop_views(scene.table_top_z_m, asset.dims_m[2])
-    else:
-        views = object_views(
-            asset.dims_m,
-            config.view_set,
-            config.distance_mode,
-            config.distance_factor,
-            znear_m=config.camera.znear_m,
-        )
+    views = _scene_views(scene, asset.dims_m, config)
     check_clip_range(asset.dims_m, views, config.camera, where)
     clock.switch("context")  # the renderer switching to this model: MuJoCo's calls are render
     before = renderer_pool.render_time_s
@@ -362,7 +354,7 @@ def _render_views(
 ) -> tuple[dict[str, bytes], dict[str, dict]]:
     """Render and encode every view: the per-view files, depth_m.npy and camera records."""
     T_obj_world = np.linalg.inv(scene.T_world_obj)
-    mask_geoms = scene.object_geoms if config.scene == "tabletop" else None
+    mask_geoms = _mask_geoms(scene, config)
     files: dict[str, bytes] = {}
     values, n_values = [], 0
     camera_views = {}
@@ -430,16 +422,30 @@ def warm_up(pool: RendererPool, config: DatagenConfig) -> None:
     encoders' first calls (~150 ms, mostly inside render calls, which flattered the
     benchmark's overhead figure)."""
     scene = probe_scene(config.camera, config.scene)
-    if config.scene == "tabletop":
-        view = tabletop_views(scene.table_top_z_m, 0.1)[0]
-    else:
-        view = object_views((0.1, 0.08, 0.11), znear_m=config.camera.znear_m)[0]
+    view = _scene_views(scene, PROBE_DIMS_M, config)[0]
     renderer = pool.get(scene.model, config.camera)
-    mask_geoms = scene.object_geoms if config.scene == "tabletop" else None
     (crop,) = renderer.render_crops(
-        scene.data, CAMERA_NAME, [view.T_ref_cam], mask_geoms=mask_geoms
+        scene.data, CAMERA_NAME, [view.T_ref_cam], mask_geoms=_mask_geoms(scene, config)
     )
     _encode_view(crop, view.name, {})
+
+
+def _scene_views(scene: ObjectScene, dims_m, config: DatagenConfig) -> tuple[View, ...]:
+    """The views of ``config`` around an object of ``dims_m`` in ``scene``."""
+    if config.scene == "tabletop":
+        return tabletop_views(scene.table_top_z_m, dims_m[2])
+    return object_views(
+        dims_m,
+        config.view_set,
+        config.distance_mode,
+        config.distance_factor,
+        znear_m=config.camera.znear_m,
+    )
+
+
+def _mask_geoms(scene: ObjectScene, config: DatagenConfig) -> np.ndarray | None:
+    # Alone in its scene every geom is the object's; on the table a segmentation pass is needed.
+    return scene.object_geoms if config.scene == "tabletop" else None
 
 
 class RendererPool:

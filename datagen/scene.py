@@ -23,6 +23,7 @@ from masslift.datagen.camera import KinectCamera
 SCENE_MODES = ("object", "tabletop")
 CAMERA_NAME = "kinect"
 OBJECT_PREFIX = "obj/"
+PROBE_DIMS_M = (0.1, 0.08, 0.1)  # probe_scene: its box stands on the table, a sphere on top
 TABLE_XML = Path(masslift.assets.__file__).parent / "scene" / "table.xml"
 # (direction the light travels, diffuse, specular): a key light from the front above and a
 # weaker fill from behind below, so that the bottom view is not black; low specular as in
@@ -148,7 +149,7 @@ def probe_scene(camera: KinectCamera | None = None, mode: str = "object") -> Obj
     )  # fmt: skip
     material = spec.add_material(name="probe", specular=0.1)
     material.textures[int(mujoco.mjtTextureRole.mjTEXROLE_RGB)] = "probe"
-    origin = _object_origin(top_z, 0.1)
+    origin = _object_origin(top_z, PROBE_DIMS_M[2])
     body = spec.worldbody.add_body(name=f"{OBJECT_PREFIX}object", pos=origin.tolist())
     body.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.05, 0.04, 0.05], material="probe",
                   group=VISUAL_GROUP)  # fmt: skip
