@@ -334,9 +334,10 @@ def signatures() -> dict[str, int]:
 
 
 def warm_up() -> None:
-    """Compile (or load from numba's cache) every kernel for the types datagen passes, through
-    the same calls as datagen makes (a test checks that rendering adds no signature)."""
-    from masslift.datagen.encode import depth_to_mm, encode_depth_png, encode_png, encode_view
+    """Compile (or load from numba's cache) the kernels a datagen worker calls, for the types
+    it passes, through the same calls (a test checks that rendering adds no signature). The
+    single-image encoders (``encode_png``, ``encode_depth_png``) compile on first use."""
+    from masslift.datagen.encode import encode_view
 
     gl_depth = np.zeros((4, 4), np.float32)
     gl_rgb = np.zeros((4, 4, 3), np.uint8)
@@ -351,10 +352,7 @@ def warm_up() -> None:
     crop_view(gl_depth, flat, flat, 0, 0, 2, 2, a, a)  # with transparent geoms
     crop_tight(gl_depth, flat, a, a)
     rgb, depth, mask = crop_view(gl_depth, flat, None, 0, 0, 2, 2, a, a)
-    encode_depth_png(depth, at=(1, 1), size=(4, 4))
     encode_view(rgb, depth, mask, at=(1, 1), size=(4, 4))
-    for image, fill in ((rgb, 255), (depth_to_mm(depth), 0), (mask, False)):
-        encode_png(image, at=(1, 1), size=(4, 4), fill=fill)
     # The model's mesh arrays: float32 vertices, int32 faces and addresses.
     one, u = np.zeros(1, np.int32), np.full(2, 0.5)
     verts, faces = np.eye(3, dtype=np.float32), np.arange(3, dtype=np.int32).reshape(1, 3)

@@ -93,14 +93,15 @@ def _init_worker(config_json: dict) -> None:
     # worker rendered 15% faster than with one rasteriser thread (no hand-off between
     # threads per draw), and two workers on two cores as fast.
     os.environ.setdefault("LP_NUM_THREADS", "0")
-    kernels.warm_up()  # compiled (or loaded from numba's cache) before the first object
-    _warm_up_renderer(config_json)
+    _warm_up(config_json)
 
 
-def _warm_up_renderer(config_json: dict) -> None:
-    # The GL context and shaders too: start-up, not the first object's render time. Best
-    # effort: if rendering cannot work here, every object records why (a broken initializer
-    # would instead look like dead workers).
+def _warm_up(config_json: dict) -> None:
+    """Before the first object: the kernels (compiled, or loaded from numba's cache), the GL
+    context and the shaders, so that start-up is not counted in that object's time."""
+    kernels.warm_up()
+    # Best effort: if rendering cannot work here, every object records why (a broken
+    # initializer would instead look like dead workers).
     try:
         warm_up(_POOL, DatagenConfig.from_json_dict(config_json))
     except Exception:
@@ -232,8 +233,7 @@ def remove_scratch(out_dir: Path) -> None:
 
 def _serial(jobs: list[_Job], out: str, cfg: dict, _options: RunOptions) -> Iterator[dict]:
     try:
-        kernels.warm_up()
-        _warm_up_renderer(cfg)
+        _warm_up(cfg)
         for job in jobs:
             yield render_job(job.folder, out, cfg, job.asset_sha256)
     finally:
