@@ -24,7 +24,7 @@ import time
 from pathlib import Path
 
 from masslift.datagen.generate import DatagenConfig
-from masslift.datagen.run import RunOptions, generate_dataset
+from masslift.datagen.run import RASTERISER_THREADS, RunOptions, generate_dataset
 from masslift.fileio import read_json
 
 PRIMITIVE_SIZES = (
@@ -130,7 +130,7 @@ def run_benchmark(
             "python": platform.python_version(),
             # What the workers rasterise with: their default unless the caller's environment
             # sets it (it is inherited).
-            "LP_NUM_THREADS": os.environ.get("LP_NUM_THREADS", "0"),
+            "LP_NUM_THREADS": os.environ.get("LP_NUM_THREADS", RASTERISER_THREADS),
         },
         "objects": {"kind": kind, "count": one["objects"], "build_s": build_s},
         "image": "640x480, RGB PNG + uint16 depth PNG + 1-bit mask PNG + float depth, ISA-L level 0",

@@ -85,6 +85,7 @@ class _Job:
 # ---- the worker side -------------------------------------------------------------------------
 
 _POOL = RendererPool()
+RASTERISER_THREADS = "0"  # workers' LP_NUM_THREADS unless the environment sets it (see below)
 
 
 def _init_worker(config_json: dict) -> None:
@@ -92,7 +93,7 @@ def _init_worker(config_json: dict) -> None:
     # per core that oversubscribes the CPU. 0 rasterises in the worker's own thread: one
     # worker rendered 15% faster than with one rasteriser thread (no hand-off between
     # threads per draw), and two workers on two cores as fast.
-    os.environ.setdefault("LP_NUM_THREADS", "0")
+    os.environ.setdefault("LP_NUM_THREADS", RASTERISER_THREADS)
     _warm_up(config_json)
 
 
