@@ -11,6 +11,7 @@ from xml.etree import ElementTree as ET
 
 import mujoco
 
+from masslift.assets.obj_msh import obj_to_msh
 from masslift.assets.object_asset import ObjectAsset
 
 VISUAL_GROUP = 2  # rendered geoms: no collision, no mass
@@ -22,7 +23,9 @@ def load_object_spec(asset: ObjectAsset, *, visual_only: bool = False) -> mujoco
 
     ``visual_only`` leaves out the collision geoms and their hull meshes (render scenes):
     compiling the hulls was more than half of a render scene's compile time. They are cut
-    from the XML, because ``MjSpec.delete`` costs more than compiling them.
+    from the XML, because ``MjSpec.delete`` costs more than compiling them. Its OBJ meshes
+    come as MSH bytes in ``spec.assets`` where :func:`obj_to_msh` reads them (MuJoCo's OBJ
+    reader was ~40% of the compile); a scene the spec is attached to needs those assets too.
     """
     if visual_only:
         spec = mujoco.MjSpec.from_string(_visual_only_xml(asset.mjcf_path))
@@ -31,12 +34,31 @@ def load_object_spec(asset: ObjectAsset, *, visual_only: bool = False) -> mujoco
     # resolve(): MuJoCo reads a relative file name against the spec's own folder, so a library
     # given as a relative path (``--objects objects/``) would have it prefixed twice.
     folder = asset.folder.resolve()
+    assets = {}
     for mesh in spec.meshes:
-        mesh.file = str(folder / mesh.file)
+        path = folder / mesh.file
+        mesh.file = str(path)
+        msh = _msh_of(path) if visual_only else None
+        if msh is not None:
+            mesh.file = f"{mesh.name}.msh"  # a name in the spec's virtual file system
+            assets[mesh.file] = msh
+    if assets:
+        spec.assets = assets
     for tex in spec.textures:
         if tex.file:
             tex.file = str(folder / tex.file)
     return spec
+
+
+def _msh_of(path: Path) -> bytes | None:
+    """The MSH bytes of OBJ file ``path``, or None (MuJoCo then reads the file and reports
+    what is wrong with it)."""
+    if path.suffix.lower() != ".obj":
+        return None
+    try:
+        return obj_to_msh(path.read_bytes())
+    except OSError:
+        return None
 
 
 def _visual_only_xml(mjcf_path: Path) -> str:

@@ -19,7 +19,7 @@ import numpy as np
 from isal import isal_zlib
 from numpy.lib import format as npy_format
 
-from masslift.datagen import kernels
+from masslift.datagen import fixed_deflate, kernels
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 DEPTH_PNG_SCALE = 1000.0  # uint16 millimetres, the Kinect convention
@@ -77,28 +77,45 @@ def _constant_rows(row: bytes, n_rows: int, first_row_raw: bool, final: bool):
 
     Every such row filters to zeros, except the image's first row (``first_row_raw``), whose
     row above counts as zeros. Rows of background above and below an object repeat between
-    views, so their compressed form is computed once per process; a first-time height costs
-    only the deflate (a run of 24 objects meets ~450 of them): the rows are a slice of a
-    cached block, and their Adler-32 is composed from one row's.
+    views, but a run of 24 objects meets ~450 heights, and deflating each new one took
+    ~0.05 ms a view. So the zero rows are joined from cached blocks of 1, 2, 4, ... rows (the
+    binary digits of their count), each a byte-aligned fixed-Huffman block of ~6 bytes of
+    framing (:mod:`fixed_deflate`); their Adler-32 is composed from one row's.
     """
-    capacity = 1 << max(0, n_rows - 1).bit_length()  # a power of two: few blocks per row
-    filtered = _rows_block(row, first_row_raw, capacity)[:n_rows]
+    n_zero = n_rows - first_row_raw
+    pieces = [_first_row_block(row)] if first_row_raw else []
+    pieces += [_zero_rows_block(len(row), k) for k in range(n_zero.bit_length()) if n_zero >> k & 1]
+    if final:
+        pieces.append(_EMPTY_FINAL_BLOCK)
     raw_adler, zero_adler = _row_adlers(row)
-    adler = _repeat_adler(zero_adler, 1 + len(row), n_rows - first_row_raw)
+    adler = _repeat_adler(zero_adler, 1 + len(row), n_zero)
     if first_row_raw:
-        adler = adler32_combine(raw_adler, adler, (n_rows - 1) * (1 + len(row)))
-    return _deflate(filtered, final), adler, filtered.size
+        adler = adler32_combine(raw_adler, adler, n_zero * (1 + len(row)))
+    return b"".join(pieces), adler, n_rows * (1 + len(row))
 
 
-@functools.lru_cache(maxsize=32)
-def _rows_block(row: bytes, first_row_raw: bool, n_rows: int) -> np.ndarray:
-    """(n_rows, 1 + L) filtered constant rows (see :func:`_constant_rows`), read-only."""
-    block = np.zeros((n_rows, 1 + len(row)), dtype=np.uint8)
-    block[:, 0] = 2
-    if first_row_raw:
-        block[0, 1:] = np.frombuffer(row, dtype=np.uint8)
-    block.flags.writeable = False
-    return block
+# A final deflate block holding nothing (fixed Huffman, end-of-block only): closes a stream
+# whose blocks all ended byte-aligned.
+_EMPTY_FINAL_BLOCK = b"\x03\x00"
+_UP = 2  # the PNG filter type of every row
+
+
+def prepare_constant_rows(height_px: int, width_px: int) -> None:
+    """Build the cached zero-row blocks of an RGB, a depth and a mask PNG of this size
+    (~5 ms, in Python: a worker does it before its first object)."""
+    for row_bytes in (3 * width_px, 2 * width_px, (width_px + 7) // 8):
+        for k in range(height_px.bit_length()):
+            _zero_rows_block(row_bytes, k)
+
+
+@functools.lru_cache(maxsize=64)
+def _first_row_block(row: bytes) -> bytes:
+    return fixed_deflate.rows_block(row, 0, len(row), _UP)
+
+
+@functools.lru_cache(maxsize=256)
+def _zero_rows_block(row_bytes: int, log2_rows: int) -> bytes:
+    return fixed_deflate.rows_block(None, 1 << log2_rows, row_bytes, _UP)
 
 
 @functools.lru_cache(maxsize=64)

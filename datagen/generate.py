@@ -35,7 +35,12 @@ from isal import isal_zlib
 from masslift.assets.object_asset import ObjectAsset
 from masslift.datagen import kernels
 from masslift.datagen.camera import KinectCamera, RGBDCrop, RGBDRenderer
-from masslift.datagen.encode import encode_npy, encode_npy_concat, encode_view
+from masslift.datagen.encode import (
+    encode_npy,
+    encode_npy_concat,
+    encode_view,
+    prepare_constant_rows,
+)
 from masslift.datagen.noise import NOISE_MODELS, KinectNoiseConfig, apply_kinect_v1_noise
 from masslift.datagen.scene import (
     CAMERA_NAME,
@@ -63,7 +68,9 @@ from masslift.fileio import (
 # 2: surface points sampled from the compiled model's meshes (same distribution, other bytes).
 # 3: float depth as one depth_m.npy per object, indexed by the depth PNGs (was depth_m.npz).
 # 4: meta.json checks each file by CRC-32 (was SHA-256; the files are the same).
-FORMAT_VERSION = 4
+# 5: the PNGs' background rows are hand-written fixed-Huffman blocks (same pixels, ~1.5%
+#    fewer bytes).
+FORMAT_VERSION = 5
 META_JSON = "meta.json"
 CAMERAS_JSON = "cameras.json"
 DEPTH_NPY = "depth_m.npy"
@@ -428,6 +435,7 @@ def warm_up(pool: RendererPool, config: DatagenConfig) -> None:
         scene.data, CAMERA_NAME, [view.T_ref_cam], mask_geoms=_mask_geoms(scene, config)
     )
     _encode_view(crop, view.name, {})
+    prepare_constant_rows(*crop.shape_hw)
 
 
 def _scene_views(scene: ObjectScene, dims_m, config: DatagenConfig) -> tuple[View, ...]:

@@ -14,6 +14,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from masslift.assets import obj_msh
+
 # error_model="numpy": division by zero gives inf (as in numpy) instead of a Python exception,
 # whose checks stop LLVM from vectorising the loops (2.7x slower depth linearisation).
 _jit = numba.njit(cache=True, nogil=True, error_model="numpy")
@@ -330,7 +332,9 @@ def surface_points(mesh_vert, mesh_face, vert0, face0, n_faces, xmat, xpos, u, r
 
 def signatures() -> dict[str, int]:
     """How many type signatures each kernel has compiled (a new one costs about a second)."""
-    return {name: len(f.signatures) for name, f in _KERNELS.items()}
+    counts = {name: len(f.signatures) for name, f in _KERNELS.items()}
+    counts["obj_msh._parse_obj"] = len(obj_msh._parse_obj.signatures)  # render scenes' OBJ reader
+    return counts
 
 
 def warm_up() -> None:
@@ -357,6 +361,7 @@ def warm_up() -> None:
     one, u = np.zeros(1, np.int32), np.full(2, 0.5)
     verts, faces = np.eye(3, dtype=np.float32), np.arange(3, dtype=np.int32).reshape(1, 3)
     surface_points(verts, faces, one, one, one + 1, xmat, pos, u, u, u)
+    obj_msh.warm_up()  # the render scenes' OBJ reader
 
 
 _KERNELS = {

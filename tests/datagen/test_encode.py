@@ -167,7 +167,7 @@ def test_constant_rows_adler32_is_composed_exactly():
     for count in (0, 1, 2, 5, 64, 1000):
         assert _repeat_adler(zlib.adler32(piece), len(piece), count) == zlib.adler32(piece * count)
     row = bytes([255] * 30)
-    for n_rows, first in [(1, True), (1, False), (7, True), (300, False), (300, True)]:
+    for n_rows, first in [(1, True), (1, False), (7, True), (64, False), (65, True), (300, True)]:
         filtered = np.zeros((n_rows, 31), np.uint8)
         filtered[:, 0] = 2
         if first:

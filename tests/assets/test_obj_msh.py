@@ -1,0 +1,95 @@
+"""The OBJ -> MSH reader of render scenes gives MuJoCo the same meshes as its own OBJ reader."""
+
+import mujoco
+import numpy as np
+import pytest
+
+from masslift.assets.obj_msh import obj_to_msh
+from masslift.assets.object_asset import ObjectAsset
+from masslift.assets.object_spec import load_object_spec
+from masslift.assets.primitives import write_primitive
+from masslift.assets.procedural import build_procedural
+
+
+def _compiled(spec: mujoco.MjSpec) -> mujoco.MjModel:
+    return spec.compile()
+
+
+def _model_arrays(model: mujoco.MjModel) -> dict[str, np.ndarray]:
+    names = [n for n in dir(model) if n.startswith(("mesh_", "tex_", "geom_", "mat_", "body_"))]
+    # Path addresses differ (a virtual file name against the OBJ's path); nothing else may.
+    return {
+        n: np.array(getattr(model, n))
+        for n in names
+        if "pathadr" not in n and isinstance(getattr(model, n), np.ndarray)
+    }
+
+
+def _obj_path_spec(asset: ObjectAsset) -> mujoco.MjSpec:
+    """The visual-only spec with MuJoCo reading the OBJ files itself."""
+    spec = load_object_spec(asset, visual_only=True)
+    folder = asset.folder.resolve()
+    for mesh in spec.meshes:
+        if mesh.file.endswith(".msh"):
+            mesh.file = str(folder / f"{mesh.name}.obj")
+    spec.assets = {}
+    return spec
+
+
+@pytest.fixture(scope="module")
+def objects(tmp_path_factory):
+    root = tmp_path_factory.mktemp("objects")
+    folders = [build_procedural(i, 3, root).folder for i in range(12)]  # every category
+    write_primitive(root / "cyl", "cylinder", (0.04, 0.15), 900.0)  # no texture coordinates
+    return [ObjectAsset.load(f) for f in folders] + [ObjectAsset.load(root / "cyl")]
+
+
+def test_render_specs_read_every_visual_mesh_as_msh(objects):
+    for asset in objects:
+        spec = load_object_spec(asset, visual_only=True)
+        assert spec.meshes and all(m.file.endswith(".msh") for m in spec.meshes), asset.id
+        assert set(spec.assets) == {m.file for m in spec.meshes}
+
+
+def test_msh_meshes_compile_to_the_model_of_the_obj_files(objects):
+    for asset in objects:
+        fast = _model_arrays(_compiled(load_object_spec(asset, visual_only=True)))
+        ref = _model_arrays(_compiled(_obj_path_spec(asset)))
+        assert fast.keys() == ref.keys()
+        for name, value in ref.items():
+            assert np.array_equal(fast[name], value), f"{asset.id}: {name}"
+
+
+def test_obj_to_msh_layout():
+    obj = b"# a triangle\nv 0.5 -1.25 2\nv 1 0 0\nv 0 1 0\n\nvt 0 0.25\nvt 1 0\nvt 0 1\nf 1/1 2/2 3/3\n"
+    msh = obj_to_msh(obj)
+    header = np.frombuffer(msh[:16], "<i4")
+    assert header.tolist() == [3, 0, 3, 1]
+    vert = np.frombuffer(msh[16:52], "<f4").reshape(3, 3)
+    tex = np.frombuffer(msh[52:76], "<f4").reshape(3, 2)
+    face = np.frombuffer(msh[76:], "<i4")
+    assert vert[0].tolist() == [0.5, -1.25, 2.0]
+    assert tex[:, 1].tolist() == [0.75, 1.0, 0.0]  # v flipped, as MuJoCo reads OBJ
+    assert face.tolist() == [0, 1, 2]
+    assert obj_to_msh(b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3") is not None  # no final newline
+
+
+@pytest.mark.parametrize(
+    "obj",
+    [
+        b"v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nf 1 2 3 4\n",  # a quad
+        b"v 0 0 0\nv 1 0 0\nv 0 1 0\nvn 0 0 1\nf 1//1 2//1 3//1\n",  # normals
+        b"v 0 0 0\nv 1e-3 0 0\nv 0 1 0\nf 1 2 3\n",  # an exponent
+        b"v 0 0 0 1\nv 1 0 0 1\nv 0 1 0 1\nf 1 2 3\n",  # a fourth coordinate
+        b"v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nvt 1 0\nvt 0 1\nf 1/2 2/1 3/3\n",  # own uv index
+        b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf -3 -2 -1\n",  # relative indices
+        b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 4\n",  # out of range
+        b"v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nf 1 2 3\n",  # uv count unlike the vertices'
+        b"o part\nv 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n",  # a named object
+        b"v 0 0 0\nv 1 0 0\nv 0 1 0.12345678901234567\nf 1 2 3\n",  # 18 digits
+        b"v 0 0 0\nv 1 0 x\nv 0 1 0\nf 1 2 3\n",  # not a number
+        b"",
+    ],
+)
+def test_obj_to_msh_leaves_anything_else_to_mujoco(obj):
+    assert obj_to_msh(obj) is None
