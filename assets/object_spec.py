@@ -13,6 +13,7 @@ import mujoco
 
 from masslift.assets.obj_msh import obj_to_msh
 from masslift.assets.object_asset import ObjectAsset
+from masslift.assets.visual_spec import visual_spec
 
 VISUAL_GROUP = 2  # rendered geoms: no collision, no mass
 COLLISION_GROUP = 3  # convex hulls: collide, no mass (the body's <inertial> carries it)
@@ -22,13 +23,17 @@ def load_object_spec(asset: ObjectAsset, *, visual_only: bool = False) -> mujoco
     """The object's MjSpec with absolute file paths, ready for ``MjSpec.attach`` into a scene.
 
     ``visual_only`` leaves out the collision geoms and their hull meshes (render scenes):
-    compiling the hulls was more than half of a render scene's compile time. They are cut
-    from the XML, because ``MjSpec.delete`` costs more than compiling them. Its OBJ meshes
+    compiling the hulls was more than half of a render scene's compile time. The spec is
+    built without them (:func:`visual_spec`; MuJoCo's parser on the XML without them if the
+    file is not the writer's subset), because ``MjSpec.delete`` costs more than compiling
+    them. Its OBJ meshes
     come as MSH bytes in ``spec.assets`` where :func:`obj_to_msh` reads them (MuJoCo's OBJ
     reader was ~40% of the compile); a scene the spec is attached to needs those assets too.
     """
     if visual_only:
-        spec = mujoco.MjSpec.from_string(_visual_only_xml(asset.mjcf_path))
+        spec = visual_spec(asset.mjcf_path, COLLISION_GROUP)  # None: not the writer's subset
+        if spec is None:
+            spec = mujoco.MjSpec.from_string(_visual_only_xml(asset.mjcf_path))
     else:
         spec = mujoco.MjSpec.from_file(str(asset.mjcf_path))
     # resolve(): MuJoCo reads a relative file name against the spec's own folder, so a library

@@ -7,8 +7,6 @@ import pytest
 from masslift.assets.obj_msh import obj_to_msh
 from masslift.assets.object_asset import ObjectAsset
 from masslift.assets.object_spec import load_object_spec
-from masslift.assets.primitives import write_primitive
-from masslift.assets.procedural import build_procedural
 
 
 def _compiled(spec: mujoco.MjSpec) -> mujoco.MjModel:
@@ -36,23 +34,15 @@ def _obj_path_spec(asset: ObjectAsset) -> mujoco.MjSpec:
     return spec
 
 
-@pytest.fixture(scope="module")
-def objects(tmp_path_factory):
-    root = tmp_path_factory.mktemp("objects")
-    folders = [build_procedural(i, 3, root).folder for i in range(12)]  # every category
-    write_primitive(root / "cyl", "cylinder", (0.04, 0.15), 900.0)  # no texture coordinates
-    return [ObjectAsset.load(f) for f in folders] + [ObjectAsset.load(root / "cyl")]
-
-
-def test_render_specs_read_every_visual_mesh_as_msh(objects):
-    for asset in objects:
+def test_render_specs_read_every_visual_mesh_as_msh(object_assets):
+    for asset in object_assets:
         spec = load_object_spec(asset, visual_only=True)
         assert spec.meshes and all(m.file.endswith(".msh") for m in spec.meshes), asset.id
         assert set(spec.assets) == {m.file for m in spec.meshes}
 
 
-def test_msh_meshes_compile_to_the_model_of_the_obj_files(objects):
-    for asset in objects:
+def test_msh_meshes_compile_to_the_model_of_the_obj_files(object_assets):
+    for asset in object_assets:
         fast = _model_arrays(_compiled(load_object_spec(asset, visual_only=True)))
         ref = _model_arrays(_compiled(_obj_path_spec(asset)))
         assert fast.keys() == ref.keys()

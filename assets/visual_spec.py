@@ -1,0 +1,159 @@
+"""The visual part of an object MJCF, built straight into an ``mujoco.MjSpec``.
+
+A render scene needs the object's visual meshes, textures, materials and geoms only. Cutting
+the collision geoms from the XML, writing it out again and handing it to MuJoCo's parser took
+~0.8 ms an object; building the spec from the parsed tree takes ~0.4. Only the elements and
+attributes that assets/writer.py writes are read here: for anything else :func:`visual_spec`
+returns None and the caller uses MuJoCo's parser. The tests check that both give the same
+compiled model.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from xml.etree import ElementTree as ET
+
+import mujoco
+
+
+def _floats(n: int):
+    def parse(text: str) -> list[float]:
+        values = [float(v) for v in text.split()]
+        if len(values) != n:
+            raise ValueError(f"{n} numbers expected, got {text!r}")
+        return values
+
+    return parse
+
+
+def _float(text: str) -> float:
+    return float(text)
+
+
+def _enum(**values):
+    return lambda text: values[text]
+
+
+_MESH_INERTIA = _enum(
+    convex=mujoco.mjtMeshInertia.mjMESH_INERTIA_CONVEX,
+    exact=mujoco.mjtMeshInertia.mjMESH_INERTIA_EXACT,
+    legacy=mujoco.mjtMeshInertia.mjMESH_INERTIA_LEGACY,
+    shell=mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL,
+)
+_GEOM_TYPE = _enum(
+    mesh=mujoco.mjtGeom.mjGEOM_MESH, box=mujoco.mjtGeom.mjGEOM_BOX,
+    sphere=mujoco.mjtGeom.mjGEOM_SPHERE, cylinder=mujoco.mjtGeom.mjGEOM_CYLINDER,
+    capsule=mujoco.mjtGeom.mjGEOM_CAPSULE, ellipsoid=mujoco.mjtGeom.mjGEOM_ELLIPSOID,
+)  # fmt: skip
+# MJCF attribute -> (spec attribute, parser), per element.
+_MESH = {"name": ("name", str), "file": ("file", str), "inertia": ("inertia", _MESH_INERTIA)}
+_TEXTURE = {"name": ("name", str), "file": ("file", str),
+            "type": ("type", _enum(**{"2d": mujoco.mjtTexture.mjTEXTURE_2D}))}  # fmt: skip
+_MATERIAL = {"name": ("name", str), "rgba": ("rgba", _floats(4)),
+             "specular": ("specular", _float), "shininess": ("shininess", _float),
+             "reflectance": ("reflectance", _float), "emission": ("emission", _float)}  # fmt: skip
+_GEOM = {"name": ("name", str), "type": ("type", _GEOM_TYPE), "mesh": ("meshname", str),
+         "material": ("material", str), "group": ("group", int), "contype": ("contype", int),
+         "conaffinity": ("conaffinity", int), "density": ("density", _float),
+         "rgba": ("rgba", _floats(4)), "friction": ("friction", _floats(3)),
+         "pos": ("pos", _floats(3)), "quat": ("quat", _floats(4))}  # fmt: skip
+_BODY = {"name": ("name", str), "pos": ("pos", _floats(3)), "quat": ("quat", _floats(4))}
+_INERTIAL = {"pos": ("ipos", _floats(3)), "quat": ("iquat", _floats(4)),
+             "mass": ("mass", _float), "fullinertia": ("fullinertia", _floats(6)),
+             "diaginertia": ("inertia", _floats(3))}  # fmt: skip
+
+
+class _Unsupported(Exception):
+    """Something this reader does not build: MuJoCo's parser takes the file."""
+
+
+def _set(target, element: ET.Element, table: dict, skip: tuple[str, ...] = ()) -> None:
+    for key, text in element.attrib.items():
+        if key in skip:
+            continue
+        if key not in table:
+            raise _Unsupported(f"<{element.tag} {key}>")
+        name, parse = table[key]
+        try:
+            setattr(target, name, parse(text))
+        except (KeyError, ValueError) as e:
+            raise _Unsupported(f"<{element.tag} {key}={text!r}>: {e}") from None
+
+
+def visual_spec(mjcf_path: Path, collision_group: int) -> mujoco.MjSpec | None:
+    """The object's spec without its geoms of ``collision_group`` and the meshes only they
+    use, or None if the file holds anything but what the writer writes (or cannot be parsed)."""
+    try:
+        root = ET.parse(mjcf_path).getroot()
+        return _build(root, str(collision_group))
+    except (OSError, ET.ParseError, _Unsupported):
+        return None
+
+
+def _build(root: ET.Element, collision_group: str) -> mujoco.MjSpec:
+    if root.tag != "mujoco" or set(root.attrib) - {"model"}:
+        raise _Unsupported("root")
+    spec = mujoco.MjSpec()
+    spec.modelname = root.get("model", "MuJoCo Model")
+    sections = {child.tag: child for child in root}
+    if len(sections) != len(root) or set(sections) - {"compiler", "asset", "worldbody"}:
+        raise _Unsupported("sections")
+    compiler = sections.get("compiler")
+    if compiler is not None:
+        if dict(compiler.attrib) not in ({}, {"angle": "radian"}, {"angle": "degree"}) or len(
+            compiler
+        ):
+            raise _Unsupported("compiler")
+        spec.compiler.degree = compiler.get("angle", "degree") == "degree"
+    world = sections.get("worldbody")
+    bodies = [] if world is None else list(world)
+    if any(b.tag != "body" for b in bodies) or (world is not None and world.attrib):
+        raise _Unsupported("worldbody")
+    used_meshes: set[str] = set()
+    for body_el in bodies:
+        used_meshes |= _add_body(spec.worldbody, body_el, collision_group)
+    _add_assets(spec, sections.get("asset"), used_meshes)
+    return spec
+
+
+def _add_body(parent, body_el: ET.Element, collision_group: str) -> set[str]:
+    """Add ``body_el`` and its visual geoms; returns the meshes they use."""
+    body = parent.add_body()
+    _set(body, body_el, _BODY)
+    used = set()
+    for child in body_el:
+        if child.tag == "freejoint":
+            if set(child.attrib) - {"name"} or len(child):
+                raise _Unsupported("freejoint")
+            body.add_freejoint(name=child.get("name", ""))
+        elif child.tag == "inertial":
+            _set(body, child, _INERTIAL)
+            body.explicitinertial = True
+        elif child.tag == "geom":
+            if child.get("group") == collision_group:
+                continue
+            geom = body.add_geom()
+            _set(geom, child, _GEOM)
+            if child.get("mesh"):
+                used.add(child.get("mesh"))
+        elif child.tag == "body":
+            used |= _add_body(body, child, collision_group)
+        else:
+            raise _Unsupported(child.tag)
+    return used
+
+
+def _add_assets(spec: mujoco.MjSpec, assets: ET.Element | None, used_meshes: set[str]) -> None:
+    for el in [] if assets is None else assets:
+        if el.tag == "mesh":
+            if el.get("name") in used_meshes:
+                _set(spec.add_mesh(), el, _MESH)
+        elif el.tag == "texture":
+            _set(spec.add_texture(), el, _TEXTURE)
+        elif el.tag == "material":
+            material = spec.add_material()
+            _set(material, el, _MATERIAL, skip=("texture",))
+            if el.get("texture"):
+                material.textures[int(mujoco.mjtTextureRole.mjTEXROLE_RGB)] = el.get("texture")
+        else:
+            raise _Unsupported(el.tag)
