@@ -152,7 +152,8 @@ def _parse_obj(buf, pow10):
         if i < n and buf[i] != 10:  # more on the line (a quad, a fourth coordinate)
             return fail
         i += 1
-    if nv == 0 or nf == 0 or (face_tex == 1 and nt != nv) or (face_tex != 1 and nt != 0):
+    # MuJoCo 3.x refuses MSH files of fewer than 4 vertices: its OBJ reader says why.
+    if nv < 4 or nf == 0 or (face_tex == 1 and nt != nv) or (face_tex != 1 and nt != 0):
         return fail
     for k in range(nf):
         for a in range(3):
@@ -172,4 +173,6 @@ def obj_to_msh(data: bytes) -> bytes | None:
 
 def warm_up() -> None:
     """Compile (or load from numba's cache) the parser before it is timed."""
-    obj_to_msh(b"v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nvt 1 0\nvt 0 1\nf 1/1 2/2 3/3\n")
+    obj_to_msh(
+        b"v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nvt 0 0\nvt 1 0\nvt 0 1\nvt 1 1\nf 1/1 2/2 3/3\n"
+    )

@@ -51,33 +51,46 @@ def test_msh_meshes_compile_to_the_model_of_the_obj_files(object_assets):
 
 
 def test_obj_to_msh_layout():
-    obj = b"# a triangle\nv 0.5 -1.25 2\nv 1 0 0\nv 0 1 0\n\nvt 0 0.25\nvt 1 0\nvt 0 1\nf 1/1 2/2 3/3\n"
+    obj = (b"# a tetrahedron\nv 0.5 -1.25 2\nv 1 0 0\nv 0 1 0\nv 0 0 1\n\n"
+           b"vt 0 0.25\nvt 1 0\nvt 0 1\nvt 1 1\nf 1/1 2/2 3/3\nf 1/1 3/3 4/4\n")  # fmt: skip
     msh = obj_to_msh(obj)
     header = np.frombuffer(msh[:16], "<i4")
-    assert header.tolist() == [3, 0, 3, 1]
-    vert = np.frombuffer(msh[16:52], "<f4").reshape(3, 3)
-    tex = np.frombuffer(msh[52:76], "<f4").reshape(3, 2)
-    face = np.frombuffer(msh[76:], "<i4")
+    assert header.tolist() == [4, 0, 4, 2]
+    vert = np.frombuffer(msh[16:64], "<f4").reshape(4, 3)
+    tex = np.frombuffer(msh[64:96], "<f4").reshape(4, 2)
+    face = np.frombuffer(msh[96:], "<i4").reshape(2, 3)
     assert vert[0].tolist() == [0.5, -1.25, 2.0]
-    assert tex[:, 1].tolist() == [0.75, 1.0, 0.0]  # v flipped, as MuJoCo reads OBJ
-    assert face.tolist() == [0, 1, 2]
-    assert obj_to_msh(b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3") is not None  # no final newline
+    assert tex[:, 1].tolist() == [0.75, 1.0, 0.0, 0.0]  # v flipped, as MuJoCo reads OBJ
+    assert face.tolist() == [[0, 1, 2], [0, 2, 3]]
+    assert obj_to_msh(b"v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 2 3") is not None  # no last newline
+
+
+V4 = b"v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\n"  # a tetrahedron's vertices
+UV4 = b"vt 0 0\nvt 1 0\nvt 0 1\nvt 1 1\n"
+
+
+def test_the_rejection_cases_are_valid_apart_from_their_flaw():
+    assert obj_to_msh(V4 + b"f 1 2 3\n") is not None
+    assert obj_to_msh(V4 + UV4 + b"f 1/1 2/2 3/3\n") is not None
 
 
 @pytest.mark.parametrize(
     "obj",
     [
-        b"v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nf 1 2 3 4\n",  # a quad
-        b"v 0 0 0\nv 1 0 0\nv 0 1 0\nvn 0 0 1\nf 1//1 2//1 3//1\n",  # normals
-        b"v 0 0 0\nv 1e-3 0 0\nv 0 1 0\nf 1 2 3\n",  # an exponent
-        b"v 0 0 0 1\nv 1 0 0 1\nv 0 1 0 1\nf 1 2 3\n",  # a fourth coordinate
-        b"v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nvt 1 0\nvt 0 1\nf 1/2 2/1 3/3\n",  # own uv index
-        b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf -3 -2 -1\n",  # relative indices
-        b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 4\n",  # out of range
-        b"v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nf 1 2 3\n",  # uv count unlike the vertices'
-        b"o part\nv 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n",  # a named object
-        b"v 0 0 0\nv 1 0 0\nv 0 1 0.12345678901234567\nf 1 2 3\n",  # 18 digits
-        b"v 0 0 0\nv 1 0 x\nv 0 1 0\nf 1 2 3\n",  # not a number
+        V4 + b"f 1 2 3 4\n",  # a quad
+        V4 + b"vn 0 0 1\nf 1//1 2//1 3//1\n",  # normals
+        V4.replace(b"v 1 0 0", b"v 1e-3 0 0") + b"f 1 2 3\n",  # an exponent
+        V4.replace(b"v 1 0 0", b"v 1 0 0 1") + b"f 1 2 3\n",  # a fourth coordinate
+        V4 + UV4 + b"f 1/2 2/1 3/3\n",  # its own texture index
+        V4 + b"f -3 -2 -1\n",  # relative indices
+        V4 + b"f 1 2 5\n",  # out of range
+        V4 + b"vt 0 0\nf 1 2 3\n",  # texture coordinates unlike the vertices in number
+        V4 + UV4 + b"f 1/1 2/2 3/3\nf 1 2 4\n",  # faces with and without texture indices
+        b"o part\n" + V4 + b"f 1 2 3\n",  # a named object
+        V4.replace(b"v 0 1 0", b"v 0 1 0.12345678901234567") + b"f 1 2 3\n",  # 18 digits
+        V4.replace(b"v 1 0 0", b"v 1 0 x") + b"f 1 2 3\n",  # not a number
+        b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n",  # 3 vertices: MuJoCo 3 refuses it as MSH
+        V4,  # no faces
         b"",
     ],
 )
