@@ -295,25 +295,25 @@ def _png(
     filtered ``band`` (rows from ``top``; None if none), each part its own deflate block."""
     n_band = 0 if band is None else len(band)
     n_below = height - top - n_band
-    parts = []  # (deflated, adler32, raw length)
+    pieces, adler = [_ZLIB_HEADER], 1  # adler: of the rows so far
     if top:
-        parts.append(_constant_rows(fill_row, top, True, not n_band))
+        deflated, adler, _ = _constant_rows(fill_row, top, True, not n_band)
+        pieces.append(deflated)
     if n_band:
-        middle = _deflate(band, final=not n_below)
-        parts.append((middle, isal_zlib.adler32(band), band.size))
+        pieces.append(_deflate(band, final=not n_below))
+        adler = isal_zlib.adler32(band, adler)  # continues from the rows above
     if n_below:
-        parts.append(_constant_rows(fill_row, n_below, False, True))
-    adler = 1
-    for _, part_adler, length in parts:
-        adler = adler32_combine(adler, part_adler, length)
-    # The IDAT chunk's pieces are joined once, with the file; its CRC runs over them in turn.
-    idat = (b"\x78\x01", *(p[0] for p in parts), struct.pack(">I", adler))
-    crc = _IDAT_CRC
-    for piece in idat:
-        crc = isal_zlib.crc32(piece, crc)
-    size = struct.pack(">I", sum(map(len, idat)))
-    return b"".join((_png_header(width, height, bit_depth, color), size, b"IDAT", *idat,
-                     struct.pack(">I", crc), _IEND))  # fmt: skip
+        deflated, below_adler, below_length = _constant_rows(fill_row, n_below, False, True)
+        pieces.append(deflated)
+        adler = adler32_combine(adler, below_adler, below_length)
+    pieces.append(adler.to_bytes(4, "big"))
+    idat = b"".join(pieces)
+    return b"".join((_png_header(width, height, bit_depth, color), len(idat).to_bytes(4, "big"),
+                     b"IDAT", idat, isal_zlib.crc32(idat, _IDAT_CRC).to_bytes(4, "big"),
+                     _IEND))  # fmt: skip
+
+
+_ZLIB_HEADER = b"\x78\x01"  # deflate, 32 KiB window, "fastest" level
 
 
 @functools.lru_cache(maxsize=64)
