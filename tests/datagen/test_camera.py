@@ -195,6 +195,30 @@ def test_pose_conversion_roundtrip():
     np.testing.assert_allclose(top[:3, :3] @ top[:3, :3].T, np.eye(3), atol=1e-12)
 
 
+def test_render_crops_refuses_bad_poses_before_rendering():
+    spec = mujoco.MjSpec()
+    spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.05])
+    CAM.add_to_spec(spec, "kinect")
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    good = look_at([0, -0.8, 0], [0, 0, 0])
+    flipped, stretched, nan = good.copy(), good.copy(), good.copy()
+    flipped[:3, 1] *= -1  # a reflection
+    stretched[:3, :3] *= 1.01  # not orthonormal
+    nan[3, 3] = np.nan  # outside the rotation: only the finiteness check sees it
+    with RGBDRenderer(model, CAM) as renderer:
+        for bad, message in [(good[:3], "finite 4x4 matrix, got shape"),
+                             (flipped, "not a proper rotation"), (stretched, "not a proper rotation"),
+                             (nan, "non-finite")]:  # fmt: skip
+            with pytest.raises(ValueError, match=message):
+                renderer.render_crops(data, "kinect", [good, bad])
+        crops = renderer.render_crops(data, "kinect", [good, None])
+    np.testing.assert_array_equal(crops[0].T_world_cam, good)
+    # None: the camera's own pose in data (at the origin, inside the sphere: nothing seen).
+    assert crops[0].mask.any() and not crops[1].mask.any()
+
+
 def test_bad_configuration_is_named():
     with pytest.raises(ValueError, match="zfar_m"):
         KinectCamera(znear_m=2.0, zfar_m=1.0)
