@@ -6,7 +6,8 @@ subset the writer produces (``v x y z``, ``vt u v``, triangles ``a b c`` or ``a/
 comments and blank lines) in one compiled pass and returns None for anything else, so that the
 caller hands MuJoCo the OBJ file itself. The arrays are those MuJoCo's OBJ reader makes: float32
 vertices and texture coordinates with v flipped (1 - v), one texture coordinate per vertex; the
-tests compare the compiled models.
+tests compare the compiled models. MuJoCo calls MSH a legacy format: those tests are also what
+would show a MuJoCo release that stopped reading it.
 
 MSH layout (little-endian): int32 nvertex, nnormal, ntexcoord, nface, then float32
 vertex (nvertex, 3), normal (nnormal, 3), texcoord (ntexcoord, 2) and int32 face (nface, 3).
@@ -168,7 +169,9 @@ def obj_to_msh(data: bytes) -> bytes | None:
     if not ok:
         return None
     header = np.array([len(vert), 0, len(tex), len(face)], dtype="<i4")
-    return b"".join((header.tobytes(), vert.tobytes(), tex.tobytes(), face.tobytes()))
+    arrays = (header, vert.astype("<f4", copy=False), tex.astype("<f4", copy=False),
+              face.astype("<i4", copy=False))  # fmt: skip
+    return b"".join(a.tobytes() for a in arrays)
 
 
 def warm_up() -> None:
