@@ -13,7 +13,7 @@ import mujoco
 
 from masslift.assets.obj_msh import obj_to_msh
 from masslift.assets.object_asset import ObjectAsset
-from masslift.assets.visual_spec import visual_spec
+from masslift.assets.visual_spec import spec_from_tree
 
 VISUAL_GROUP = 2  # rendered geoms: no collision, no mass
 COLLISION_GROUP = 3  # convex hulls: collide, no mass (the body's <inertial> carries it)
@@ -23,17 +23,18 @@ def load_object_spec(asset: ObjectAsset, *, visual_only: bool = False) -> mujoco
     """The object's MjSpec with absolute file paths, ready for ``MjSpec.attach`` into a scene.
 
     ``visual_only`` leaves out the collision geoms and their hull meshes (render scenes):
-    compiling the hulls was more than half of a render scene's compile time. The spec is
-    built without them (:func:`visual_spec`; MuJoCo's parser on the XML without them if the
-    file is not the writer's subset), because ``MjSpec.delete`` costs more than compiling
-    them. Its OBJ meshes
-    come as MSH bytes in ``spec.assets`` where :func:`obj_to_msh` reads them (MuJoCo's OBJ
-    reader was ~40% of the compile); a scene the spec is attached to needs those assets too.
+    compiling the hulls was more than half of a render scene's compile time. They are cut from
+    the parsed tree (:func:`visual_tree`), because ``MjSpec.delete`` costs more than compiling
+    them; the spec is built from the tree (:func:`spec_from_tree`), or by MuJoCo's parser if
+    the file is not the writer's subset. Its OBJ meshes come as MSH bytes in ``spec.assets``
+    where :func:`obj_to_msh` reads them (MuJoCo's OBJ reader was ~40% of the compile); a scene
+    the spec is attached to needs those assets too.
     """
     if visual_only:
-        spec = visual_spec(asset.mjcf_path, COLLISION_GROUP)  # None: not the writer's subset
+        root = visual_tree(asset.mjcf_path)
+        spec = spec_from_tree(root)  # None: not the writer's subset
         if spec is None:
-            spec = mujoco.MjSpec.from_string(_visual_only_xml(asset.mjcf_path))
+            spec = mujoco.MjSpec.from_string(ET.tostring(root, encoding="unicode"))
     else:
         spec = mujoco.MjSpec.from_file(str(asset.mjcf_path))
     # resolve(): MuJoCo reads a relative file name against the spec's own folder, so a library
@@ -66,8 +67,9 @@ def _msh_of(path: Path) -> bytes | None:
         return None
 
 
-def _visual_only_xml(mjcf_path: Path) -> str:
-    """The object MJCF without geoms of the collision group and the meshes only they used."""
+def visual_tree(mjcf_path: Path) -> ET.Element:
+    """The object MJCF's tree without geoms of the collision group and the meshes only they
+    used; a file that cannot be read or parsed is a ValueError naming it."""
     try:
         root = ET.parse(mjcf_path).getroot()
     except (OSError, ET.ParseError) as e:
@@ -81,4 +83,4 @@ def _visual_only_xml(mjcf_path: Path) -> str:
         for mesh in asset_el.findall("mesh"):
             if mesh.get("name") not in used:
                 asset_el.remove(mesh)
-    return ET.tostring(root, encoding="unicode")
+    return root

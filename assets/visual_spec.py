@@ -1,16 +1,15 @@
 """The visual part of an object MJCF, built straight into an ``mujoco.MjSpec``.
 
-A render scene needs the object's visual meshes, textures, materials and geoms only. Cutting
-the collision geoms from the XML, writing it out again and handing it to MuJoCo's parser took
-~0.8 ms an object; building the spec from the parsed tree takes ~0.4. Only the elements and
-attributes that assets/writer.py writes are read here: for anything else :func:`visual_spec`
-returns None and the caller uses MuJoCo's parser. The tests check that both give the same
-compiled model.
+A render scene needs the object's visual meshes, textures, materials and geoms only. Writing
+the tree without the collision geoms out again and handing it to MuJoCo's parser took ~0.8 ms
+an object with the parse; building the spec from the tree takes ~0.4. Only the elements and
+attributes that assets/writer.py writes are read here: for anything else
+:func:`spec_from_tree` returns None and the caller hands MuJoCo's parser the tree. The tests
+check that both give the same compiled model.
 """
 
 from __future__ import annotations
 
-from pathlib import Path
 from xml.etree import ElementTree as ET
 
 import mujoco
@@ -80,17 +79,16 @@ def _set(target, element: ET.Element, table: dict, skip: tuple[str, ...] = ()) -
             raise _Unsupported(f"<{element.tag} {key}={text!r}>: {e}") from None
 
 
-def visual_spec(mjcf_path: Path, collision_group: int) -> mujoco.MjSpec | None:
-    """The object's spec without its geoms of ``collision_group`` and the meshes only they
-    use, or None if the file holds anything but what the writer writes (or cannot be parsed)."""
+def spec_from_tree(root: ET.Element) -> mujoco.MjSpec | None:
+    """The spec of the MJCF tree ``root``, or None if it holds anything but what the writer
+    writes (the caller then hands MuJoCo's parser the same tree)."""
     try:
-        root = ET.parse(mjcf_path).getroot()
-        return _build(root, str(collision_group))
-    except (OSError, ET.ParseError, _Unsupported):
+        return _build(root)
+    except _Unsupported:
         return None
 
 
-def _build(root: ET.Element, collision_group: str) -> mujoco.MjSpec:
+def _build(root: ET.Element) -> mujoco.MjSpec:
     if root.tag != "mujoco" or set(root.attrib) - {"model"}:
         raise _Unsupported("root")
     spec = mujoco.MjSpec()
@@ -109,18 +107,15 @@ def _build(root: ET.Element, collision_group: str) -> mujoco.MjSpec:
     bodies = [] if world is None else list(world)
     if any(b.tag != "body" for b in bodies) or (world is not None and world.attrib):
         raise _Unsupported("worldbody")
-    used_meshes: set[str] = set()
     for body_el in bodies:
-        used_meshes |= _add_body(spec.worldbody, body_el, collision_group)
-    _add_assets(spec, sections.get("asset"), used_meshes)
+        _add_body(spec.worldbody, body_el)
+    _add_assets(spec, sections.get("asset"))
     return spec
 
 
-def _add_body(parent, body_el: ET.Element, collision_group: str) -> set[str]:
-    """Add ``body_el`` and its visual geoms; returns the meshes they use."""
+def _add_body(parent, body_el: ET.Element) -> None:
     body = parent.add_body()
     _set(body, body_el, _BODY)
-    used = set()
     for child in body_el:
         if child.tag == "freejoint":
             if set(child.attrib) - {"name"} or len(child):
@@ -130,24 +125,17 @@ def _add_body(parent, body_el: ET.Element, collision_group: str) -> set[str]:
             _set(body, child, _INERTIAL)
             body.explicitinertial = True
         elif child.tag == "geom":
-            if child.get("group") == collision_group:
-                continue
-            geom = body.add_geom()
-            _set(geom, child, _GEOM)
-            if child.get("mesh"):
-                used.add(child.get("mesh"))
+            _set(body.add_geom(), child, _GEOM)
         elif child.tag == "body":
-            used |= _add_body(body, child, collision_group)
+            _add_body(body, child)
         else:
             raise _Unsupported(child.tag)
-    return used
 
 
-def _add_assets(spec: mujoco.MjSpec, assets: ET.Element | None, used_meshes: set[str]) -> None:
+def _add_assets(spec: mujoco.MjSpec, assets: ET.Element | None) -> None:
     for el in [] if assets is None else assets:
         if el.tag == "mesh":
-            if el.get("name") in used_meshes:
-                _set(spec.add_mesh(), el, _MESH)
+            _set(spec.add_mesh(), el, _MESH)
         elif el.tag == "texture":
             _set(spec.add_texture(), el, _TEXTURE)
         elif el.tag == "material":

@@ -1,10 +1,13 @@
 """Render specs built from the writer's MJCF compile to the model MuJoCo's parser makes."""
 
+from xml.etree import ElementTree as ET
+
 import mujoco
 import numpy as np
+import pytest
 
-from masslift.assets.object_spec import COLLISION_GROUP, _visual_only_xml, load_object_spec
-from masslift.assets.visual_spec import visual_spec
+from masslift.assets.object_spec import load_object_spec, visual_tree
+from masslift.assets.visual_spec import spec_from_tree
 
 
 def _absolute(spec: mujoco.MjSpec, folder) -> mujoco.MjSpec:
@@ -23,9 +26,9 @@ def _arrays(model: mujoco.MjModel) -> dict[str, np.ndarray]:
 
 def test_built_spec_compiles_to_the_parsed_model(object_assets):
     for asset in object_assets:
-        built = visual_spec(asset.mjcf_path, COLLISION_GROUP)
+        built = spec_from_tree(visual_tree(asset.mjcf_path))
         assert built is not None, asset.id
-        ref = mujoco.MjSpec.from_string(_visual_only_xml(asset.mjcf_path))
+        ref = mujoco.MjSpec.from_string(ET.tostring(visual_tree(asset.mjcf_path), "unicode"))
         a = _arrays(_absolute(built, asset.folder).compile())
         b = _arrays(_absolute(ref, asset.folder).compile())
         assert a.keys() == b.keys()
@@ -41,11 +44,13 @@ def test_anything_else_goes_to_mujocos_parser(object_assets, tmp_path):
         text.replace("<asset>", "<default><geom rgba='1 0 0 1'/></default><asset>"),
         text.replace('angle="radian"', 'angle="radian" autolimits="true"'),
         text.replace("<inertial", "<site name='s'/><inertial"),
-        text[: len(text) // 2],  # not XML
     ]:
         path = tmp_path / "object.xml"
         path.write_text(edit)
-        assert visual_spec(path, COLLISION_GROUP) is None
+        assert spec_from_tree(visual_tree(path)) is None
+    path.write_text(text[: len(text) // 2])  # not XML: an error naming the file
+    with pytest.raises(ValueError, match="object.xml"):
+        visual_tree(path)
 
 
 def test_load_object_spec_falls_back_to_the_parser(object_assets, tmp_path):
@@ -57,6 +62,6 @@ def test_load_object_spec_falls_back_to_the_parser(object_assets, tmp_path):
     mjcf = folder / asset.mjcf_path.name
     mjcf.write_text(mjcf.read_text().replace("<geom ", '<geom margin="0" ', 1))
     moved = type(asset).load(folder)
-    assert visual_spec(moved.mjcf_path, COLLISION_GROUP) is None
+    assert spec_from_tree(visual_tree(moved.mjcf_path)) is None
     model = load_object_spec(moved, visual_only=True).compile()
     assert model.ngeom == len(moved.visual_meshes)
