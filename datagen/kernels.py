@@ -332,9 +332,7 @@ def surface_points(mesh_vert, mesh_face, vert0, face0, n_faces, xmat, xpos, u, r
 
 def signatures() -> dict[str, int]:
     """How many type signatures each kernel has compiled (a new one costs about a second)."""
-    counts = {name: len(f.signatures) for name, f in _KERNELS.items()}
-    counts["obj_msh._parse_obj"] = len(obj_msh._parse_obj.signatures)  # render scenes' OBJ reader
-    return counts
+    return {name: len(f.signatures) for name, f in _KERNELS.items()}
 
 
 def warm_up() -> None:
@@ -377,5 +375,6 @@ _KERNELS = {
         depth_mm_band,
         view_bands,
         surface_points,
+        obj_msh._parse_obj,  # the render scenes' OBJ reader
     )  # fmt: skip
 }
