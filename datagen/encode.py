@@ -101,11 +101,11 @@ _UP = 2  # the PNG filter type of every row
 
 
 def prepare_constant_rows(height_px: int, width_px: int) -> None:
-    """Build the cached zero-row blocks of an RGB, a depth and a mask PNG of this size
-    (~5 ms, in Python: a worker does it before its first object)."""
-    for row_bytes in (3 * width_px, 2 * width_px, (width_px + 7) // 8):
+    """Build the cached zero-row blocks of a view's PNGs of this size (~5 ms, in Python: a
+    worker does it before its first object)."""
+    for fill_row in _view_fill_rows(width_px):
         for k in range(height_px.bit_length()):
-            _zero_rows_block(row_bytes, k)
+            _zero_rows_block(len(fill_row), k)
 
 
 @functools.lru_cache(maxsize=64)
@@ -121,7 +121,8 @@ def _zero_rows_block(row_bytes: int, log2_rows: int) -> bytes:
 @functools.lru_cache(maxsize=64)
 def _row_adlers(row: bytes) -> tuple[int, int]:
     """Adler-32 of the filtered first row (``row`` itself) and of a row that filters to 0."""
-    return isal_zlib.adler32(b"\x02" + row), isal_zlib.adler32(b"\x02" + bytes(len(row)))
+    up = bytes([_UP])
+    return isal_zlib.adler32(up + row), isal_zlib.adler32(up + bytes(len(row)))
 
 
 def _repeat_adler(adler: int, length: int, count: int) -> int:
@@ -255,9 +256,7 @@ def encode_view(
             f"{what}: RGB must be uint8 and the mask bool, got {rgb.dtype}, {mask.dtype}"
         )
     top, left, H, W, n_band = _placement(depth, at, size, what)  # noqa: N806
-    rgb_fill, depth_fill, mask_fill = (
-        _fill_row("|u1", (3,), W, 255), _fill_row("<u2", (), W, 0), _fill_row("|b1", (), W, False)
-    )  # fmt: skip
+    rgb_fill, depth_fill, mask_fill = _view_fill_rows(W)
     rgb_band, depth_band, mask_band, values, bad, n_below_half = kernels.view_bands(
         rgb.reshape(shape[0], 3 * shape[1]), depth, mask, np.float32(DEPTH_PNG_SCALE), left, W,
         top, n_band, _fill_array(rgb_fill), _fill_array(mask_fill),
@@ -271,6 +270,12 @@ def encode_view(
         _png(mask_band, mask_fill, top, H, W, 1, _COLOR_TYPE[1]),
         values,
     )
+
+
+def _view_fill_rows(width: int) -> tuple[bytes, bytes, bytes]:
+    """The scanlines of a view's background: white RGB, zero millimetres, a clear mask."""
+    return (_fill_row("|u1", (3,), width, 255), _fill_row("<u2", (), width, 0),
+            _fill_row("|b1", (), width, False))  # fmt: skip
 
 
 def _check_depth(depth: np.ndarray, bad: bool, n_below_half: int, what: str) -> None:
