@@ -418,6 +418,14 @@ class RGBDRenderer:
         mujoco.mjr_readPixels(rgb, depth, rect, self._con)
         self.render_time_s += time.perf_counter() - t0
 
+    def _extra_pass(self) -> None:
+        """Render the scene as it stands (no update) into the spare buffer ``_seg_gl``:
+        ``_rgb_gl`` still holds the colour pass."""
+        t0 = time.perf_counter()
+        mujoco.mjr_render(self._rect, self._scene, self._con)
+        mujoco.mjr_readPixels(self._seg_gl, None, self._rect, self._con)
+        self.render_time_s += time.perf_counter() - t0
+
     def _read_box(self, data, pose, K, ab) -> tuple | None:
         """(rgb, depth, mask, roi) read back from the projection of the geoms' boxes only,
         which holds everything drawn; None when nothing bounds the drawing."""
@@ -523,11 +531,7 @@ class RGBDRenderer:
                 g.emission, g.matid, g.texid = 1.0, -1, -1
             else:
                 g.rgba[3], g.transparent = 0.0, 1
-        t0 = time.perf_counter()
-        mujoco.mjr_render(self._rect, scene, self._con)
-        # Into the spare buffer: _rgb_gl still holds the colour pass.
-        mujoco.mjr_readPixels(self._seg_gl, None, self._rect, self._con)
-        self.render_time_s += time.perf_counter() - t0
+        self._extra_pass()
         return self._seg_gl[::-1, :, 0]  # the channels are equal
 
     def _segment(self, geom_ids: np.ndarray) -> np.ndarray:
@@ -535,10 +539,7 @@ class RGBDRenderer:
         for f in seg_flags:
             self._scene.flags[f] = 1
         try:
-            t0 = time.perf_counter()
-            mujoco.mjr_render(self._rect, self._scene, self._con)
-            mujoco.mjr_readPixels(self._seg_gl, None, self._rect, self._con)
-            self.render_time_s += time.perf_counter() - t0
+            self._extra_pass()
         finally:
             for f in seg_flags:
                 self._scene.flags[f] = 0
