@@ -469,7 +469,9 @@ class RGBDRenderer:
             return known
         cam_id = camera if isinstance(camera, int) else self.model.camera(camera).id
         K = model_camera_K(self.model, cam_id, self.camera.width_px, self.camera.height_px)
-        if not np.allclose(K, self.camera.K, atol=1e-3):
+        # On Python floats: np.allclose cost ~0.15 ms of every object (run after the model's
+        # upload, from cold caches). NaN fails the comparison, so it is refused too.
+        if not all(abs(x - y) <= 1e-3 for x, y in zip(K.flat, self.camera.K.flat, strict=True)):
             raise ValueError(
                 f"model camera {camera!r} renders with K {K.round(3).tolist()}, not the "
                 f"configured {self.camera.K.tolist()} (add it with KinectCamera.add_to_spec)"

@@ -42,6 +42,7 @@ from masslift.datagen.encode import (
     prepare_constant_rows,
 )
 from masslift.datagen.noise import NOISE_MODELS, KinectNoiseConfig, apply_kinect_v1_noise
+from masslift.datagen.poses import invert_pose
 from masslift.datagen.scene import (
     CAMERA_NAME,
     PROBE_DIMS_M,
@@ -360,7 +361,7 @@ def _render_views(
     clock: _Stopwatch,
 ) -> tuple[dict[str, bytes], dict[str, dict]]:
     """Render and encode every view: the per-view files, depth_m.npy and camera records."""
-    T_obj_world = np.linalg.inv(scene.T_world_obj)
+    T_obj_world = invert_pose(scene.T_world_obj)
     mask_geoms = _mask_geoms(scene, config)
     files: dict[str, bytes] = {}
     values, n_values = [], 0

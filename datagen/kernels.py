@@ -40,7 +40,8 @@ def projected_box(geom_xpos, geom_xmat, ids, aabb, T_world_cam, K, h, w):
             for a in range(3):
                 sign = 1.0 if (corner >> (2 - a)) & 1 else -1.0
                 local[a] = aabb[g, a] + sign * aabb[g, 3 + a]
-            cam[:] = 0.0
+            for c in range(3):
+                cam[c] = 0.0
             for a in range(3):  # world = R_geom @ local + pos; cam = R_cam^T (world - t)
                 world = geom_xpos[i, a] - T_world_cam[a, 3]
                 for b in range(3):
@@ -102,6 +103,7 @@ def crop_view(depth_gl, rgb_gl, cover_gl, top, left, h, w, a, b):
     rgb = np.empty((h, 3 * w), np.uint8)
     depth = np.empty((h, w), np.float32)
     mask = np.empty((h, w), np.bool_)
+    white_row = np.empty(3 * w, np.uint8)  # what the transparent case adds to each byte
     one = np.float32(1.0)
     for i in range(h):
         src = n_rows - 1 - (top + i)
@@ -120,11 +122,14 @@ def crop_view(depth_gl, rgb_gl, cover_gl, top, left, h, w, a, b):
         else:
             cover = cover_gl[src, 3 * left : 3 * (left + w)]  # the channels are equal
             for j in range(w):
-                seen = np.uint16(cover[3 * j])
-                white = np.uint16(0) if m[j] else np.uint16(255) - seen
-                for k in range(3):
-                    out[3 * j + k] = min(np.uint16(colour[3 * j + k]) + white, 255)
+                seen = cover[3 * j]
+                white = np.uint8(0) if m[j] else np.uint8(255 - seen)
+                white_row[3 * j] = white_row[3 * j + 1] = white_row[3 * j + 2] = white
                 m[j] = m[j] or seen > 0  # depth stays 0 there: a Kinect sees through glass
+            for q in range(3 * w):  # colour + white, saturated at 255
+                total = np.uint8(colour[q] + white_row[q])
+                # Written as wrap-around detection, this vectorises; min(., 255) ran 20x slower.
+                out[q] = total if total >= colour[q] else np.uint8(255)
     return rgb.reshape(h, w, 3), depth, mask
 
 
@@ -223,7 +228,8 @@ def bits_band(image, left, fill_row, top, n_band):
         else:
             for k in range(b1 - b0):
                 line[k] = cur[k] - prev[k]
-        prev[:] = cur
+        for k in range(b1 - b0):
+            prev[k] = cur[k]
     return out
 
 
@@ -261,12 +267,14 @@ def depth_mm_band(depth_m, scale, left, n_bytes, top, n_band):
                 elif row[j] > 0:
                     n_below_half += 1
         else:
-            cur[:] = 0  # the zero row below the crop
+            for j in range(w):
+                cur[j] = 0  # the zero row below the crop
         line = out[i, c0 : c0 + 2 * w]
         for j in range(w):
             line[2 * j] = np.uint8(cur[j] >> 8) - np.uint8(prev[j] >> 8)
             line[2 * j + 1] = np.uint8(cur[j] & 0xFF) - np.uint8(prev[j] & 0xFF)
-        prev[:] = cur
+        for j in range(w):  # a loop: numba's slice assignment cost ~0.1 us a row here
+            prev[j] = cur[j]
     return out, values[:n_values], bad, n_below_half  # a view: the caller copies it once
 
 

@@ -86,6 +86,16 @@ def mujoco_to_pose(pos: np.ndarray, xmat: np.ndarray) -> np.ndarray:
     return T
 
 
+def invert_pose(T: np.ndarray) -> np.ndarray:
+    """The inverse (4, 4) of a rigid pose ``T`` (4, 4): ``[R^T, -R^T t]`` (np.linalg.inv took
+    ~0.1 ms of every object, mostly argument handling)."""
+    R_inv = T[:3, :3].T
+    inv = np.eye(4)
+    inv[:3, :3] = R_inv
+    inv[:3, 3] = -(R_inv @ T[:3, 3])
+    return inv
+
+
 def check_pose(T: np.ndarray, what: str) -> np.ndarray:
     """``T`` as a (4, 4) float64 array, refused unless finite with a proper rotation."""
     T = np.asarray(T, dtype=float)

@@ -13,7 +13,7 @@ from masslift.datagen.camera import (
     mujoco_to_pose,
     pose_to_mujoco,
 )
-from masslift.datagen.poses import pose_to_mujoco_xmat
+from masslift.datagen.poses import invert_pose, pose_to_mujoco_xmat
 
 CAM = KinectCamera()
 
@@ -195,6 +195,17 @@ def test_pose_conversion_roundtrip():
     np.testing.assert_allclose(top[:3, :3] @ top[:3, :3].T, np.eye(3), atol=1e-12)
 
 
+def test_invert_pose_is_the_rigid_inverse():
+    T = look_at([0.3, -0.5, 0.4], [0.01, 0.02, 0.0])
+    inv = invert_pose(T)
+    np.testing.assert_allclose(inv, np.linalg.inv(T), atol=1e-12)
+    np.testing.assert_allclose(inv @ T, np.eye(4), atol=1e-12)
+    assert inv[3].tolist() == [0.0, 0.0, 0.0, 1.0]
+    T_before = T.copy()
+    invert_pose(T)
+    np.testing.assert_array_equal(T, T_before)  # the input is not edited
+
+
 def test_render_crops_refuses_bad_poses_before_rendering():
     spec = mujoco.MjSpec()
     spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.05])
@@ -217,6 +228,20 @@ def test_render_crops_refuses_bad_poses_before_rendering():
     np.testing.assert_array_equal(crops[0].T_world_cam, good)
     # None: the camera's own pose in data (at the origin, inside the sphere: nothing seen).
     assert crops[0].mask.any() and not crops[1].mask.any()
+
+
+def test_a_model_camera_with_other_intrinsics_is_refused():
+    spec = mujoco.MjSpec()
+    spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.05])
+    CAM.add_to_spec(spec, "kinect")
+    KinectCamera(fx_px=590.0).add_to_spec(spec, "other")  # 2 px off: beyond the 1e-3 tolerance
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    with RGBDRenderer(model, CAM) as renderer:
+        with pytest.raises(ValueError, match="'other' renders with K"):
+            renderer.render_crops(data, "other", [None])
+        assert len(renderer.render_crops(data, "kinect", [None])) == 1
 
 
 def test_bad_configuration_is_named():
