@@ -15,6 +15,7 @@ import functools
 import io
 import struct
 
+import deflate
 import numpy as np
 from isal import isal_zlib
 from numpy.lib import format as npy_format
@@ -306,7 +307,7 @@ def _png(
         pieces.append(deflated)
     if n_band:
         pieces.append(_deflate(band, final=not n_below))
-        adler = isal_zlib.adler32(band, adler)  # continues from the rows above
+        adler = deflate.adler32(band, adler)  # continues from the rows above (libdeflate)
     if n_below:
         deflated, below_adler, below_length = _constant_rows(fill_row, n_below, False, True)
         pieces.append(deflated)
