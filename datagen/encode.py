@@ -127,13 +127,19 @@ def _row_adlers(row: bytes) -> tuple[int, int]:
 
 
 def _repeat_adler(adler: int, length: int, count: int) -> int:
-    """Adler-32 of ``count`` copies of a ``length``-byte string whose Adler-32 is ``adler``."""
-    result = 1  # the empty string's
-    while count:
-        if count & 1:
-            result = adler32_combine(result, adler, length)
-        adler, length, count = adler32_combine(adler, adler, length), 2 * length, count >> 1
-    return result
+    """Adler-32 of ``count`` copies of a ``length``-byte string whose Adler-32 is ``adler``.
+
+    In closed form (a loop of ``adler32_combine`` took ~20 us, paid for every new height of
+    background above or below an object): with ``A`` the string's byte sum and ``B`` its sum
+    of bytes weighted by their distance from its end, the copies have byte sum ``n A`` and
+    weighted sum ``n B + L A n (n - 1) / 2``; Adler-32 starts from ``(1, 0)``.
+    """
+    base = 65521
+    byte_sum = ((adler & 0xFFFF) - 1) % base  # A: s1 = 1 + A
+    weighted = ((adler >> 16) - length) % base  # B: s2 = L + B (the initial 1, L times)
+    s1 = (1 + count * byte_sum) % base
+    s2 = (count * length + count * weighted + length * byte_sum * (count * (count - 1) // 2)) % base
+    return s1 | (s2 << 16)
 
 
 @functools.lru_cache(maxsize=64)

@@ -163,9 +163,11 @@ def test_npy_of_concatenated_parts_copies_what_numpy_would_save():
 def test_constant_rows_adler32_is_composed_exactly():
     from masslift.datagen.encode import _constant_rows, _repeat_adler
 
-    piece = bytes(range(7)) * 3
-    for count in (0, 1, 2, 5, 64, 1000):
-        assert _repeat_adler(zlib.adler32(piece), len(piece), count) == zlib.adler32(piece * count)
+    # Short and long pieces, sums that wrap modulo 65521 many times over.
+    for piece in (bytes(range(7)) * 3, b"\x02" + bytes(1920), bytes([255]) * 5000, b"\xfe"):
+        for count in (0, 1, 2, 5, 64, 481, 1000, 20000):
+            expected = zlib.adler32(piece * count)
+            assert _repeat_adler(zlib.adler32(piece), len(piece), count) == expected
     row = bytes([255] * 30)
     for n_rows, first in [(1, True), (1, False), (7, True), (64, False), (65, True), (300, True)]:
         filtered = np.zeros((n_rows, 31), np.uint8)
