@@ -260,12 +260,31 @@ def depth_mm_band(depth_m, scale, left, n_bytes, top, n_band):
                 ok = (x >= 0) & (x < limit)  # NaN fails both
                 bad |= not ok
                 cur[j] = np.uint16(np.int32((min(max(x, zero), limit) + magic) - magic))
-            for j in range(w):
-                if cur[j] > 0:
-                    values[n_values] = row[j]
-                    n_values += 1
-                elif row[j] > 0:
-                    n_below_half += 1
+            # The values where the millimetres are > 0: an object's row is mostly one run
+            # between background, which is copied whole (vectorised: unsigned indices spare
+            # numba's negative-index checks); rows with holes go pixel by pixel.
+            first, last = 0, w
+            while first < w and cur[first] == 0:
+                n_below_half += row[first] > 0
+                first += 1
+            while last > first and cur[last - 1] == 0:
+                n_below_half += row[last - 1] > 0
+                last -= 1
+            solid = True
+            for j in range(np.uint64(first), np.uint64(last)):
+                solid &= cur[j] > 0
+            if solid:
+                start = np.uint64(n_values) - np.uint64(first)
+                for j in range(np.uint64(first), np.uint64(last)):
+                    values[start + j] = row[j]
+                n_values += last - first
+            else:
+                for j in range(first, last):
+                    if cur[j] > 0:
+                        values[n_values] = row[j]
+                        n_values += 1
+                    elif row[j] > 0:
+                        n_below_half += 1
         else:
             for j in range(w):
                 cur[j] = 0  # the zero row below the crop

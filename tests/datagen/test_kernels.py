@@ -107,6 +107,34 @@ def test_depth_png_of_a_crop_is_the_millimetre_png_anywhere_in_the_frame(boxes_o
         np.testing.assert_array_equal(values, crop[mm > 0])
 
 
+def test_depth_values_of_object_like_rows_are_those_of_every_pixel_above_0_mm():
+    # Rows as an object's crop has them: solid runs between background (copied whole), runs
+    # with holes, all background, all object; sub-millimetre depth in the background parts.
+    rng = np.random.default_rng(11)
+    crop = rng.uniform(0.3, 9.0, (8, 23)).astype(np.float32)
+    crop[0, :5] = crop[0, 20:] = 0.0  # a solid run
+    crop[1, :3] = 0.0
+    crop[1, 10] = crop[1, 12] = 0.0  # a run with holes
+    crop[2] = 0.0  # no object
+    crop[4, :2] = 0.0  # background on one side only
+    crop[5, 21:] = 0.0
+    crop[6, 0], crop[6, 22], crop[6, 11] = 0.0003, 0.0002, 0.0001  # below 0.5 mm: no pixel
+    crop[7, :4], crop[7, 4] = 0.0, 0.0004
+    mm = depth_to_mm(crop)
+    for at, size in [((0, 0), None), ((3, 5), (14, 40))]:
+        with pytest.raises(ValueError, match="0.5 mm"):
+            encode_depth_png(crop, at=at, size=size)
+        fine = np.where((crop > 0) & (mm == 0), np.float32(0), crop)
+        png, values = encode_depth_png(fine, at=at, size=size)
+        assert png == encode_png(mm, at=at, size=size)
+        np.testing.assert_array_equal(values, fine[mm > 0])
+    for col in (0, 22):  # the only such pixel in the background left or right of a run
+        edge = np.where((crop > 0) & (mm == 0), np.float32(0), crop)
+        edge[6, col] = 0.0003
+        with pytest.raises(ValueError, match="0.5 mm"):
+            encode_depth_png(edge)
+
+
 def test_projected_box_holds_every_corner():
     rng = np.random.default_rng(3)
     K = np.array([[588.0, 0, 320], [0, 588, 240], [0, 0, 1]])
