@@ -64,28 +64,51 @@ def projected_box(geom_xpos, geom_xmat, ids, aabb, T_world_cam, K, h, w):
 @_jit
 def nonzero_box(hit, r0, r1, c0, c1, bottom_up):
     """Smallest ``(r0, r1, c0, c1)`` holding every nonzero pixel of (H, W) ``hit`` inside the
-    given box (image rows); ``(0, 0, 0, 0)`` if there is none."""
+    given box (image rows); ``(0, 0, 0, 0)`` if there is none.
+
+    Each row is first tested whole (vectorised: unsigned indices spare numba's negative-index
+    checks), and only its pixels left and right of the box found so far are searched, in
+    blocks of 16 tested at once: pixel-by-pixel scans from both edges took 1.4 ns a pixel.
+    """
     n_rows = hit.shape[0]
     t0, t1, l0, l1 = r1, r0, c1, c0
     for r in range(r0, r1):
         row = hit[n_rows - 1 - r] if bottom_up else hit[r]
-        first = -1
-        for c in range(c0, c1):
-            if row[c] != 0:
-                first = c
-                break
-        if first < 0:
+        seen = False
+        for c in range(np.uint64(c0), np.uint64(c1)):
+            seen |= row[c] != 0
+        if not seen:
             continue
-        last = first
-        for c in range(c1 - 1, first, -1):
-            if row[c] != 0:
-                last = c
-                break
         t0, t1 = min(t0, r), r + 1
-        l0, l1 = min(l0, first), max(l1, last + 1)
+        c = c0
+        while c < l0:  # left of the box: its first nonzero pixel, if any
+            stop = min(c + 16, l0)
+            if _any_nonzero(row, c, stop):
+                while row[c] == 0:
+                    c += 1
+                l0 = c
+                break
+            c = stop
+        c, limit = c1, max(l1, l0)
+        while c > limit:  # right of it: the last
+            start = max(c - 16, limit)
+            if _any_nonzero(row, start, c):
+                while row[c - 1] == 0:
+                    c -= 1
+                l1 = c
+                break
+            c = start
     if t0 >= t1:
         return 0, 0, 0, 0
     return t0, t1, l0, l1
+
+
+@_jit
+def _any_nonzero(row, start, stop):
+    seen = False
+    for c in range(np.uint64(start), np.uint64(stop)):
+        seen |= row[c] != 0
+    return seen
 
 
 @_jit
@@ -335,11 +358,13 @@ def surface_points(mesh_vert, mesh_face, vert0, face0, n_faces, xmat, xpos, u, r
                     for b in range(3):
                         x += xmat[g, 3 * a + b] * np.float64(mesh_vert[v, b])
                     tri[k, corner, a] = x
-            e1 = tri[k, 1] - tri[k, 0]
-            e2 = tri[k, 2] - tri[k, 0]
-            cx = e1[1] * e2[2] - e1[2] * e2[1]
-            cy = e1[2] * e2[0] - e1[0] * e2[2]
-            cz = e1[0] * e2[1] - e1[1] * e2[0]
+            # On scalars: slicing out the edge vectors allocated two arrays a face.
+            p, q, r = tri[k, 0], tri[k, 1], tri[k, 2]
+            ax, ay, az = q[0] - p[0], q[1] - p[1], q[2] - p[2]
+            bx, by, bz = r[0] - p[0], r[1] - p[1], r[2] - p[2]
+            cx = ay * bz - az * by
+            cy = az * bx - ax * bz
+            cz = ax * by - ay * bx
             area_sum += np.sqrt(cx * cx + cy * cy + cz * cz)  # twice the area: ratios count
             cdf[k] = area_sum
             k += 1
@@ -348,8 +373,16 @@ def surface_points(mesh_vert, mesh_face, vert0, face0, n_faces, xmat, xpos, u, r
     if not area_sum > 0:
         return points, 0.0
     for i in range(n):
-        f = np.searchsorted(cdf, u[i] * area_sum, side="right")
-        f = min(f, total_faces - 1)  # u * sum rounding up to the last entry
+        # The first face whose cumulative area exceeds u * sum (np.searchsorted(side="right"),
+        # which cost ~50 ns a call here).
+        target, lo, hi = u[i] * area_sum, 0, total_faces
+        while lo < hi:
+            mid = (lo + hi) >> 1
+            if cdf[mid] <= target:
+                lo = mid + 1
+            else:
+                hi = mid
+        f = min(lo, total_faces - 1)  # u * sum rounding up to the last entry
         s = np.sqrt(r1[i])
         wa, wb, wc = 1.0 - s, s * (1.0 - r2[i]), s * r2[i]
         for a in range(3):

@@ -64,6 +64,25 @@ def test_nonzero_box_is_the_tight_box_in_either_row_order():
     hit = np.zeros((10, 10), bool)
     hit[2, 2] = hit[8, 8] = True
     assert kernels.nonzero_box(hit, 0, 5, 0, 5, False) == (2, 3, 2, 3)  # only the box given
+    # Float depth (as read back) and uint8 coverage, wide rows (searched in blocks of 16),
+    # any box inside the image, blobs and scattered pixels.
+    for _ in range(300):
+        h, w = (int(x) for x in rng.integers(1, 60, 2))
+        image = (rng.random((h, w)) < rng.random() * 0.2).astype(np.float32)
+        if rng.random() < 0.5:
+            r, c = int(rng.integers(0, h)), int(rng.integers(0, w))
+            image[r : r + 9, c : c + 23] = 0.5
+        r0, r1 = sorted(int(x) for x in rng.integers(0, h + 1, 2))
+        c0, c1 = sorted(int(x) for x in rng.integers(0, w + 1, 2))
+        inside = image[r0:r1, c0:c1] != 0
+        rows, cols = np.flatnonzero(inside.any(1)), np.flatnonzero(inside.any(0))
+        want = (0, 0, 0, 0)
+        if inside.any():
+            want = (r0 + rows[0], r0 + rows[-1] + 1, c0 + cols[0], c0 + cols[-1] + 1)
+        assert kernels.nonzero_box(image, r0, r1, c0, c1, False) == want
+        assert kernels.nonzero_box(image[::-1].copy(), r0, r1, c0, c1, True) == want
+        cover = (image * 200).astype(np.uint8)
+        assert kernels.nonzero_box(cover, r0, r1, c0, c1, False) == want
 
 
 def test_millimetres_round_half_to_even_like_numpy():
