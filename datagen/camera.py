@@ -311,6 +311,9 @@ class RGBDRenderer:
         # which took 65 of the 77 ms that switching to a new object cost on llvmpipe.
         model.vis.quality.shadowsize = 0
         model.vis.headlight.active = int(self.headlight)
+        # Before the upload: code run right after it runs from cold caches (~0.1 ms more).
+        self._geom_boxes = _geom_boxes(model, self.geom_groups)
+        self._cameras: dict[str | int, tuple[int, np.ndarray]] = {}  # name or id -> id, K
         t0 = time.perf_counter()  # MuJoCo's part: the model's upload and scene buffers
         self._gl.make_current()
         if self._con is not None:
@@ -322,8 +325,6 @@ class RGBDRenderer:
         # Reversed-Z float depth: 0 at the far plane, full float precision near the camera.
         self._con.readDepthMap = int(mujoco.mjtDepthMap.mjDEPTH_ZEROFAR)
         self.model = model
-        self._cameras: dict[str | int, tuple[int, np.ndarray]] = {}  # name or id -> id, K
-        self._geom_boxes = _geom_boxes(model, self.geom_groups)
         for flag in ("mjRND_SHADOW", "mjRND_REFLECTION", "mjRND_SKYBOX", "mjRND_FOG"):
             self._scene.flags[int(getattr(mujoco.mjtRndFlag, flag))] = 0
 

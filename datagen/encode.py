@@ -366,14 +366,15 @@ def encode_npy(array: np.ndarray) -> bytes:
     return _npy_header(array.dtype, array.shape) + array.tobytes()
 
 
-def encode_npy_concat(parts: list[np.ndarray]) -> bytes:
-    """``encode_npy(np.concatenate(parts))`` of 1-D arrays of one dtype, copying the data once."""
+def npy_pieces(parts: list[np.ndarray]) -> tuple:
+    """The bytes of ``encode_npy(np.concatenate(parts))`` of 1-D arrays of one dtype, as pieces
+    (the header, then each part's buffer) to be written one after the other: an object's
+    float depth is ~1.1 MB, and joining it cost ~0.2 ms (a copy into fresh pages)."""
     dtypes = {p.dtype for p in parts}
     if len(dtypes) != 1 or any(p.ndim != 1 for p in parts):
-        raise ValueError(f"encode_npy_concat: needs 1-D arrays of one dtype, got {dtypes}")
+        raise ValueError(f"npy_pieces: needs 1-D arrays of one dtype, got {dtypes}")
     n = sum(len(p) for p in parts)
-    parts = [np.ascontiguousarray(p) for p in parts]
-    return b"".join((_npy_header(dtypes.pop(), (n,)), *parts))
+    return (_npy_header(dtypes.pop(), (n,)), *(np.ascontiguousarray(p) for p in parts))
 
 
 def _npy_header(dtype: np.dtype, shape: tuple[int, ...]) -> bytes:

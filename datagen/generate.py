@@ -30,6 +30,7 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
+import orjson
 from isal import isal_zlib
 
 from masslift.assets.object_asset import ObjectAsset
@@ -37,8 +38,8 @@ from masslift.datagen import kernels
 from masslift.datagen.camera import KinectCamera, RGBDCrop, RGBDRenderer
 from masslift.datagen.encode import (
     encode_npy,
-    encode_npy_concat,
     encode_view,
+    npy_pieces,
     prepare_constant_rows,
 )
 from masslift.datagen.noise import NOISE_MODELS, KinectNoiseConfig, apply_kinect_v1_noise
@@ -71,7 +72,9 @@ from masslift.fileio import (
 # 4: meta.json checks each file by CRC-32 (was SHA-256; the files are the same).
 # 5: the PNGs' background rows are hand-written fixed-Huffman blocks (same pixels, ~1.5%
 #    fewer bytes).
-FORMAT_VERSION = 5
+# 6: cameras.json and meta.json written by orjson (the same values; floats such as 1e-05 now
+#    read 0.00001).
+FORMAT_VERSION = 6
 META_JSON = "meta.json"
 CAMERAS_JSON = "cameras.json"
 DEPTH_NPY = "depth_m.npy"
@@ -213,14 +216,18 @@ def object_fingerprint(
     }
 
 
-def file_check(data: bytes) -> str:
-    """What meta.json records of a file to tell that it is whole: its CRC-32.
+def file_check(data: bytes | tuple) -> str:
+    """What meta.json records of a file to tell that it is whole: its CRC-32 (of the pieces'
+    concatenation when ``data`` is a tuple of buffers).
 
     A check against truncation and damage (a power cut before the page cache reached the
     disk), not against tampering: ISA-L's CRC-32 runs at ~11 GB/s, SHA-256 at ~1.4 here, and
     hashing an object's ~1.8 MB with SHA-256 took 1.3 ms of every object's 100.
     """
-    return f"crc32:{isal_zlib.crc32(data):08x}"
+    crc = 0
+    for piece in data if isinstance(data, tuple) else (data,):
+        crc = isal_zlib.crc32(piece, crc)
+    return f"crc32:{crc:08x}"
 
 
 def is_complete(folder: Path, expected: dict) -> bool:
@@ -245,21 +252,27 @@ def is_complete(folder: Path, expected: dict) -> bool:
 
 
 def _json_bytes(obj) -> bytes:
-    # Compact: with indent, json falls back to its pure-Python encoder (~10 ms per object).
-    return (json.dumps(obj, sort_keys=True, separators=(",", ":")) + "\n").encode()
+    # orjson: the standard json module took ~0.25 ms for an object's cameras.json here, most
+    # of it in float repr (~1 us a float). Shortest round-trip floats, sorted keys, compact.
+    return orjson.dumps(obj, option=orjson.OPT_SORT_KEYS | orjson.OPT_APPEND_NEWLINE)
 
 
-def _write_plain(folder_fd: int, name: str, data: bytes) -> None:
-    """Write a new file ``name`` in the folder open as ``folder_fd``."""
+def _write_plain(folder_fd: int, name: str, data: bytes | tuple) -> None:
+    """Write a new file ``name`` in the folder open as ``folder_fd``: ``data``, or the
+    concatenation of a tuple of buffers (one ``writev``)."""
     # Inside the scratch directory: the folder rename publishes the files atomically and
     # meta.json's checks catch anything a crash corrupted, so no fsync per file (~1 ms each).
     # A raw descriptor relative to the folder's: half the cost of a buffered file object,
     # and half again of opening by full path (~18 us per file instead of ~36 here).
     fd = os.open(name, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666, dir_fd=folder_fd)
     try:
-        view = memoryview(data)
-        while view:
-            view = view[os.write(fd, view) :]
+        views = [memoryview(p).cast("B") for p in (data if isinstance(data, tuple) else (data,))]
+        while views:  # writev may stop short (a signal, a full disk): resume where it did
+            written = os.writev(fd, views)
+            while views and written >= len(views[0]):
+                written -= len(views.pop(0))
+            if views:
+                views[0] = views[0][written:]
     finally:
         os.close(fd)
 
@@ -397,7 +410,7 @@ def _render_views(
             "depth_values": [n_values, n_values + len(view_values)],
         }
         n_values += len(view_values)
-    files[DEPTH_NPY] = encode_npy_concat(values)
+    files[DEPTH_NPY] = npy_pieces(values)  # written piece by piece, never joined
     return files, camera_views
 
 

@@ -245,3 +245,25 @@ def test_renderer_warm_up_changes_no_byte_and_keeps_its_gl_context(library, tmp_
         cold.close()
         warm.close()
     assert tree_bytes(tmp_path / "cold") == tree_bytes(tmp_path / "warm")
+
+
+def test_files_written_as_pieces_are_their_concatenation_even_when_writev_stops_short(
+    tmp_path, monkeypatch
+):
+    import os
+    import zlib
+
+    from masslift.datagen.generate import _write_plain, file_check
+
+    pieces = (b"head", np.arange(1000, dtype=np.float32), b"", np.ones(3, np.uint8), b"tail")
+    whole = b"".join(bytes(memoryview(p).cast("B")) for p in pieces)
+    assert file_check(pieces) == file_check(whole) == f"crc32:{zlib.crc32(whole):08x}"
+    writev = os.writev
+    monkeypatch.setattr(os, "writev", lambda fd, bufs: writev(fd, [bytes(bufs[0][:7])]))
+    fd = os.open(tmp_path, os.O_RDONLY | os.O_DIRECTORY)
+    try:
+        _write_plain(fd, "a.bin", pieces)
+        _write_plain(fd, "b.bin", whole)
+    finally:
+        os.close(fd)
+    assert (tmp_path / "a.bin").read_bytes() == whole == (tmp_path / "b.bin").read_bytes()

@@ -11,9 +11,9 @@ from masslift.datagen.encode import (
     depth_to_mm,
     encode_depth_png,
     encode_npy,
-    encode_npy_concat,
     encode_png,
     encode_view,
+    npy_pieces,
     scatter_depth,
 )
 
@@ -150,14 +150,14 @@ def test_encode_view_gives_the_bytes_of_the_separate_encoders(boxes_of):
         encode_view(rgb, np.full((3, 4), np.nan, np.float32), mask, what="view 'top'")
 
 
-def test_npy_of_concatenated_parts_copies_what_numpy_would_save():
+def test_npy_pieces_of_concatenated_parts_are_what_numpy_would_save():
     rng = np.random.default_rng(11)
     parts = [rng.random(n).astype(np.float32) for n in (5, 0, 17)] + [np.ones(40, np.float32)[::2]]
     buf = io.BytesIO()
     np.save(buf, np.concatenate(parts), allow_pickle=False)
-    assert encode_npy_concat(parts) == buf.getvalue()
+    assert b"".join(bytes(p) for p in npy_pieces(parts)) == buf.getvalue()
     with pytest.raises(ValueError, match="one dtype"):
-        encode_npy_concat([np.ones(2, np.float32), np.ones(2)])
+        npy_pieces([np.ones(2, np.float32), np.ones(2)])
 
 
 def test_constant_rows_adler32_is_composed_exactly():
