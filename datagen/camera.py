@@ -31,11 +31,12 @@ from masslift.datagen import kernels
 from masslift.datagen.poses import (
     backproject,
     check_pose,
+    check_poses,
     look_at,
     model_camera_K,
     mujoco_to_pose,
     pose_to_mujoco,
-    pose_to_mujoco_xmat,
+    poses_to_mujoco_xmat,
 )
 
 __all__ = [
@@ -372,14 +373,12 @@ class RGBDRenderer:
         from cold caches (this saved ~0.1 ms a view against one render_crop per view)."""
         cam_id, K = self._camera(camera)
         saved = (data.cam_xpos[cam_id].copy(), data.cam_xmat[cam_id].copy())
-        targets = []  # (pose (4, 4), MuJoCo's cam_xpos (3,) and cam_xmat (9,))
-        for T in poses:
-            if T is None:
-                targets.append((mujoco_to_pose(*saved), saved))
-            else:
-                # What mujoco_to_pose would give back, exactly (the axis flip is signs only).
-                pose = np.array(T, dtype=float)
-                targets.append((pose, pose_to_mujoco_xmat(pose)))
+        # Every given pose checked at once; None is the camera's own pose in data.
+        T_all = check_poses([mujoco_to_pose(*saved) if T is None else T for T in poses],
+                            "camera pose")  # fmt: skip
+        # What mujoco_to_pose would give back, exactly (the axis flip is signs only).
+        xpos_all, xmat_all = poses_to_mujoco_xmat(T_all)
+        targets = [(T_all[i].copy(), (xpos_all[i], xmat_all[i])) for i in range(len(poses))]
         seg_ids = None if mask_geoms is None else np.asarray(mask_geoms, int)
         self._vcam.fixedcamid = cam_id
         crops = []

@@ -74,8 +74,14 @@ def pose_to_mujoco_xmat(T_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     The renderer's per-view path: no quaternion round trip, so :func:`mujoco_to_pose` gives
     back exactly ``T_cam`` (the axis flip only changes signs).
     """
-    T = check_pose(T_cam, "camera pose")
-    return T[:3, 3].copy(), (T[:3, :3] * _CV_FROM_MJ_DIAG).reshape(-1)
+    pos, xmat = poses_to_mujoco_xmat(check_pose(T_cam, "camera pose")[None])
+    return pos[0], xmat[0]
+
+
+def poses_to_mujoco_xmat(T_cams: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 4, 4) OpenCV camera poses, already checked -> ``cam_xpos`` (N, 3), ``cam_xmat`` (N, 9)
+    (new arrays)."""
+    return T_cams[:, :3, 3].copy(), (T_cams[:, :3, :3] * _CV_FROM_MJ_DIAG).reshape(-1, 9)
 
 
 def mujoco_to_pose(pos: np.ndarray, xmat: np.ndarray) -> np.ndarray:
@@ -98,25 +104,30 @@ def invert_pose(T: np.ndarray) -> np.ndarray:
 
 def check_pose(T: np.ndarray, what: str) -> np.ndarray:
     """``T`` as a (4, 4) float64 array, refused unless finite with a proper rotation."""
-    T = np.asarray(T, dtype=float)
-    if T.shape != (4, 4):
-        raise ValueError(f"{what} must be a finite 4x4 matrix, got shape {T.shape}")
-    # On Python floats: the renderer checks every view's pose, and a dozen small numpy calls
-    # took ~30 us where this takes ~5 (NaN fails every comparison below, so it is refused).
-    rows = T.tolist()
-    (a, b, c, _), (d, e, f, _), (g, h, i, _), _ = rows  # R = [[a b c] [d e f] [g h i]]
-    if not math.isfinite(sum(map(sum, rows))):
+    return check_poses([T], what)[0]
+
+
+def check_poses(Ts, what: str) -> np.ndarray:
+    """The poses ``Ts`` (each (4, 4)) as one new (N, 4, 4) float64 array, refused unless all are
+    finite with proper rotations (orthonormal to 1e-6, determinant > 0).
+
+    In one pass of array operations: the renderer checks every view's pose before the first
+    render, and checking 14 poses one at a time took ~0.18 ms of every object.
+    """
+    for T in Ts:
+        if np.shape(T) != (4, 4):
+            raise ValueError(f"{what} must be a finite 4x4 matrix, got shape {np.shape(T)}")
+    T = np.array(Ts, dtype=float).reshape(-1, 4, 4)
+    if not np.isfinite(T).all():
         raise ValueError(f"{what} must be a finite 4x4 matrix, got non-finite entries")
-    worst = max(
-        abs(a * a + b * b + c * c - 1.0),
-        abs(d * d + e * e + f * f - 1.0),
-        abs(g * g + h * h + i * i - 1.0),
-        abs(a * d + b * e + c * f),
-        abs(a * g + b * h + c * i),
-        abs(d * g + e * h + f * i),
-    )
-    det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
-    if not (worst <= 1e-6 and det > 0):
+    R = T[:, :3, :3]
+    worst = np.abs(R @ R.transpose(0, 2, 1) - np.eye(3)).max(initial=0.0)
+    # det R = r0 . (r1 x r2) over the rows, for all poses at once.
+    r0, r1, r2 = R[:, 0], R[:, 1], R[:, 2]
+    det = (r0[:, 0] * (r1[:, 1] * r2[:, 2] - r1[:, 2] * r2[:, 1])
+           - r0[:, 1] * (r1[:, 0] * r2[:, 2] - r1[:, 2] * r2[:, 0])
+           + r0[:, 2] * (r1[:, 0] * r2[:, 1] - r1[:, 1] * r2[:, 0]))  # fmt: skip
+    if not (worst <= 1e-6 and (det > 0).all()):
         raise ValueError(f"{what} rotation is not a proper rotation matrix")
     return T
 

@@ -15,6 +15,7 @@ Guarantees (see also generate.py):
 
 from __future__ import annotations
 
+import copy
 import errno
 import fcntl
 import multiprocessing
@@ -109,12 +110,23 @@ def _warm_up(config_json: dict) -> None:
         _POOL.close()
 
 
+_LAST_CONFIG: list = [None, None]  # this worker's last (config_json, DatagenConfig)
+
+
+def _config_of(config_json: dict) -> DatagenConfig:
+    # Every job of a run sends the same options; building and validating the config took
+    # ~0.14 ms of each object. A dict comparison is cheap, and a changed dict is rebuilt.
+    if _LAST_CONFIG[0] != config_json:
+        _LAST_CONFIG[:] = [copy.deepcopy(config_json), DatagenConfig.from_json_dict(config_json)]
+    return _LAST_CONFIG[1]
+
+
 def render_job(
     folder: str, out_root: str, config_json: dict, asset_sha256: str | None = None
 ) -> dict:
     """Render one object; never raises for a bad object (the error is in the result)."""
     t0 = time.perf_counter()
-    config = DatagenConfig.from_json_dict(config_json)
+    config = _config_of(config_json)
     object_id = Path(folder).name
     try:
         asset = ObjectAsset.load(folder)

@@ -267,3 +267,14 @@ def test_files_written_as_pieces_are_their_concatenation_even_when_writev_stops_
     finally:
         os.close(fd)
     assert (tmp_path / "a.bin").read_bytes() == whole == (tmp_path / "b.bin").read_bytes()
+
+
+def test_a_worker_reuses_the_config_of_identical_options_only():
+    from masslift.datagen.run import _config_of
+
+    a = DatagenConfig(seed=3).to_json_dict()
+    first = _config_of(a)
+    assert first == DatagenConfig(seed=3) and _config_of(dict(a)) is first
+    a["seed"] = 4  # the caller's dict changes: the worker must not keep the old options
+    assert _config_of(a) == DatagenConfig(seed=4)
+    assert _config_of(DatagenConfig(noise="kinect_v1").to_json_dict()).noise == "kinect_v1"
