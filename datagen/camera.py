@@ -294,7 +294,8 @@ class RGBDRenderer:
         self.set_model(model)
 
     def set_model(self, model: mujoco.MjModel) -> None:
-        """Switch to another model (uploads its meshes and textures; keeps the GL context)."""
+        """Switch to another model (its meshes and textures are uploaded at the next render;
+        the GL context is kept)."""
         cam = self.camera
         extent = float(model.stat.extent)
         if not extent > 0:
@@ -312,10 +313,20 @@ class RGBDRenderer:
         # which took 65 of the 77 ms that switching to a new object cost on llvmpipe.
         model.vis.quality.shadowsize = 0
         model.vis.headlight.active = int(self.headlight)
-        # Before the upload: code run right after it runs from cold caches (~0.1 ms more).
         self._geom_boxes = _geom_boxes(model, self.geom_groups)
         self._cameras: dict[str | int, tuple[int, np.ndarray]] = {}  # name or id -> id, K
-        t0 = time.perf_counter()  # MuJoCo's part: the model's upload and scene buffers
+        self.model = model
+        self._uploaded = False  # see _upload
+
+    def _upload(self) -> None:
+        """Upload the model's meshes and textures and make its scene buffers (MuJoCo's calls).
+
+        Done at the first render after :meth:`set_model`, once that call's poses and camera
+        are checked: code run right after the upload runs from cold caches (the checks took
+        ~0.2 ms more an object after it).
+        """
+        model = self.model
+        t0 = time.perf_counter()
         self._gl.make_current()
         if self._con is not None:
             self._con.free()
@@ -325,9 +336,9 @@ class RGBDRenderer:
         self.render_time_s += time.perf_counter() - t0
         # Reversed-Z float depth: 0 at the far plane, full float precision near the camera.
         self._con.readDepthMap = int(mujoco.mjtDepthMap.mjDEPTH_ZEROFAR)
-        self.model = model
         for flag in ("mjRND_SHADOW", "mjRND_REFLECTION", "mjRND_SKYBOX", "mjRND_FOG"):
             self._scene.flags[int(getattr(mujoco.mjtRndFlag, flag))] = 0
+        self._uploaded = True
 
     def render(
         self,
@@ -383,7 +394,10 @@ class RGBDRenderer:
         self._vcam.fixedcamid = cam_id
         crops = []
         try:
-            self._gl.make_current()
+            if self._uploaded:
+                self._gl.make_current()
+            else:
+                self._upload()
             for i, (pose, (xpos, xmat)) in enumerate(targets):
                 data.cam_xpos[cam_id], data.cam_xmat[cam_id] = xpos, xmat
                 self._draw(data)

@@ -313,11 +313,20 @@ def render_object(
     scene = build_scene(asset, config.camera, config.scene)
     views = _scene_views(scene, asset.dims_m, config)
     check_clip_range(asset.dims_m, views, config.camera, where)
+    # Before the renderer's upload, which leaves the caches cold: the meshes were just
+    # compiled (sampling after the renders took ~0.1 ms more an object).
+    clock.switch("surface")
+    rng = np.random.default_rng(derive_seed(config.seed, asset.id, "surface"))
+    try:
+        surface_npy = encode_npy(sample_surface(scene, config.surface_points, rng))
+    except ValueError as e:
+        raise ValueError(f"{where}: {e}") from None
     clock.switch("context")  # the renderer switching to this model: MuJoCo's calls are render
     before = renderer_pool.render_time_s
     renderer = renderer_pool.get(scene.model, config.camera)
     clock.move(renderer_pool.render_time_s - before, "context", "render")
     files, camera_views = _render_views(asset, scene, views, config, renderer, clock)
+    files[SURFACE_NPY] = surface_npy
     clock.switch("encode")
     files[CAMERAS_JSON] = _json_bytes(
         {
@@ -330,15 +339,8 @@ def render_object(
             "views": camera_views,
         }
     )
-    clock.switch("surface")
-    rng = np.random.default_rng(derive_seed(config.seed, asset.id, "surface"))
-    try:
-        surface = sample_surface(scene, config.surface_points, rng)
-    except ValueError as e:
-        raise ValueError(f"{where}: {e}") from None
-    files[SURFACE_NPY] = encode_npy(surface)
-    files[OBJECT_JSON] = (asset.folder / OBJECT_JSON).read_bytes()
     clock.switch("write")
+    files[OBJECT_JSON] = (asset.folder / OBJECT_JSON).read_bytes()
     meta = {
         **object_fingerprint(asset, config, asset_sha256),
         "views": [v.name for v in views],

@@ -62,6 +62,27 @@ def projected_box(geom_xpos, geom_xmat, ids, aabb, T_world_cam, K, h, w):
 
 
 @_jit
+def pose_errors(T):
+    """Of (N, 4, 4) poses: whether every entry is finite, the largest deviation of ``R R^T``
+    from the identity and the smallest ``det R`` over their rotations (N = 0: True, 0, inf)."""
+    finite, worst, det_min = True, 0.0, np.inf
+    for n in range(T.shape[0]):
+        for a in range(4):
+            for b in range(4):
+                finite &= np.isfinite(T[n, a, b])
+        for a in range(3):
+            for b in range(3):
+                dot = T[n, a, 0] * T[n, b, 0] + T[n, a, 1] * T[n, b, 1] + T[n, a, 2] * T[n, b, 2]
+                worst = max(worst, abs(dot - (1.0 if a == b else 0.0)))
+        r = T[n]
+        det = (r[0, 0] * (r[1, 1] * r[2, 2] - r[1, 2] * r[2, 1])
+               - r[0, 1] * (r[1, 0] * r[2, 2] - r[1, 2] * r[2, 0])
+               + r[0, 2] * (r[1, 0] * r[2, 1] - r[1, 1] * r[2, 0]))  # fmt: skip
+        det_min = min(det_min, det)
+    return finite, worst, det_min
+
+
+@_jit
 def nonzero_box(hit, r0, r1, c0, c1, bottom_up):
     """Smallest ``(r0, r1, c0, c1)`` holding every nonzero pixel of (H, W) ``hit`` inside the
     given box (image rows); ``(0, 0, 0, 0)`` if there is none.
@@ -406,6 +427,7 @@ def warm_up() -> None:
     xmat, pos = np.eye(3).reshape(1, 9), np.zeros((1, 3))
     T, K = np.eye(4), np.eye(3)
     T[2, 3] = -5.0
+    pose_errors(T[None])
     projected_box(pos, xmat, np.zeros(1, np.int64), np.ones((1, 6)), T, K, 4, 4)
     nonzero_box(gl_depth, 0, 4, 0, 4, True)  # the depth buffer
     nonzero_box(gl_rgb[::-1, :, 0], 0, 4, 0, 4, False)  # transparency coverage
@@ -426,6 +448,7 @@ _KERNELS = {
     f.__name__: f
     for f in (
         projected_box,
+        pose_errors,
         nonzero_box,
         crop_view,
         crop_tight,

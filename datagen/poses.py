@@ -12,6 +12,8 @@ import math
 import mujoco
 import numpy as np
 
+from masslift.datagen import kernels
+
 # MuJoCo camera frame (x right, y up, looking along -z) -> OpenCV (x right, y down, z forward).
 _CV_FROM_MJ = np.diag([1.0, -1.0, -1.0])
 _CV_FROM_MJ_DIAG = np.diag(_CV_FROM_MJ)  # R @ _CV_FROM_MJ == R * this, per column
@@ -111,23 +113,23 @@ def check_poses(Ts, what: str) -> np.ndarray:
     """The poses ``Ts`` (each (4, 4)) as one new (N, 4, 4) float64 array, refused unless all are
     finite with proper rotations (orthonormal to 1e-6, determinant > 0).
 
-    In one pass of array operations: the renderer checks every view's pose before the first
-    render, and checking 14 poses one at a time took ~0.18 ms of every object.
+    One compiled pass over all of them: the renderer checks every view's pose before the
+    first render, and 14 poses one at a time took ~0.18 ms of every object (~0.07 as numpy
+    array operations, whose per-call cost dominates at this size).
     """
-    for T in Ts:
-        if np.shape(T) != (4, 4):
-            raise ValueError(f"{what} must be a finite 4x4 matrix, got shape {np.shape(T)}")
-    T = np.array(Ts, dtype=float).reshape(-1, 4, 4)
-    if not np.isfinite(T).all():
+    if len(Ts) == 0:
+        return np.zeros((0, 4, 4))
+    try:
+        T = np.array(Ts, dtype=float)
+    except ValueError:  # poses of different shapes
+        T = np.zeros((0, 3, 3))
+    if T.ndim != 3 or T.shape[1:] != (4, 4):
+        bad = next((np.shape(P) for P in Ts if np.shape(P) != (4, 4)), T.shape)
+        raise ValueError(f"{what} must be a finite 4x4 matrix, got shape {bad}")
+    finite, worst, det = kernels.pose_errors(T)
+    if not finite:
         raise ValueError(f"{what} must be a finite 4x4 matrix, got non-finite entries")
-    R = T[:, :3, :3]
-    worst = np.abs(R @ R.transpose(0, 2, 1) - np.eye(3)).max(initial=0.0)
-    # det R = r0 . (r1 x r2) over the rows, for all poses at once.
-    r0, r1, r2 = R[:, 0], R[:, 1], R[:, 2]
-    det = (r0[:, 0] * (r1[:, 1] * r2[:, 2] - r1[:, 2] * r2[:, 1])
-           - r0[:, 1] * (r1[:, 0] * r2[:, 2] - r1[:, 2] * r2[:, 0])
-           + r0[:, 2] * (r1[:, 0] * r2[:, 1] - r1[:, 1] * r2[:, 0]))  # fmt: skip
-    if not (worst <= 1e-6 and (det > 0).all()):
+    if not (worst <= 1e-6 and det > 0):
         raise ValueError(f"{what} rotation is not a proper rotation matrix")
     return T
 

@@ -285,3 +285,24 @@ def test_transparent_geoms_over_white_and_in_the_mask():
     assert colour[1] == pytest.approx(255 * 0.25, abs=3) and abs(colour[1] - colour[2]) < 1
     assert (frame.rgb[~frame.mask] == 255).all()
     _assert_roi_holds_everything(frame)
+
+
+def test_check_poses_refuses_any_bad_pose_and_copies_the_good_ones():
+    from masslift.datagen.poses import check_poses
+
+    good = [look_at([0.3, -0.5, 0.4], [0, 0, 0]), look_at([0, 0, 1], [0, 0, 0])]
+    T = check_poses(good, "pose")
+    assert T.shape == (2, 4, 4) and not np.shares_memory(T, good[0])
+    np.testing.assert_array_equal(T[1], good[1])
+    assert check_poses([], "pose").shape == (0, 4, 4)
+    flipped, skew, inf = good[0].copy(), good[0].copy(), good[0].copy()
+    flipped[:3, 0] *= -1
+    skew[0, 1] += 1e-5  # orthonormal to 1e-5 only
+    inf[1, 3] = np.inf
+    for bad, message in [(flipped, "proper rotation"), (skew, "proper rotation"),
+                         (inf, "non-finite"), (np.eye(3), r"shape \(3, 3\)")]:  # fmt: skip
+        with pytest.raises(ValueError, match=message):
+            check_poses([*good, bad], "pose")
+    slightly = good[0].copy()
+    slightly[0, 1] += 1e-7  # within the tolerance
+    check_poses([slightly], "pose")
