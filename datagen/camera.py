@@ -471,10 +471,20 @@ class RGBDRenderer:
         seg = None if seg_ids is None else self._segment(seg_ids)
         if seg is not None:
             roi = _union(roi, _bounding_box(seg, bound))
-        coverage = self._transparent_coverage() if transparent else None
-        if coverage is not None:
-            roi = _union(roi, _bounding_box(coverage, bound))
-        return (*self._crop(roi, coverage is not None, seg, ab), roi)
+        if transparent:
+            self._transparent_coverage()
+            roi = _union(roi, self._coverage_box(bound))
+        return (*self._crop(roi, transparent, seg, ab), roi)
+
+    def _coverage_box(self, bound: tuple[slice, slice] | None) -> tuple[slice, slice]:
+        """:func:`_bounding_box` of the coverage pass in ``_seg_gl`` (bottom-up), scanned as
+        its contiguous (H, 3 W) rows in byte columns: the three channels are equal, and the
+        strided view of one channel took ~3x longer."""
+        h, w = self._depth_gl.shape
+        r0, r1, c0, c1 = (0, h, 0, w) if bound is None else (
+            bound[0].start, bound[0].stop, bound[1].start, bound[1].stop)  # fmt: skip
+        t0, t1, b0, b1 = kernels.nonzero_box(self._seg_gl_rows, r0, r1, 3 * c0, 3 * c1, True)
+        return _box_slices(t0, t1, b0 // 3, (b1 + 2) // 3)
 
     def _camera(self, camera: str | int) -> tuple[int, np.ndarray]:
         """The model camera's id and K (3, 3), checked against ``self.camera`` once."""
@@ -529,8 +539,9 @@ class RGBDRenderer:
         geoms = self._scene.geoms
         return any(geoms[i].transparent for i in range(self._scene.ngeom))
 
-    def _transparent_coverage(self) -> np.ndarray:
-        """(H, W) uint8 view: 255 * (1 - T), T the transmittance of the transparent geoms.
+    def _transparent_coverage(self) -> None:
+        """Render into ``_seg_gl`` 255 * (1 - T), T the transmittance of the transparent geoms
+        (each channel the same).
 
         MuJoCo draws transparent geoms without writing depth, blending them over a black
         clear colour: the pixel is F + T * 0, with F their summed contribution. A second pass
@@ -548,7 +559,6 @@ class RGBDRenderer:
             else:
                 g.rgba[3], g.transparent = 0.0, 1
         self._extra_pass()
-        return self._seg_gl[::-1, :, 0]  # the channels are equal
 
     def _segment(self, geom_ids: np.ndarray) -> np.ndarray:
         seg_flags = (int(mujoco.mjtRndFlag.mjRND_SEGMENT), int(mujoco.mjtRndFlag.mjRND_IDCOLOR))
