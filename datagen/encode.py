@@ -85,7 +85,8 @@ def _constant_rows(row: bytes, n_rows: int, first_row_raw: bool, final: bool):
     """
     n_zero = n_rows - first_row_raw
     pieces = [_first_row_block(row)] if first_row_raw else []
-    pieces += [_zero_rows_block(len(row), k) for k in range(n_zero.bit_length()) if n_zero >> k & 1]
+    blocks = _zero_rows_blocks(len(row), n_zero.bit_length())
+    pieces += [blocks[k] for k in range(len(blocks)) if n_zero >> k & 1]
     if final:
         pieces.append(_EMPTY_FINAL_BLOCK)
     raw_adler, zero_adler = _row_adlers(row)
@@ -105,8 +106,7 @@ def prepare_constant_rows(height_px: int, width_px: int) -> None:
     """Build the cached zero-row blocks of a view's PNGs of this size (~5 ms, in Python: a
     worker does it before its first object)."""
     for fill_row in _view_fill_rows(width_px):
-        for k in range(height_px.bit_length()):
-            _zero_rows_block(len(fill_row), k)
+        _zero_rows_blocks(len(fill_row), height_px.bit_length())
 
 
 @functools.lru_cache(maxsize=64)
@@ -115,8 +115,13 @@ def _first_row_block(row: bytes) -> bytes:
 
 
 @functools.lru_cache(maxsize=256)
-def _zero_rows_block(row_bytes: int, log2_rows: int) -> bytes:
-    return fixed_deflate.rows_block(None, 1 << log2_rows, row_bytes, _UP)
+def _zero_rows_blocks(row_bytes: int, n_sizes: int) -> tuple[bytes, ...]:
+    """The blocks of 1, 2, 4, ... (``n_sizes`` of them) rows that filter to zeros (one tuple
+    lookup a miss of :func:`_constant_rows`, where a cached call per block cost ~2.5 us)."""
+    if n_sizes > 1:
+        return (*_zero_rows_blocks(row_bytes, n_sizes - 1),
+                fixed_deflate.rows_block(None, 1 << (n_sizes - 1), row_bytes, _UP))  # fmt: skip
+    return (fixed_deflate.rows_block(None, 1, row_bytes, _UP),) if n_sizes else ()
 
 
 @functools.lru_cache(maxsize=64)
