@@ -389,8 +389,10 @@ class RGBDRenderer:
                             "camera pose")  # fmt: skip
         # What mujoco_to_pose would give back, exactly (the axis flip is signs only).
         xpos_all, xmat_all = poses_to_mujoco_xmat(T_all)
-        targets = [(T_all[i].copy(), (xpos_all[i], xmat_all[i])) for i in range(len(poses))]
+        # Each crop's pose a row of T_all: new in this call and kept by nothing else.
+        targets = list(zip(T_all, zip(xpos_all, xmat_all, strict=True), strict=True))
         seg_ids = None if mask_geoms is None else np.asarray(mask_geoms, int)
+        alpha_below_1 = self._alpha_below_1()  # before the upload, which leaves caches cold
         self._vcam.fixedcamid = cam_id
         crops = []
         try:
@@ -402,7 +404,8 @@ class RGBDRenderer:
                 data.cam_xpos[cam_id], data.cam_xmat[cam_id] = xpos, xmat
                 self._draw(data)
                 if i == 0:  # the geoms drawn, their colours and the frustum: not pose-dependent
-                    transparent, ab = self._any_transparent(), self._depth_coefficients()
+                    transparent = self._any_transparent(alpha_below_1)
+                    ab = self._depth_coefficients()
                 crop = None
                 if self.box_readback and seg_ids is None and not transparent:
                     crop = self._read_box(data, pose, K, ab)
@@ -527,14 +530,18 @@ class RGBDRenderer:
         # float32 and the inversion keeps its ~1e-7 relative precision (0.1 um at 1 m).
         return np.float32(1.0 / near - 1.0 / far), np.float32(1.0 / far)
 
-    def _any_transparent(self) -> bool:
-        """Whether the scene just updated holds a transparent geom."""
-        # MuJoCo draws a geom transparent when its colour's or its material's alpha is below 1:
-        # checked on the model first, because the loop over the scene's geoms costs ~15 us.
+    def _alpha_below_1(self) -> bool:
+        """Whether the model has a geom or material colour with alpha below 1, which MuJoCo
+        draws transparent (read at every call: a caller may edit the colours)."""
         model = self.model
-        if not (
+        return bool(
             model.geom_rgba[:, 3].min(initial=1.0) < 1 or model.mat_rgba[:, 3].min(initial=1.0) < 1
-        ):
+        )
+
+    def _any_transparent(self, alpha_below_1: bool) -> bool:
+        """Whether the scene just updated holds a transparent geom."""
+        # The loop over the scene's geoms costs ~15 us: only when the model has such alphas.
+        if not alpha_below_1:
             return False
         geoms = self._scene.geoms
         return any(geoms[i].transparent for i in range(self._scene.ngeom))

@@ -269,9 +269,10 @@ def encode_view(
         )
     top, left, H, W, n_band = _placement(depth, at, size, what)  # noqa: N806
     rgb_fill, depth_fill, mask_fill = _view_fill_rows(W)
+    rgb_fill_array, mask_fill_array = _view_fill_arrays(W)
     rgb_band, depth_band, mask_band, values, bad, n_below_half = kernels.view_bands(
-        rgb.reshape(shape[0], 3 * shape[1]), depth, mask, np.float32(DEPTH_PNG_SCALE), left, W,
-        top, n_band, _fill_array(rgb_fill), _fill_array(mask_fill),
+        rgb.reshape(shape[0], 3 * shape[1]), depth, mask, _DEPTH_SCALE_F32, left, W, top, n_band,
+        rgb_fill_array, mask_fill_array,
     )  # fmt: skip
     _check_depth(depth, bad, n_below_half, what)
     if not n_band:
@@ -284,10 +285,21 @@ def encode_view(
     )
 
 
+@functools.lru_cache(maxsize=8)
 def _view_fill_rows(width: int) -> tuple[bytes, bytes, bytes]:
     """The scanlines of a view's background: white RGB, zero millimetres, a clear mask."""
     return (_fill_row("|u1", (3,), width, 255), _fill_row("<u2", (), width, 0),
             _fill_row("|b1", (), width, False))  # fmt: skip
+
+
+@functools.lru_cache(maxsize=8)
+def _view_fill_arrays(width: int) -> tuple[np.ndarray, np.ndarray]:
+    """The RGB and mask background scanlines as the arrays the band kernel takes."""
+    rgb_fill, _, mask_fill = _view_fill_rows(width)
+    return _fill_array(rgb_fill), _fill_array(mask_fill)
+
+
+_DEPTH_SCALE_F32 = np.float32(DEPTH_PNG_SCALE)
 
 
 def _check_depth(depth: np.ndarray, bad: bool, n_below_half: int, what: str) -> None:
