@@ -103,10 +103,15 @@ _UP = 2  # the PNG filter type of every row
 
 
 def prepare_constant_rows(height_px: int, width_px: int) -> None:
-    """Build the cached zero-row blocks of a view's PNGs of this size (~5 ms, in Python: a
-    worker does it before its first object)."""
+    """Fill the caches of a view's PNGs of this size: the zero-row blocks and every run of
+    background above and below a view's box (~30 ms, in Python: a worker does it before its
+    first object). A long run meets every height anyway; filled as they came, each new one
+    cost ~9 us, ~0.03 ms a view over the first few dozen objects."""
     for fill_row in _view_fill_rows(width_px):
         _zero_rows_blocks(len(fill_row), height_px.bit_length())
+        for n_rows in range(1, height_px):
+            _constant_rows(fill_row, n_rows, True, False)  # above a box (rows follow)
+            _constant_rows(fill_row, n_rows, False, True)  # below one (the stream ends)
 
 
 @functools.lru_cache(maxsize=64)
