@@ -218,15 +218,14 @@ def _geom_boxes(
 
 
 def _projected_box(
-    geom_boxes, data: mujoco.MjData, T_world_cam: np.ndarray, K: np.ndarray, shape_hw
+    geom_boxes, geom_poses, T_world_cam: np.ndarray, K: np.ndarray, shape_hw
 ) -> tuple[slice, slice] | None:
     """A pixel box holding the image of every geom box, or None (unbounded, or a geom reaches
-    behind the image plane, where the pinhole projection does not bound it)."""
+    behind the image plane, where the pinhole projection does not bound it). ``geom_poses``:
+    data's ``geom_xpos`` (ngeom, 3) and ``geom_xmat`` (ngeom, 9)."""
     if geom_boxes is None:
         return None
-    r0, r1, c0, c1 = kernels.projected_box(
-        data.geom_xpos, data.geom_xmat, *geom_boxes, T_world_cam, K, *shape_hw
-    )
+    r0, r1, c0, c1 = kernels.projected_box(*geom_poses, *geom_boxes, T_world_cam, K, *shape_hw)
     return None if r0 < 0 else _box_slices(r0, r1, c0, c1)
 
 
@@ -393,6 +392,9 @@ class RGBDRenderer:
         targets = list(zip(T_all, zip(xpos_all, xmat_all, strict=True), strict=True))
         seg_ids = None if mask_geoms is None else np.asarray(mask_geoms, int)
         alpha_below_1 = self._alpha_below_1()  # before the upload, which leaves caches cold
+        # data's arrays fetched once: each attribute read makes a new numpy view (~1 us).
+        cam_xpos, cam_xmat = data.cam_xpos, data.cam_xmat
+        geom_poses = (data.geom_xpos, data.geom_xmat)
         self._vcam.fixedcamid = cam_id
         crops = []
         try:
@@ -401,17 +403,17 @@ class RGBDRenderer:
             else:
                 self._upload()
             for i, (pose, (xpos, xmat)) in enumerate(targets):
-                data.cam_xpos[cam_id], data.cam_xmat[cam_id] = xpos, xmat
+                cam_xpos[cam_id], cam_xmat[cam_id] = xpos, xmat
                 self._draw(data)
                 if i == 0:  # the geoms drawn, their colours and the frustum: not pose-dependent
                     transparent = self._any_transparent(alpha_below_1)
                     ab = self._depth_coefficients()
                 crop = None
                 if self.box_readback and seg_ids is None and not transparent:
-                    crop = self._read_box(data, pose, K, ab)
+                    crop = self._read_box(geom_poses, pose, K, ab)
                 if crop is None:  # the whole frame: unbounded, segmented or see-through
                     self._read(self._rect, self._rgb_gl, self._depth_gl)
-                    crop = self._extract(data, pose, K, seg_ids, transparent, ab)
+                    crop = self._extract(geom_poses, pose, K, seg_ids, transparent, ab)
                 crops.append(crop)
         finally:
             data.cam_xpos[cam_id], data.cam_xmat[cam_id] = saved
@@ -443,11 +445,11 @@ class RGBDRenderer:
         mujoco.mjr_readPixels(self._seg_gl, None, self._rect, self._con)
         self.render_time_s += time.perf_counter() - t0
 
-    def _read_box(self, data, pose, K, ab) -> tuple | None:
+    def _read_box(self, geom_poses, pose, K, ab) -> tuple | None:
         """(rgb, depth, mask, roi) read back from the projection of the geoms' boxes only,
         which holds everything drawn; None when nothing bounds the drawing."""
         H = self._depth_gl.shape[0]  # noqa: N806
-        bound = _projected_box(self._geom_boxes, data, pose, K, self._depth_gl.shape)
+        bound = _projected_box(self._geom_boxes, geom_poses, pose, K, self._depth_gl.shape)
         if bound is None:
             return None
         (r0, r1), (c0, c1) = (bound[0].start, bound[0].stop), (bound[1].start, bound[1].stop)
@@ -462,12 +464,12 @@ class RGBDRenderer:
         rgb, depth, mask, t0, t1, l0, l1 = kernels.crop_tight(depth_box, rgb_box, *ab)
         return rgb, depth, mask, _box_slices(r0 + t0, r0 + t1, c0 + l0, c0 + l1)
 
-    def _extract(self, data, pose, K, seg_ids, transparent: bool, ab) -> tuple:
+    def _extract(self, geom_poses, pose, K, seg_ids, transparent: bool, ab) -> tuple:
         """(rgb, depth, mask, roi) of the view just drawn and read back whole, with the extra
         passes it needs; ``ab``: the depth buffer's coefficients (see :meth:`_depth_coefficients`)."""
         # Everything drawn lies in the projection of the geoms' boxes: only that part of the
         # frame needs scanning for the tight box.
-        bound = _projected_box(self._geom_boxes, data, pose, K, self._depth_gl.shape)
+        bound = _projected_box(self._geom_boxes, geom_poses, pose, K, self._depth_gl.shape)
         roi = _bounding_box(self._depth_gl, bound, bottom_up=True)
         # The segmentation first: both passes read back into _seg_gl, and coverage is a view
         # of it.
