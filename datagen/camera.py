@@ -471,8 +471,7 @@ class RGBDRenderer:
         # frame needs scanning for the tight box.
         bound = _projected_box(self._geom_boxes, geom_poses, pose, K, self._depth_gl.shape)
         roi = _bounding_box(self._depth_gl, bound, bottom_up=True)
-        # The segmentation first: both passes read back into _seg_gl, and coverage is a view
-        # of it.
+        # The segmentation first: both passes read back into _seg_gl.
         seg = None if seg_ids is None else self._segment(seg_ids)
         if seg is not None:
             roi = _union(roi, _bounding_box(seg, bound))

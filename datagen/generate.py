@@ -490,7 +490,7 @@ class RendererPool:
             self.close()
             self._renderer = RGBDRenderer(model, camera)
         else:
-            self._renderer.set_model(model)  # MuJoCo uploads the model's meshes and textures
+            self._renderer.set_model(model)  # its meshes and textures go up at its first render
         return self._renderer
 
     def close(self) -> None:
