@@ -266,7 +266,12 @@ def _write_plain(folder_fd: int, name: str, data: bytes | tuple) -> None:
     # and half again of opening by full path (~18 us per file instead of ~36 here).
     fd = os.open(name, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666, dir_fd=folder_fd)
     try:
-        views = [memoryview(p).cast("B") for p in (data if isinstance(data, tuple) else (data,))]
+        if not isinstance(data, tuple):
+            written = os.write(fd, data)
+            if written == len(data):  # the usual case: one call
+                return
+            data = (memoryview(data)[written:],)
+        views = [memoryview(p).cast("B") for p in data]
         while views:  # writev may stop short (a signal, a full disk): resume where it did
             written = os.writev(fd, views)
             while views and written >= len(views[0]):

@@ -258,8 +258,9 @@ def test_files_written_as_pieces_are_their_concatenation_even_when_writev_stops_
     pieces = (b"head", np.arange(1000, dtype=np.float32), b"", np.ones(3, np.uint8), b"tail")
     whole = b"".join(bytes(memoryview(p).cast("B")) for p in pieces)
     assert file_check(pieces) == file_check(whole) == f"crc32:{zlib.crc32(whole):08x}"
-    writev = os.writev
+    writev, write = os.writev, os.write
     monkeypatch.setattr(os, "writev", lambda fd, bufs: writev(fd, [bytes(bufs[0][:7])]))
+    monkeypatch.setattr(os, "write", lambda fd, buf: write(fd, bytes(memoryview(buf)[:7])))
     fd = os.open(tmp_path, os.O_RDONLY | os.O_DIRECTORY)
     try:
         _write_plain(fd, "a.bin", pieces)
