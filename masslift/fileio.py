@@ -7,7 +7,9 @@ moved into place with ``os.replace`` (atomic on POSIX).
 
 from __future__ import annotations
 
+import errno
 import hashlib
+import itertools
 import json
 import os
 import shutil
@@ -73,23 +75,40 @@ def read_json(path: str | os.PathLike) -> Any:
         raise ValueError(f"{path}: invalid JSON ({e})") from None
 
 
+_SCRATCH_NUMBERS = itertools.count()  # this process's scratch folders, for unique names
+
+
 @contextmanager
 def atomic_directory(final: str | os.PathLike) -> Iterator[Path]:
     """Yield a scratch directory that replaces ``final`` only if the block succeeds.
 
     A half-built directory is never visible under ``final``; on error the scratch is removed.
+    The scratch is ``.<name>.<pid>.<n>.tmp`` beside ``final``, made with the process's umask
+    (mkdtemp, its random name and a chmod cost ~0.1 ms of every datagen object).
     """
     final = Path(final)
-    final.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=final.parent, prefix=f".{final.name}.", suffix=".tmp"))
+    tmp = final.parent / f".{final.name}.{os.getpid()}.{next(_SCRATCH_NUMBERS)}.tmp"
     try:
+        os.mkdir(tmp)
+    except FileNotFoundError:
+        final.parent.mkdir(parents=True, exist_ok=True)
+        os.mkdir(tmp)
+    except FileExistsError:  # left by a killed process that had this pid
+        tmp = Path(tempfile.mkdtemp(dir=final.parent, prefix=f".{final.name}.", suffix=".tmp"))
         os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes 0700: others could not read a dataset
+    published = False
+    try:
         yield tmp
-        if final.exists():
-            shutil.rmtree(final)
-        os.replace(tmp, final)
+        try:
+            os.replace(tmp, final)
+        except OSError as e:
+            if e.errno not in (errno.ENOTEMPTY, errno.EEXIST):
+                raise
+            shutil.rmtree(final)  # an older version of it
+            os.replace(tmp, final)
+        published = True
     finally:
-        if tmp.exists():
+        if not published:
             shutil.rmtree(tmp, ignore_errors=True)
 
 

@@ -43,3 +43,24 @@ def test_atomic_directory_publishes_only_on_success(tmp_path):
         raise RuntimeError("killed midway")
     assert sorted(p.name for p in final.iterdir()) == ["a.txt"]
     assert [p.name for p in tmp_path.iterdir()] == ["obj"]  # the scratch folder is gone
+
+
+def test_atomic_directory_replaces_an_older_folder_and_makes_missing_parents(tmp_path):
+    final = tmp_path / "a" / "b" / "obj"
+    for content in ("old", "new"):
+        with atomic_directory(final) as tmp:
+            (tmp / f"{content}.txt").write_text(content)
+    assert [p.name for p in final.iterdir()] == ["new.txt"]
+    assert sorted(p.name for p in final.parent.iterdir()) == ["obj"]  # no scratch left
+    # A scratch folder a killed process left under the name this one would use.
+    import os
+
+    import masslift.fileio as fileio
+
+    number = next(fileio._SCRATCH_NUMBERS) + 1
+    stale = final.parent / f".obj.{os.getpid()}.{number}.tmp"
+    stale.mkdir()
+    with atomic_directory(final) as tmp:
+        assert tmp != stale
+        (tmp / "x.txt").write_text("x")
+    assert [p.name for p in final.iterdir()] == ["x.txt"] and stale.exists()
