@@ -176,7 +176,7 @@ def sample_surface(scene: ObjectScene, n: int, rng: np.random.Generator) -> np.n
     t = -R @ scene.T_world_obj[:3, 3]
     xmat = (R @ data.geom_xmat[geoms].reshape(-1, 3, 3)).reshape(-1, 9)  # (G, 9)
     xpos = data.geom_xpos[geoms] @ R.T + t  # (G, 3)
-    u, r1, r2 = rng.random(n), rng.random(n), rng.random(n)
+    u, r1, r2 = rng.random((3, n))  # one call, the same numbers as three in turn
     points, area_m2 = kernels.surface_points(
         model.mesh_vert, model.mesh_face, model.mesh_vertadr[meshes], model.mesh_faceadr[meshes],
         model.mesh_facenum[meshes], xmat, xpos, u, r1, r2,

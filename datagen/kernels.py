@@ -393,17 +393,26 @@ def surface_points(mesh_vert, mesh_face, vert0, face0, n_faces, xmat, xpos, u, r
     points = np.empty((n, 3), np.float32)
     if not area_sum > 0:
         return points, 0.0
+    # For each sample the first face whose cumulative area exceeds u * sum, as
+    # np.searchsorted(side="right"): a bisection took ~50 ns a sample (mispredicted branches).
+    # Faces are found from a table of the first face at or past each of F equal steps of the
+    # cumulative area, then a step or two of linear search (exact: both ways move only while
+    # the comparison says so, whatever the rounding of the table).
+    step_face = np.empty(total_faces + 1, np.int64)
+    f = 0
+    for s in range(total_faces + 1):
+        level = area_sum * s / total_faces
+        while f < total_faces and cdf[f] <= level:
+            f += 1
+        step_face[s] = f
     for i in range(n):
-        # The first face whose cumulative area exceeds u * sum (np.searchsorted(side="right"),
-        # which cost ~50 ns a call here).
-        target, lo, hi = u[i] * area_sum, 0, total_faces
-        while lo < hi:
-            mid = (lo + hi) >> 1
-            if cdf[mid] <= target:
-                lo = mid + 1
-            else:
-                hi = mid
-        f = min(lo, total_faces - 1)  # u * sum rounding up to the last entry
+        target = u[i] * area_sum
+        f = step_face[min(int(u[i] * total_faces), total_faces)]
+        while f > 0 and cdf[f - 1] > target:
+            f -= 1
+        while f < total_faces and cdf[f] <= target:
+            f += 1
+        f = min(f, total_faces - 1)  # u * sum rounding up to the last entry
         s = np.sqrt(r1[i])
         wa, wb, wc = 1.0 - s, s * (1.0 - r2[i]), s * r2[i]
         for a in range(3):

@@ -217,3 +217,31 @@ def test_surface_points_are_area_uniform_on_the_placed_meshes():
     _, none = kernels.surface_points(flat, faces[:1], vert0[:1], face0[:1], n_faces[:1] - 1,
                                      xmat[:1], xpos[:1], *rng.random((3, 4)))  # fmt: skip
     assert none == 0.0
+
+
+def test_surface_points_pick_faces_as_searchsorted_does():
+    # Triangles 10 m apart, some without area: the point tells which face was picked.
+    rng = np.random.default_rng(4)
+    for n_faces in (1, 2, 3, 8, 300):
+        areas = rng.random(n_faces)
+        areas[rng.random(n_faces) < 0.3] = 0.0  # never picked
+        areas[0] = max(areas[0], 0.1)
+        verts = np.zeros((3 * n_faces, 3), np.float32)
+        verts[:, 0] = np.repeat(10.0 * np.arange(n_faces), 3)
+        verts[1::3, 1] = 1.0
+        verts[2::3, 2] = 2.0 * areas
+        faces = np.arange(3 * n_faces, dtype=np.int32).reshape(-1, 3)
+        u, r1, r2 = rng.random((3, 2000))
+        u[:4] = [0.0, 0.5, 1.0 - 1e-16, 1e-300]
+        one = np.zeros(1, np.int32)
+        points, area = kernels.surface_points(
+            verts, faces, one, one, np.array([n_faces], np.int32), np.eye(3).reshape(1, 9),
+            np.zeros((1, 3)), u, r1, r2,
+        )  # fmt: skip
+        tri = verts.astype(float)[faces]
+        cdf = np.cumsum(
+            np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+        )
+        want = np.minimum(np.searchsorted(cdf, u * cdf[-1], side="right"), n_faces - 1)
+        np.testing.assert_array_equal(np.floor(points[:, 0] / 10.0 + 0.5).astype(int), want)
+        assert area == pytest.approx(0.5 * cdf[-1])
