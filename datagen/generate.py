@@ -51,6 +51,7 @@ from masslift.datagen.scene import (
     ObjectScene,
     build_scene,
     probe_scene,
+    scene_table_top_z_m,
 )
 from masslift.datagen.views import (
     DISTANCE_MODES,
@@ -315,9 +316,11 @@ def render_object(
     clock.switch("scene")
     t0 = time.perf_counter()
     where = f"{asset.folder}"
-    scene = build_scene(asset, config.camera, config.scene)
-    views = _scene_views(scene, asset.dims_m, config)
+    # The views first: right after the compile they ran from cold caches (~0.05 ms more).
+    top_z = scene_table_top_z_m(config.scene, config.camera)
+    views = _scene_views(top_z, asset.dims_m, config)
     check_clip_range(asset.dims_m, views, config.camera, where)
+    scene = build_scene(asset, config.camera, config.scene)
     # Before the renderer's upload, which leaves the caches cold: the meshes were just
     # compiled (sampling after the renders took ~0.1 ms more an object).
     clock.switch("surface")
@@ -399,7 +402,10 @@ def _render_views(
     )
     clock.move(renderer.render_time_s - before, "postprocess", "render")
     for i, (view, crop) in enumerate(zip(views, crops, strict=True)):
-        if not crop.mask.any():
+        # Without a segmentation pass the mask is every pixel showing a geom and the crop is
+        # their box: something is seen iff the box is not empty (no scan of the mask).
+        rows = crop.roi[0]
+        if not (rows.start < rows.stop if mask_geoms is None else crop.mask.any()):
             raise RuntimeError(f"{asset.folder}: the object is not visible in view {view.name!r}")
         if config.noise == "kinect_v1":
             clock.switch("noise")
@@ -450,7 +456,7 @@ def warm_up(pool: RendererPool, config: DatagenConfig) -> None:
     encoders' first calls (~150 ms, mostly inside render calls, which flattered the
     benchmark's overhead figure)."""
     scene = probe_scene(config.camera, config.scene)
-    view = _scene_views(scene, PROBE_DIMS_M, config)[0]
+    view = _scene_views(scene.table_top_z_m, PROBE_DIMS_M, config)[0]
     renderer = pool.get(scene.model, config.camera)
     (crop,) = renderer.render_crops(
         scene.data, CAMERA_NAME, [view.T_ref_cam], mask_geoms=_mask_geoms(scene, config)
@@ -459,10 +465,11 @@ def warm_up(pool: RendererPool, config: DatagenConfig) -> None:
     prepare_constant_rows(*crop.shape_hw)
 
 
-def _scene_views(scene: ObjectScene, dims_m, config: DatagenConfig) -> tuple[View, ...]:
-    """The views of ``config`` around an object of ``dims_m`` in ``scene``."""
+def _scene_views(table_top_z_m: float | None, dims_m, config: DatagenConfig) -> tuple[View, ...]:
+    """The views of ``config`` around an object of ``dims_m`` (on the table at that height in
+    the tabletop scene)."""
     if config.scene == "tabletop":
-        return tabletop_views(scene.table_top_z_m, dims_m[2])
+        return tabletop_views(table_top_z_m, dims_m[2])
     return object_views(
         dims_m,
         config.view_set,

@@ -89,6 +89,14 @@ def _base_scene(mode: str, camera: KinectCamera) -> tuple[mujoco.MjSpec, float |
     return spec, top_z
 
 
+def scene_table_top_z_m(mode: str, camera: KinectCamera | None = None) -> float | None:
+    """The table top's height in the ``mode`` scene (None without a table), before any object
+    is added: what the scene's :attr:`ObjectScene.table_top_z_m` will be."""
+    if mode not in SCENE_MODES:
+        raise ValueError(f"scene mode {mode!r} not in {SCENE_MODES}")
+    return _base_scene(mode, camera or KinectCamera())[1]
+
+
 def build_scene(
     asset: ObjectAsset, camera: KinectCamera | None = None, mode: str = "object"
 ) -> ObjectScene:

@@ -220,6 +220,12 @@ def test_tabletop_scene_masks_only_the_object(tmp_path, library_factory):
     report = generate_dataset(lib, out, DatagenConfig(scene="tabletop"), SERIAL)
     assert report["views_written"] == 5
     asset = ObjectAsset.load(lib / "cyl_a")
+    from masslift.datagen.scene import build_scene, scene_table_top_z_m
+
+    # The views are placed from the table's height before the object's scene is built.
+    scene = build_scene(asset, mode="tabletop")
+    assert scene_table_top_z_m("tabletop") == scene.table_top_z_m > 0
+    assert scene_table_top_z_m("object") is None
     for item in RGBDDataset(out, "all"):
         mask, depth = item["mask"], item["depth_m"]
         assert 500 < mask.sum() < (depth > 0).sum() / 5  # the table fills most of the view
@@ -279,3 +285,16 @@ def test_a_worker_reuses_the_config_of_identical_options_only():
     a["seed"] = 4  # the caller's dict changes: the worker must not keep the old options
     assert _config_of(a) == DatagenConfig(seed=4)
     assert _config_of(DatagenConfig(noise="kinect_v1").to_json_dict()).noise == "kinect_v1"
+
+
+def test_an_object_outside_every_view_is_recorded_as_failed(tmp_path, library_factory):
+    # The visual mesh 5 m to the side of the object's frame, where the views look.
+    lib = library_factory(tmp_path / "objects", (("off", "box", (0.05, 0.05, 0.05), 1000.0),))
+    mjcf = lib / "off" / "object.xml"
+    mjcf.write_text(
+        mjcf.read_text().replace('<geom name="visual_0"', '<geom pos="5 0 0" name="visual_0"')
+    )
+    report = generate_dataset(lib, tmp_path / "data", DatagenConfig(view_set="canonical"), SERIAL)
+    assert report["objects_done"] == 0
+    (failure,) = report["failures"]
+    assert "the object is not visible in view" in failure["error"]
