@@ -15,6 +15,7 @@ from it and the compiled body mass equals ``mass_kg`` (checked by the writer and
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field, fields
@@ -84,13 +85,20 @@ class ObjectAsset:
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
                 raise ValueError(f"{where}: {name} must be a positive finite number, got {value!r}")
-        dims = np.asarray(self.dims_m, dtype=float)
-        if dims.shape != (3,) or not np.all(np.isfinite(dims)) or np.any(dims <= 0):
+        # On Python floats: numpy's checks were ~30 us of every load (datagen loads each
+        # object in its worker). NaN fails every comparison.
+        try:
+            dims = [float(x) for x in self.dims_m]
+            rows = [[float(x) for x in row] for row in self.inertia_kgm2]
+        except (TypeError, ValueError):
+            dims, rows = [], []
+        if len(dims) != 3 or not all(0 < x < math.inf for x in dims):
             raise ValueError(
                 f"{where}: dims_m must be 3 positive finite numbers, got {self.dims_m!r}"
             )
-        inertia = np.asarray(self.inertia_kgm2, dtype=float)
-        if inertia.shape != (3, 3) or not np.all(np.isfinite(inertia)):
+        if [len(r) for r in rows] != [3, 3, 3] or not all(
+            math.isfinite(x) for r in rows for x in r
+        ):
             raise ValueError(f"{where}: inertia_kgm2 must be a finite 3x3 matrix")
         if not self.collision_meshes:
             raise ValueError(f"{where}: no collision meshes")
@@ -121,7 +129,7 @@ class ObjectAsset:
     @classmethod
     def from_json_dict(cls, d: Mapping[str, Any], root: Path | None = None) -> ObjectAsset:
         where = f"{root / ASSET_JSON if root else 'object record'}"
-        known = {f.name for f in fields(cls)} - {"root"}
+        known = _record_fields(cls)
         missing = sorted(
             n for n in known if n not in d and n not in ("parts", "mjcf", "provenance")
         )
@@ -148,6 +156,11 @@ class ObjectAsset:
     def load(cls, folder: str | Path) -> ObjectAsset:
         folder = Path(folder)
         return cls.from_json_dict(read_json(folder / ASSET_JSON), root=folder)
+
+
+@functools.cache
+def _record_fields(cls) -> frozenset[str]:
+    return frozenset(f.name for f in fields(cls)) - {"root"}
 
 
 def load_library(root: str | Path) -> list[ObjectAsset]:

@@ -20,6 +20,7 @@ image by 1/8 pixel against K.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import dataclass
@@ -206,15 +207,23 @@ def _geom_boxes(
     field, tendons, flexes or skins)."""
     if model.ntendon or model.nflex or model.nskin:
         return None  # drawn too, but not geoms: no box bounds them here
-    shown = np.zeros(mujoco.mjNGROUP, bool)  # a lookup: np.isin took ~0.15 ms a model
-    shown[list(groups)] = True
-    ids = np.flatnonzero(shown[model.geom_group])
-    types = model.geom_type[ids]
-    if (
-        (types == int(mujoco.mjtGeom.mjGEOM_PLANE)) | (types == int(mujoco.mjtGeom.mjGEOM_HFIELD))
-    ).any():
+    ids = np.flatnonzero(_group_lookup(groups)[model.geom_group])
+    if _UNBOUNDED_GEOMS.intersection(model.geom_type[ids].tolist()):  # a set: np.isin took 40 us
         return None
     return ids, model.geom_aabb[ids].copy()
+
+
+_UNBOUNDED_GEOMS = frozenset((int(mujoco.mjtGeom.mjGEOM_PLANE), int(mujoco.mjtGeom.mjGEOM_HFIELD)))
+
+
+@functools.lru_cache(maxsize=8)
+def _group_lookup(groups: tuple[int, ...]) -> np.ndarray:
+    """(mjNGROUP,) bool, True for the geom groups drawn (a lookup: np.isin on the model's
+    groups took ~0.15 ms a model)."""
+    shown = np.zeros(mujoco.mjNGROUP, bool)
+    shown[list(groups)] = True
+    shown.flags.writeable = False
+    return shown
 
 
 def _projected_box(
