@@ -399,6 +399,7 @@ def npy_pieces(parts: list[np.ndarray]) -> tuple:
     return (_npy_header(dtypes.pop(), (n,)), *(np.ascontiguousarray(p) for p in parts))
 
 
+@functools.lru_cache(maxsize=256)  # ~30 us a header; an object's surface points have one shape
 def _npy_header(dtype: np.dtype, shape: tuple[int, ...]) -> bytes:
     """numpy's own format-1.0 header for a C-ordered array of ``dtype`` and ``shape``."""
     if dtype.hasobject:
