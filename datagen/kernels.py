@@ -95,10 +95,7 @@ def nonzero_box(hit, r0, r1, c0, c1, bottom_up):
     t0, t1, l0, l1 = r1, r0, c1, c0
     for r in range(r0, r1):
         row = hit[n_rows - 1 - r] if bottom_up else hit[r]
-        seen = False
-        for c in range(np.uint64(c0), np.uint64(c1)):
-            seen |= row[c] != 0
-        if not seen:
+        if not _any_nonzero(row, c0, c1):
             continue
         t0, t1 = min(t0, r), r + 1
         c = c0
@@ -439,7 +436,7 @@ def warm_up() -> None:
     pose_errors(T[None])
     projected_box(pos, xmat, np.zeros(1, np.int64), np.ones((1, 6)), T, K, 4, 4)
     nonzero_box(gl_depth, 0, 4, 0, 4, True)  # the depth buffer
-    nonzero_box(gl_rgb[::-1, :, 0], 0, 4, 0, 4, False)  # transparency coverage
+    nonzero_box(gl_rgb.reshape(4, 12), 0, 4, 0, 12, True)  # transparency coverage, as bytes
     nonzero_box(np.zeros((4, 4), np.bool_), 0, 4, 0, 4, False)  # a segmentation mask
     flat, a = gl_rgb.reshape(4, 12), np.float32(1.0)
     crop_view(gl_depth, flat, flat, 0, 0, 2, 2, a, a)  # with transparent geoms

@@ -1,5 +1,7 @@
 """The compiled kernels against plain numpy, and their compile-once contract."""
 
+import shutil
+
 import numpy as np
 import pytest
 
@@ -174,14 +176,23 @@ def test_projected_box_holds_every_corner():
     assert kernels.projected_box(pos, xmat, ids, aabb[ids], T, K, 480, 640)[0] == -1
 
 
-@pytest.mark.parametrize("scene", ["object", "tabletop"])
-def test_warm_up_compiles_everything_datagen_calls(scene, library, tmp_path):
+@pytest.mark.parametrize(("scene", "glass"), [("object", False), ("tabletop", False),
+                                              ("object", True)])  # fmt: skip
+def test_warm_up_compiles_everything_datagen_calls(scene, glass, library, tmp_path):
     """A new type signature costs a second of compiling inside the first object's timing."""
+    folder = library / "box_a"
+    if glass:  # see-through: the whole-frame read-back, the coverage pass and its box
+        folder = tmp_path / "glass_box"
+        shutil.copytree(library / "box_a", folder)
+        mjcf = folder / "object.xml"
+        text = mjcf.read_text()
+        assert 'rgba="0.8 0.3 0.2 1.0"' in text
+        mjcf.write_text(text.replace('rgba="0.8 0.3 0.2 1.0"', 'rgba="0.8 0.3 0.2 0.5"'))
     kernels.warm_up()
     before = kernels.signatures()
     pool = RendererPool()
     try:
-        asset = ObjectAsset.load(library / "box_a")
+        asset = ObjectAsset.load(folder)
         config = DatagenConfig(scene=scene, view_set="canonical")
         assert render_object(asset, tmp_path / "box_a", config, pool).error is None
     finally:
