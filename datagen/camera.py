@@ -186,17 +186,24 @@ def _box_slices(r0: int, r1: int, c0: int, c1: int) -> tuple[slice, slice]:
 
 
 def _bounding_box(
-    hit: np.ndarray, within: tuple[slice, slice] | None = None, *, bottom_up: bool = False
+    hit: np.ndarray,
+    within: tuple[slice, slice] | None = None,
+    *,
+    bottom_up: bool = False,
+    channels: int = 1,
 ) -> tuple[slice, slice]:
     """(rows, cols) slices of the smallest box holding every nonzero pixel of (H, W) ``hit``
     (stored bottom-up, as OpenGL reads back, if ``bottom_up``); rows count from the top.
 
-    ``within``: a box known to hold all of them (only it is scanned).
+    ``within``: a box known to hold all of them (only it is scanned). ``channels``: ``hit`` is
+    (H, channels * W) interleaved rows whose channels are equal, scanned as contiguous bytes
+    (a strided view of one channel took ~3x longer).
     """
-    h, w = hit.shape
+    h, w = hit.shape[0], hit.shape[1] // channels
     r0, r1, c0, c1 = (0, h, 0, w) if within is None else (
         within[0].start, within[0].stop, within[1].start, within[1].stop)  # fmt: skip
-    return _box_slices(*kernels.nonzero_box(hit, r0, r1, c0, c1, bottom_up))
+    t0, t1, b0, b1 = kernels.nonzero_box(hit, r0, r1, channels * c0, channels * c1, bottom_up)
+    return _box_slices(t0, t1, b0 // channels, -(-b1 // channels))
 
 
 def _geom_boxes(
@@ -486,18 +493,9 @@ class RGBDRenderer:
             roi = _union(roi, _bounding_box(seg, bound))
         if transparent:
             self._transparent_coverage()
-            roi = _union(roi, self._coverage_box(bound))
+            coverage = _bounding_box(self._seg_gl_rows, bound, bottom_up=True, channels=3)
+            roi = _union(roi, coverage)
         return (*self._crop(roi, transparent, seg, ab), roi)
-
-    def _coverage_box(self, bound: tuple[slice, slice] | None) -> tuple[slice, slice]:
-        """:func:`_bounding_box` of the coverage pass in ``_seg_gl`` (bottom-up), scanned as
-        its contiguous (H, 3 W) rows in byte columns: the three channels are equal, and the
-        strided view of one channel took ~3x longer."""
-        h, w = self._depth_gl.shape
-        r0, r1, c0, c1 = (0, h, 0, w) if bound is None else (
-            bound[0].start, bound[0].stop, bound[1].start, bound[1].stop)  # fmt: skip
-        t0, t1, b0, b1 = kernels.nonzero_box(self._seg_gl_rows, r0, r1, 3 * c0, 3 * c1, True)
-        return _box_slices(t0, t1, b0 // 3, (b1 + 2) // 3)
 
     def _camera(self, camera: str | int) -> tuple[int, np.ndarray]:
         """The model camera's id and K (3, 3), checked against ``self.camera`` once."""
@@ -506,8 +504,8 @@ class RGBDRenderer:
             return known
         cam_id = camera if isinstance(camera, int) else self.model.camera(camera).id
         K = model_camera_K(self.model, cam_id, self.camera.width_px, self.camera.height_px)
-        # On Python floats: np.allclose cost ~0.15 ms of every object (run after the model's
-        # upload, from cold caches). NaN fails the comparison, so it is refused too.
+        # On Python floats: np.allclose cost ~0.15 ms of every object here. NaN fails the
+        # comparison, so it is refused too.
         if not all(abs(x - y) <= 1e-3 for x, y in zip(K.flat, self.camera.K.flat, strict=True)):
             raise ValueError(
                 f"model camera {camera!r} renders with K {K.round(3).tolist()}, not the "

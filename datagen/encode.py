@@ -24,6 +24,7 @@ from masslift.datagen import fixed_deflate, kernels
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 DEPTH_PNG_SCALE = 1000.0  # uint16 millimetres, the Kinect convention
+_DEPTH_SCALE_F32 = np.float32(DEPTH_PNG_SCALE)  # what the kernels multiply by
 _COLOR_TYPE = {1: 0, 3: 2}  # channels -> PNG colour type (grey, RGB)
 # ISA-L level 0, never 1-3: python-isal hands those levels an uninitialised hash buffer, and
 # the output (valid deflate either way) then differs between processes for the same input:
@@ -107,8 +108,7 @@ def prepare_constant_rows(height_px: int, width_px: int) -> None:
     background above and below a view's box (~30 ms, in Python: a worker does it before its
     first object). A long run meets every height anyway; filled as they came, each new one
     cost ~9 us, ~0.03 ms a view over the first few dozen objects."""
-    for fill_row in _view_fill_rows(width_px):
-        _zero_rows_blocks(len(fill_row), height_px.bit_length())
+    for fill_row in _view_fill_rows(width_px):  # the zero-row blocks come with the first runs
         for n_rows in range(1, height_px):
             _constant_rows(fill_row, n_rows, True, False)  # above a box (rows follow)
             _constant_rows(fill_row, n_rows, False, True)  # below one (the stream ends)
@@ -133,7 +133,7 @@ def _zero_rows_blocks(row_bytes: int, n_sizes: int) -> tuple[bytes, ...]:
 def _row_adlers(row: bytes) -> tuple[int, int]:
     """Adler-32 of the filtered first row (``row`` itself) and of a row that filters to 0."""
     up = bytes([_UP])
-    return isal_zlib.adler32(up + row), isal_zlib.adler32(up + bytes(len(row)))
+    return deflate.adler32(up + row), deflate.adler32(up + bytes(len(row)))
 
 
 def _repeat_adler(adler: int, length: int, count: int) -> int:
@@ -244,7 +244,7 @@ def encode_depth_png(
     top, left, H, W, n_band = _placement(depth, at, size, what)  # noqa: N806
     fill_row = _fill_row("<u2", (), W, 0)
     band, values, bad, n_below_half = kernels.depth_mm_band(
-        depth, np.float32(DEPTH_PNG_SCALE), left, 2 * W, top, n_band
+        depth, _DEPTH_SCALE_F32, left, 2 * W, top, n_band
     )
     _check_depth(depth, bad, n_below_half, what)
     return _png(band if n_band else None, fill_row, top, H, W, 16, 0), values
@@ -304,9 +304,6 @@ def _view_fill_arrays(width: int) -> tuple[np.ndarray, np.ndarray]:
     return _fill_array(rgb_fill), _fill_array(mask_fill)
 
 
-_DEPTH_SCALE_F32 = np.float32(DEPTH_PNG_SCALE)
-
-
 def _check_depth(depth: np.ndarray, bad: bool, n_below_half: int, what: str) -> None:
     if bad:
         raise ValueError(f"{what}: depth {_worst(depth)} is outside the 16-bit millimetre range")
@@ -361,7 +358,7 @@ def depth_to_mm(depth_m: np.ndarray, what: str = "depth") -> np.ndarray:
     """(H, W) uint16 millimetres, rounded; 0 stays 0 (no measurement)."""
     # float32 is exact enough: its spacing at 65535 mm is 0.004 mm.
     depth = np.ascontiguousarray(depth_m, dtype=np.float32)
-    scale = np.float32(DEPTH_PNG_SCALE)
+    scale = _DEPTH_SCALE_F32
     largest = depth.max(initial=0.0) * scale  # NaN if any is NaN
     # 65535.5 would round to 65536 mm; a negative depth would wrap around.
     if not (largest < 65535.5 and depth.min(initial=0.0) >= 0):

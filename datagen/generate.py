@@ -172,9 +172,9 @@ def sample_surface(scene: ObjectScene, n: int, rng: np.random.Generator) -> np.n
     if len(not_mesh):
         raise ValueError(f"{model.geom(int(not_mesh[0])).name}: visual geom is not a mesh")
     meshes = model.geom_dataid[geoms]
-    # The geoms' poses in the object frame: T_obj_world @ T_world_geom (rigid: R^T, -R^T t).
-    R = scene.T_world_obj[:3, :3].T
-    t = -R @ scene.T_world_obj[:3, 3]
+    # The geoms' poses in the object frame: T_obj_world @ T_world_geom.
+    T_obj_world = invert_pose(scene.T_world_obj)
+    R, t = T_obj_world[:3, :3], T_obj_world[:3, 3]
     xmat = (R @ data.geom_xmat[geoms].reshape(-1, 3, 3)).reshape(-1, 9)  # (G, 9)
     xpos = data.geom_xpos[geoms] @ R.T + t  # (G, 3)
     u, r1, r2 = rng.random((3, n))  # one call, the same numbers as three in turn

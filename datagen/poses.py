@@ -122,9 +122,9 @@ def check_poses(Ts, what: str) -> np.ndarray:
     try:
         T = np.array(Ts, dtype=float)
     except ValueError:  # poses of different shapes
-        T = np.zeros((0, 3, 3))
-    if T.ndim != 3 or T.shape[1:] != (4, 4):
-        bad = next((np.shape(P) for P in Ts if np.shape(P) != (4, 4)), T.shape)
+        T = None
+    if T is None or T.shape[1:] != (4, 4):
+        bad = next((np.shape(P) for P in Ts if np.shape(P) != (4, 4)), np.shape(T))
         raise ValueError(f"{what} must be a finite 4x4 matrix, got shape {bad}")
     finite, worst, det = kernels.pose_errors(T)
     if not finite:
