@@ -129,7 +129,6 @@ class EstimatorPrior(MassPrior):
         self._estimator = estimator
         if estimator is None:
             self.checkpoint = resolve_checkpoint(self.checkpoint)
-            _load_torch()
 
     @property
     def estimator(self):
@@ -140,7 +139,7 @@ class EstimatorPrior(MassPrior):
         return self._estimator
 
     def estimate_kg(self, ctx: PriorContext) -> float:
-        estimator = self.estimator  # loaded (torch imported) before the first render
+        estimator = self.estimator  # loaded on first use (torch is imported only then)
         frame = ctx.observe()
         if not frame.mask.any():
             raise RuntimeError(
@@ -165,21 +164,6 @@ class EstimatorPrior(MassPrior):
         if state["checkpoint"].is_file():
             state["_estimator"] = None  # reloaded from the file in the receiving process
         return state
-
-    def __setstate__(self, state: dict[str, Any]) -> None:
-        self.__dict__.update(state)
-        if self._estimator is None:
-            _load_torch()
-
-
-def _load_torch() -> None:
-    """Import torch and torchvision now, before the env makes its first GL context.
-
-    Importing torchvision after an EGL (Mesa llvmpipe) context exists in the process crashes it
-    with a segmentation fault, a native-library clash seen on this project's machines; a prior
-    built before the env renders anything keeps the order safe.
-    """
-    import masslift.estimator.inference  # noqa: F401 - pulls in torch and torchvision
 
 
 CHECKPOINT_NAMES = ("final.pt", "checkpoint.pt")  # what ``masslift train`` leaves in a run folder

@@ -13,3 +13,8 @@ Modules, in the order data flows through them:
 - ``inference.MassEstimator``: ``from_checkpoint(path).predict(rgb, depth_m, K, mask)``.
 - ``cli``: ``masslift train | eval | fit-density`` and ``masslift bench infer | train``.
 """
+
+from masslift.native import load_triton_with_its_own_llvm
+
+# Before any submodule imports torchvision: a renderer may already have made a GL context.
+load_triton_with_its_own_llvm()

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import math
+import os
 import pickle
+import subprocess
+import sys
 
 import numpy as np
 import pytest
-import torchvision  # noqa: F401 - imported before any GL context (see priors._load_torch)
 
 from masslift.envs.lift import MassLiftEnv
 from masslift.envs.priors import (
@@ -113,7 +115,9 @@ def test_estimator_prior_errors_are_clear(two_objects):
         env.reset(seed=0)
 
 
-def test_estimator_prior_end_to_end_with_a_real_checkpoint(two_objects, tmp_path):
+@pytest.fixture
+def estimator_run(tmp_path):
+    """A ``masslift train`` run folder holding an untrained 32 px densenet+pointnet."""
     from masslift.estimator.checkpoint import save_checkpoint
     from masslift.estimator.config import preset, with_overrides
     from masslift.estimator.model import build_model
@@ -122,7 +126,11 @@ def test_estimator_prior_end_to_end_with_a_real_checkpoint(two_objects, tmp_path
     model = build_model(config.model, seed=0, load_weights=False)
     run = tmp_path / "run"
     save_checkpoint(run / "final.pt", model, config, step=0, epoch=0)
-    prior = make_prior(f"estimator:{run}")  # a run folder, as `masslift train` leaves it
+    return run
+
+
+def test_estimator_prior_end_to_end_with_a_real_checkpoint(two_objects, estimator_run):
+    prior = make_prior(f"estimator:{estimator_run}")  # a run folder, as `masslift train` leaves it
     env = MassLiftEnv([two_objects[1]], prior=prior)
     obs, info = env.reset(seed=0)
     assert obs["mass_prior_valid"][0] == 1 and info["mass_prior_kg"] > 0
@@ -134,3 +142,39 @@ def test_estimator_prior_end_to_end_with_a_real_checkpoint(two_objects, tmp_path
     assert clone.reset(seed=0)[1]["mass_prior_kg"] == pytest.approx(first, rel=1e-6)
     env.close()
     clone.close()
+
+
+_RENDER_THEN_ESTIMATE = """
+import sys
+from masslift.assets.object_asset import ObjectAsset
+from masslift.envs.lift import MassLiftEnv
+
+assert "torch" not in sys.modules, "a plain env must not import torch"
+objects = [ObjectAsset.load(sys.argv[1])]
+video = MassLiftEnv(objects, render_mode="rgb_array")
+video.reset(seed=0)
+frame = video.render()  # a GL context (Mesa's LLVM) exists from here on
+env = MassLiftEnv(objects, prior="estimator:" + sys.argv[2])
+obs, info = env.reset(seed=0)
+print("ok", frame.shape, info["mass_prior_kg"] > 0)
+"""
+
+
+def test_render_then_estimator_prior_in_one_process(two_objects, estimator_run):
+    # A user's script that renders a video, then evaluates an estimator prior: torch and
+    # torchvision are imported after Mesa's EGL context exists (this died with SIGSEGV).
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            _RENDER_THEN_ESTIMATE,
+            str(two_objects[1].folder),
+            str(estimator_run),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={**os.environ, "MUJOCO_GL": "egl"},
+    )
+    assert result.returncode == 0, f"exit {result.returncode}: {result.stderr[-2000:]}"
+    assert result.stdout.split()[0] == "ok" and result.stdout.split()[-1] == "True"
