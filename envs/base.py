@@ -26,9 +26,13 @@ from masslift.envs.scene import Scene, SceneCache, SceneCameras, kinect_at_size,
 STATE_SPEC = int(mujoco.mjtState.mjSTATE_INTEGRATION)
 # MuJoCo's state vector leaves out which trees sleep; a resting object that sleeps in one run
 # and wakes in its replay drifts by ~1e-7 m, so the sleep bookkeeping travels with the state.
+# A sleeping tree also keeps the smooth acceleration of its last awake step: MuJoCo (4.2 at
+# least) does not recompute it while the tree sleeps and the next mj_step carries it into qacc
+# and the warm start, so a restored env that recomputed it from the awake state diverges by
+# ~1e-13 once the object wakes.
 _SLEEP_ARRAYS = (
     "tree_asleep", "tree_awake", "body_awake", "body_awake_ind", "parent_awake_ind",
-    "dof_awake_ind",
+    "dof_awake_ind", "qacc_smooth",
 )  # fmt: skip
 _SLEEP_COUNTS = ("ntree_awake", "nbody_awake", "nparent_awake", "nv_awake")
 _BADQACC = int(mujoco.mjtWarning.mjWARN_BADQACC)

@@ -263,6 +263,36 @@ def test_pickle_round_trip_continues_the_episode(two_objects):
     )
 
 
+def test_pickled_env_with_a_sleeping_object_continues_exactly_after_it_wakes(two_objects):
+    # Each episode is pickled at the first step where the object rests asleep on the table;
+    # the gripper wakes it in some of them. What MuJoCo keeps for a sleeping tree outside its
+    # state vector must travel, or those replays drift once it wakes.
+    woken = 0
+    for seed in range(16):
+        actions = _actions(70, seed=seed)
+        env = MassLiftEnv(two_objects, prior="noisy:0.5")
+        env.reset(seed=seed)
+        tree = env.model.body_treeid[env.scene.idx.object_body]
+        steps = 0
+        while env.data.tree_asleep[tree] < 0 and steps < 30:
+            env.step(actions[steps])
+            steps += 1
+        if env.data.tree_asleep[tree] < 0:
+            continue
+        clone = pickle.loads(pickle.dumps(env))
+        woke = False
+        for a in actions[steps:]:
+            oa, ra, *_ = env.step(a)
+            ob, rb, *_ = clone.step(a)
+            woke |= bool(env.data.tree_asleep[tree] < 0)
+            assert ra == rb, f"seed {seed}"
+            np.testing.assert_array_equal(env.data.qpos, clone.data.qpos, err_msg=f"seed {seed}")
+            for k in oa:
+                np.testing.assert_array_equal(oa[k], ob[k], err_msg=f"seed {seed}: {k}")
+        woken += woke
+    assert woken >= 3, "too few replays in which the gripper wakes a sleeping object"
+
+
 def test_sync_and_async_vector_envs(library):
     def make():
         return gymnasium.make("MassLift-v0", objects=str(library), prior="oracle")
