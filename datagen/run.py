@@ -321,9 +321,12 @@ def _ray(jobs: list[_Job], out: str, cfg: dict, options: RunOptions) -> Iterator
         if options.ray_address:
             ray.init(address=options.ray_address, log_to_driver=False)
         else:
-            ray.init(num_cpus=options.n_workers, include_dashboard=False, log_to_driver=False)
+            _start_local_ray(ray, options.n_workers)
     try:
-        n_tasks = max(1, min(len(jobs), 4 * int(ray.cluster_resources().get("CPU", 1))))
+        cpus = options.n_workers if started and not options.ray_address else None
+        if cpus is None:
+            cpus = int(ray.cluster_resources().get("CPU", 1))
+        n_tasks = max(1, min(len(jobs), 4 * cpus))
         chunks = [jobs[i::n_tasks] for i in range(n_tasks)]  # n_tasks <= len(jobs): none empty
         task = ray.remote(num_cpus=1, max_retries=options.crash_retries)(render_chunk)
         by_ref = {
@@ -344,6 +347,29 @@ def _ray(jobs: list[_Job], out: str, cfg: dict, options: RunOptions) -> Iterator
     finally:
         if started:
             ray.shutdown()
+
+
+LOCAL_RAY_STARTS = 3
+
+
+def _start_local_ray(ray, num_cpus: int) -> None:
+    """Start a local Ray node, trying again after a failed start.
+
+    On a loaded machine a fresh node's processes can miss Ray's start-up deadlines (the raylet's
+    registration, a node-info RPC to the GCS); a second start then usually succeeds. Nothing has
+    been rendered yet, so a retry repeats no work.
+    """
+    for attempt in range(1, LOCAL_RAY_STARTS + 1):
+        try:
+            ray.init(num_cpus=num_cpus, include_dashboard=False, log_to_driver=False)
+            return
+        except Exception as e:  # Ray raises bare Exception, RuntimeError or RpcError here
+            ray.shutdown()
+            if attempt == LOCAL_RAY_STARTS:
+                raise RuntimeError(
+                    f"could not start a local Ray node in {LOCAL_RAY_STARTS} tries: {e}"
+                ) from e
+            print(f"Ray failed to start ({e}); trying again", file=sys.stderr)
 
 
 def _executor(options: RunOptions) -> Callable[..., Iterator[dict]]:
