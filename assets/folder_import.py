@@ -9,6 +9,8 @@ CSV columns (header row required, extra columns ignored)::
     up        optional: the mesh axis that points up: +z (default), -z, +y, -y, +x, -x
     category  optional: free text, default "uncategorized"
     material  optional: a body material of masslift.assets.materials.MATERIALS, default "unknown"
+    crush_force_n  optional: measured squeeze (N) that breaks it; default from material + category
+    friction  optional: measured sliding friction against rubber pads; default the material's
 
 A bad row is reported (row number, name, reason) and skipped; the other rows still import.
 """
@@ -97,6 +99,8 @@ def row_to_item(row: dict[str, str], csv_dir: Path, materials: frozenset[str]) -
         raise ValueError(f"mass_kg {mass_text!r} is not a number") from None
     if not (math.isfinite(mass_kg) and mass_kg > 0):
         raise ValueError(f"mass_kg {mass_text!r} must be a positive number")
+    crush = _optional_positive(row, "crush_force_n", upper=1e5)
+    friction = _optional_positive(row, "friction", upper=2.0)
     scale_m = parse_unit(row.get("unit") or "")
     rotation = parse_up(row.get("up") or "")
     material = (row.get("material") or "").strip() or "unknown"
@@ -111,6 +115,8 @@ def row_to_item(row: dict[str, str], csv_dir: Path, materials: frozenset[str]) -
         material=material,
         rotation=tuple(tuple(float(x) for x in r) for r in rotation),
         scale_m=scale_m,
+        crush_force_n=crush,
+        friction=friction,
         provenance={
             "folder_csv": {
                 "mesh": mesh,
@@ -119,6 +125,20 @@ def row_to_item(row: dict[str, str], csv_dir: Path, materials: frozenset[str]) -
             }
         },
     )
+
+
+def _optional_positive(row: dict[str, str], column: str, upper: float) -> float | None:
+    """An optional number in (0, upper] from ``column``; None when the cell is empty."""
+    text = (row.get(column) or "").strip()
+    if not text:
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        raise ValueError(f"{column} {text!r} is not a number") from None
+    if not (math.isfinite(value) and 0 < value <= upper):
+        raise ValueError(f"{column} {text!r} must be a number in (0, {upper:g}]")
+    return value
 
 
 def scan_folder(csv_path: str | Path) -> tuple[list[ImportItem], dict]:
@@ -169,6 +189,7 @@ def _reason_key(message: str) -> str:
     field = message.split(" ", 1)[0]
     return (
         f"bad {field}"
-        if field in ("name", "mesh", "mass_kg", "unit", "up", "material")
+        if field
+        in ("name", "mesh", "mass_kg", "unit", "up", "material", "crush_force_n", "friction")
         else ("bad row")
     )

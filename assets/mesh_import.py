@@ -80,6 +80,9 @@ class ImportItem:
     texture_dirs: tuple[Path, ...] = ()  # extra folders searched for map_Kd files
     # Box extents the source says the aligned, scaled mesh has (ShapeNetSem aligned.dims).
     expected_extent_m: tuple[float, float, float] | None = None
+    # Measured values that override the material's model when the source has them.
+    crush_force_n: float | None = None
+    friction: float | None = None
     provenance: Mapping[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -91,6 +94,12 @@ class ImportItem:
         for name in ("mass_kg", "scale_m"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+                raise ValueError(f"{where}: {name} must be a positive finite number, got {value!r}")
+        for name in ("crush_force_n", "friction"):
+            value = getattr(self, name)
+            if value is not None and not (
+                isinstance(value, int | float) and math.isfinite(value) and value > 0
+            ):
                 raise ValueError(f"{where}: {name} must be a positive finite number, got {value!r}")
         rotation = np.asarray(self.rotation, dtype=float)
         if rotation.shape != (3, 3) or not np.allclose(rotation @ rotation.T, np.eye(3), atol=1e-6):
@@ -269,8 +278,14 @@ def build_import(item: ImportItem, settings: ImportSettings) -> ObjectBuild:
         id=item.id,
         source=item.source,
         category=item.category,
-        friction=float(MATERIALS[item.material].friction),
-        crush_force_n=float(crush_force_n(item.material, item.category)),
+        friction=float(
+            MATERIALS[item.material].friction if item.friction is None else item.friction
+        ),
+        crush_force_n=float(
+            crush_force_n(item.material, item.category)
+            if item.crush_force_n is None
+            else item.crush_force_n
+        ),
         solids=solids,
         visuals=tuple(visuals),
         hulls=hulls,

@@ -254,3 +254,33 @@ def test_canonical_rotation_and_units():
     assert parse_unit("mm") == 0.001 and parse_unit("0.0254") == 0.0254 and parse_unit("") == 1.0
     with pytest.raises(ValueError, match="positive"):
         parse_unit("-2")
+
+
+def test_measured_crush_force_and_friction_columns(tmp_path, settings):
+    (tmp_path / "meshes").mkdir()
+    trimesh.creation.box(extents=(0.05, 0.05, 0.05)).export(tmp_path / "meshes" / "cube.stl")
+    csv = tmp_path / "objects.csv"
+    csv.write_text(
+        "name,mesh,mass_kg,material,crush_force_n,friction\n"
+        "measured,meshes/cube.stl,0.1,cardboard,7.5,0.9\n"
+        "modelled,meshes/cube.stl,0.1,cardboard,,\n"
+        "text_crush,meshes/cube.stl,0.1,,strong,\n"
+        "zero_crush,meshes/cube.stl,0.1,,0,\n"
+        "nan_friction,meshes/cube.stl,0.1,,,nan\n"
+        "ice_friction,meshes/cube.stl,0.1,,,-0.1\n"
+        "glue_friction,meshes/cube.stl,0.1,,,5\n"
+    )
+    items, report = scan_folder(csv)
+    assert [i.id for i in items] == ["measured", "modelled"]
+    reasons = {r["name"]: r["reason"] for r in report["skipped_rows"]}
+    assert reasons["text_crush"] == "crush_force_n 'strong' is not a number"
+    assert "crush_force_n '0' must be a number in (0," in reasons["zero_crush"]
+    assert "friction 'nan' must be a number in (0, 2]" in reasons["nan_friction"]
+    assert "friction '-0.1'" in reasons["ice_friction"]
+    assert "friction '5'" in reasons["glue_friction"]
+    assert report["dropped"] == {"bad crush_force_n": 2, "bad friction": 3}
+    measured = import_object(items[0], tmp_path / "out" / "measured", settings)
+    assert measured.crush_force_n == 7.5 and measured.friction == 0.9
+    modelled = import_object(items[1], tmp_path / "out" / "modelled", settings)
+    assert modelled.crush_force_n == pytest.approx(crush_force_n("cardboard", "uncategorized"))
+    assert modelled.friction == MATERIALS["cardboard"].friction
