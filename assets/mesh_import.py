@@ -186,6 +186,26 @@ def _clip_to_box(
     return tuple(clipped) or tuple(hulls)
 
 
+def _closed_pieces(hulls: Sequence[trimesh.Trimesh], what: str) -> list[trimesh.Trimesh]:
+    """Each collision piece as a closed solid, so that its volume is defined.
+
+    CoACD's pieces of an open or thin scan are not always closed (duplicate or dropped
+    triangles); the convex hull of each is the solid MuJoCo collides with anyway. Pieces with
+    no volume (flat slivers) carry no mass and are left out.
+    """
+    closed = []
+    for hull in hulls:
+        try:
+            piece = hull if hull.is_watertight and hull.volume > 0 else hull.convex_hull
+        except (RuntimeError, ValueError):  # qhull: flat or fewer than 4 points
+            continue
+        if piece.is_watertight and piece.volume > 1e-12:
+            closed.append(piece)
+    if not closed:
+        raise ValueError(f"{what}: no collision piece of the open mesh encloses a volume")
+    return closed
+
+
 def _union_bounds(meshes: Sequence[trimesh.Trimesh]) -> np.ndarray:
     b = np.array([m.bounds for m in meshes])  # (M, 2, 3)
     return np.stack([b[:, 0].min(axis=0), b[:, 1].max(axis=0)])
@@ -245,7 +265,7 @@ def build_import(item: ImportItem, settings: ImportSettings) -> ObjectBuild:
     if watertight:
         solid_meshes, mass_model = [geometry], "uniform density over the watertight mesh"
     else:
-        solid_meshes = list(hulls)
+        solid_meshes = _closed_pieces(hulls, what)
         mass_model = "uniform density over the convex collision pieces (mesh is not watertight)"
     volume_m3 = float(sum(m.volume for m in solid_meshes))
     density = item.mass_kg / volume_m3

@@ -284,3 +284,72 @@ def test_measured_crush_force_and_friction_columns(tmp_path, settings):
     modelled = import_object(items[1], tmp_path / "out" / "modelled", settings)
     assert modelled.crush_force_n == pytest.approx(crush_force_n("cardboard", "uncategorized"))
     assert modelled.friction == MATERIALS["cardboard"].friction
+
+
+def test_open_pieces_are_closed_before_their_volume_is_taken():
+    from masslift.assets.mesh_import import _closed_pieces
+
+    box = trimesh.creation.box(extents=(0.04, 0.03, 0.02))
+    open_piece = box.copy()
+    open_piece.update_faces(np.arange(len(box.faces) - 2))  # a dropped face, as in CoACD output
+    assert not open_piece.is_watertight
+    sliver = trimesh.Trimesh([[0, 0, 0], [0.01, 0, 0], [0, 0.01, 0]], [[0, 1, 2]], process=False)
+    pieces = _closed_pieces([open_piece, sliver, box], "object 'scan'")
+    assert len(pieces) == 2 and all(p.is_watertight for p in pieces)
+    assert pieces[0].volume == pytest.approx(box.volume)
+    with pytest.raises(ValueError, match="'scan': no collision piece .* encloses a volume"):
+        _closed_pieces([sliver], "object 'scan'")
+
+
+def _seam_split_scan(folder, name, mesh, seam_axis=0):
+    """``mesh`` written like a textured scan: open (the top faces removed), split into two
+    materials along a seam whose vertices are duplicated, with texture coordinates."""
+    mesh = mesh.copy()
+    keep = mesh.face_normals[:, 2] < 0.9  # drop the upward faces: an open scan
+    mesh.update_faces(keep)
+    mesh.remove_unreferenced_vertices()
+    centre = mesh.triangles_center[:, seam_axis] > 0
+    lines = [f"mtllib {name}.mtl"]
+    offset = 1
+    for side, material in ((centre, "a"), (~centre, "b")):
+        part = mesh.submesh([np.flatnonzero(side)], append=True)
+        lo, hi = part.vertices.min(0), part.vertices.max(0)
+        uv = (part.vertices[:, :2] - lo[:2]) / np.maximum(hi[:2] - lo[:2], 1e-9)
+        lines += [f"v {x} {y} {z}" for x, y, z in part.vertices]
+        lines += [f"vt {u} {v}" for u, v in uv]
+        lines += [f"usemtl {material}"]
+        f = part.faces + offset
+        lines += [f"f {a}/{a} {b}/{b} {c}/{c}" for a, b, c in f]
+        offset += len(part.vertices)
+    (folder / f"{name}.obj").write_text("\n".join(lines) + "\n")
+    (folder / "tex").mkdir(exist_ok=True)
+    Image.fromarray(np.full((4, 4, 3), 200, np.uint8)).save(folder / "tex" / f"{name}.png")
+    (folder / f"{name}.mtl").write_text(
+        f"newmtl a\nKd 0.7 0.7 0.7\nmap_Kd tex/{name}.png\n\nnewmtl b\nKd 0.2 0.3 0.8\n"
+    )
+
+
+def test_open_seam_split_scans_import_with_the_hull_policy(tmp_path):
+    # A can and a thin knife-like bar (1.5 cm tall), open and split at a seam like real scans:
+    # the fallback must not fail the way the path it replaces does (undefined volume).
+    settings = ImportSettings(
+        decompose=DecomposeConfig(FAST, timeout_s=120, cache_dir=tmp_path / "c"),
+        open_meshes="hulls",
+    )
+    d = tmp_path / "scans"
+    d.mkdir()
+    _seam_split_scan(d, "can", trimesh.creation.cylinder(radius=0.033, height=0.12, sections=24))
+    bar = trimesh.creation.box(extents=(0.20, 0.025, 0.015))
+    _seam_split_scan(d, "knife", bar.subdivide().subdivide())
+    csv = tmp_path / "scans.csv"
+    csv.write_text(
+        "name,mesh,mass_kg,material\nscan_can,scans/can.obj,0.39,steel\n"
+        "scan_knife,scans/knife.obj,0.08,steel\n"
+    )
+    items, report = scan_folder(csv)
+    assert report["kept"] == 2
+    for item, dims in zip(items, ((0.066, 0.066, 0.12), (0.20, 0.025, 0.015)), strict=True):
+        asset = import_object(item, tmp_path / "out" / item.id, settings)
+        _check_asset(asset, item.mass_kg)
+        assert asset.provenance["watertight"] is False
+        np.testing.assert_allclose(sorted(asset.dims_m), sorted(dims), atol=0.004)
