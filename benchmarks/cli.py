@@ -57,15 +57,28 @@ def register_bench(sub: argparse._SubParsersAction) -> None:
         "--data",
         type=Path,
         default=None,
-        help="dataset rendered from --objects: use its test-split objects and its training "
-        "median for the constant prior",
+        help="dataset rendered from --objects: evaluate on its test-split objects; the constant "
+        "prior and fixed:best come from its training objects",
+    )
+    p.add_argument(
+        "--test-fraction",
+        type=float,
+        default=0.5,
+        help="without --data: the share of --objects held out for evaluation (seeded split)",
     )
     p.add_argument(
         "--priors",
         nargs="*",
         default=None,
-        help="oracle, noisy:SIGMA_LOG, constant[:KG], none, estimator:RUN "
-        "(default: oracle, noisy 0.1/0.3/0.5/1.0, constant, none)",
+        help="oracle, noisy:SIGMA_LOG, constant[:KG], fixed:N (squeeze N newtons, no prior), "
+        "fixed:best (the fixed force that does best on the training objects), none, "
+        "estimator:RUN (default: oracle, noisy 0.1/0.3/0.5/1.0, constant, fixed:best, none)",
+    )
+    p.add_argument(
+        "--tune-episodes",
+        type=int,
+        default=0,
+        help="episodes per candidate force of fixed:best on the training objects (0: --episodes)",
     )
     p.add_argument("--runs", type=Path, nargs="*", default=[], help="add an estimator prior each")
     p.add_argument("--episodes", type=int, default=100, help="episodes per prior")
@@ -142,6 +155,8 @@ def _run_bench_grasp(args: argparse.Namespace) -> int:
         data=args.data,
         episodes=args.episodes,
         seed=args.seed,
+        test_fraction=args.test_fraction,
+        tune_episodes=args.tune_episodes,
         workers=_workers(args.workers),
         controller=ControllerParams(args.safety_factor, args.friction_guess, args.lift_accel),
         progress=not args.no_progress,

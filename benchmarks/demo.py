@@ -9,8 +9,9 @@ commands a researcher would type):
 3. ``train`` for each variant (``densenet+pointnet`` and ``densenet``, the RGB-only row) on
    both renders, so the estimator has seen the kind of view the robot will give it;
 4. ``bench mass``: the mass table on the held-out objects, with baselines and plots;
-5. ``bench grasp``: grasp success with oracle, noisy-oracle, estimator, constant and no prior,
-   on the held-out objects, and the success-vs-prior-error plot;
+5. ``bench grasp``: grasp success with oracle, noisy-oracle, estimator, constant, the best
+   fixed grip force (chosen on the training objects) and no prior, on the held-out objects,
+   the headroom table and the success-vs-prior-error plot;
 6. ``bench grasp --safety-factor S`` for each of the profile's ``safety_factors``: the same
    episodes for oracle, estimators and constant with a larger grip margin (the controller's
    default s = 2 is tuned for an exact mass; an estimator's under-estimates need more).
@@ -45,6 +46,9 @@ class DemoProfile:
     preset: str
     grasp_episodes: int  # per prior
     noisy_sigmas: tuple[float, ...]  # noisy-oracle priors that trace the success curve
+    # Per candidate force of fixed:best, on the training objects: enough to rank forces ~1.6x
+    # apart, a fraction of the evaluation's cost.
+    grasp_tune_episodes: int = 40
     epochs: int | None = None  # None: the preset's own
     # Extra grasp runs with these controller safety factors (oracle, estimators, constant).
     safety_factors: tuple[float, ...] = ()
@@ -167,11 +171,13 @@ def demo_stages(
         ("bench mass", _cmd("bench mass", data=data, runs=runs, out=out / "mass", seed=seed,
                             no_progress=quiet))
     )  # fmt: skip
-    priors = ["oracle", *(f"noisy:{s!r}" for s in profile.noisy_sigmas), "constant", "none"]
+    priors = ["oracle", *(f"noisy:{s!r}" for s in profile.noisy_sigmas), "constant",
+              "fixed:best", "none"]  # fmt: skip
     stages.append(
         ("bench grasp", _cmd("bench grasp", objects=objects, data=data, priors=priors, runs=runs,
                              episodes=profile.grasp_episodes, seed=seed, workers=workers,
-                             out=out / "grasp", no_progress=quiet))
+                             tune_episodes=profile.grasp_tune_episodes, out=out / "grasp",
+                             no_progress=quiet))
     )  # fmt: skip
     for factor in profile.safety_factors:
         stages.append(

@@ -6,9 +6,13 @@ episode ``k`` uses object ``k mod n_objects`` (objects sorted by id) and a seed 
 ``masslift rollout --seed S`` would run it. Only the prior (and so the grip force) differs, so
 differences between priors are paired comparisons on identical episodes.
 
-With ``--data`` the episodes use the dataset's held-out (test-split) objects and the constant
-prior is the median mass of its training objects, exactly what an estimator trained on that
-dataset has seen; without it, all objects of ``--objects`` and their own median.
+Objects are split into training and test objects: with ``--data`` the dataset's split (what
+an estimator trained on it has seen), without it a seeded object-level split of ``--objects``
+(``test_fraction``). Every prior is evaluated on the test objects; the constant prior is the
+median mass of the training objects, and ``fixed:best`` is the fixed grip force (a controller
+that ignores the prior) with the highest success on the training objects, chosen from
+``FIXED_FORCE_GRID_N``. The report's headroom table gives the oracle's success minus the best
+fixed force's and the constant's on the same episodes: what a mass prior can gain here.
 
 Episodes run in ``workers`` processes; each prior's episodes are stored in
 ``<out>/episodes/<prior>.json`` as soon as they are complete, with a fingerprint of everything
@@ -44,7 +48,12 @@ from masslift.benchmarks.report import to_jsonable, write_report
 from masslift.benchmarks.stats import bootstrap_ci
 from masslift.fileio import atomic_write_json, derive_seed, read_json, sha256_file
 
-DEFAULT_PRIORS = ("oracle", "noisy:0.1", "noisy:0.3", "noisy:0.5", "noisy:1.0", "constant", "none")
+DEFAULT_PRIORS = (
+    "oracle", "noisy:0.1", "noisy:0.3", "noisy:0.5", "noisy:1.0", "constant", "fixed:best", "none",
+)  # fmt: skip
+# Candidate forces of fixed:best: ~1.6x apart (finer than the controller's own 2x margin) from
+# what holds a few grams to the gripper's 150 N maximum.
+FIXED_FORCE_GRID_N = (1.5, 3.0, 5.0, 8.0, 12.0, 20.0, 30.0, 50.0, 80.0, 150.0)
 
 
 @dataclass(frozen=True)
@@ -64,9 +73,11 @@ class PriorSpec:
     """One prior of the benchmark: the env's spec string plus a label and a kind for tables."""
 
     label: str
-    kind: str  # oracle, noisy, estimator, constant, none
+    kind: str  # oracle, noisy, estimator, constant, fixed, fixed-best (before tuning), none
     env_spec: str  # what masslift.envs.priors.make_prior understands
     fingerprint: str  # changes whenever the prior's answers could change
+    # Controller overrides of this prior alone (the fixed-force baseline sets its force).
+    controller: tuple[tuple[str, float], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -80,6 +91,9 @@ class GraspBenchConfig:
     data: Path | None = None
     episodes: int = 100  # per prior
     seed: int = 0
+    # Without --data: the share of the library's objects held out for evaluation.
+    test_fraction: float = 0.5
+    tune_episodes: int = 0  # per candidate force of fixed:best, on training objects; 0: episodes
     workers: int = 2
     controller: ControllerParams = field(default_factory=ControllerParams)
     progress: bool = True
@@ -92,27 +106,53 @@ class GraspBenchConfig:
             raise ValueError(f"bench grasp: workers must be >= 1, got {self.workers}")
         if not self.priors and not self.runs:
             raise ValueError("bench grasp: no priors given")
+        if not 0 < self.test_fraction < 1:
+            raise ValueError(
+                f"bench grasp: test_fraction must be in (0, 1), got {self.test_fraction}"
+            )
+        if self.tune_episodes < 0:
+            raise ValueError(f"bench grasp: tune_episodes must be >= 0, got {self.tune_episodes}")
 
 
 def _slug(label: str) -> str:
     return re.sub(r"[^A-Za-z0-9._+-]+", "_", label).strip("_") or "prior"
 
 
-def select_objects(objects_dir: Path, data: Path | None) -> tuple[list[Any], float, str]:
-    """(assets sorted by id, constant-prior mass, where that mass comes from)."""
+@dataclass(frozen=True)
+class ObjectSplit:
+    """Evaluation (test) objects, and the training objects baselines may be fitted on."""
+
+    test: list[Any]  # assets, sorted by id
+    train: list[Any]  # assets in the library (those fixed:best is tuned on)
+    constant_kg: float  # median mass of the training objects
+    source: str  # where the split comes from, for the report
+
+
+def select_objects(
+    objects_dir: Path, data: Path | None, seed: int = 0, test_fraction: float = 0.5
+) -> ObjectSplit:
+    """The split of ``objects_dir``: the dataset's with ``data``, else a seeded object split."""
     from masslift.assets.object_asset import load_library
     from masslift.benchmarks.baselines import MedianMassBaseline
+    from masslift.datagen.index import split_objects
 
     assets = sorted(load_library(objects_dir), key=lambda a: a.id)
     if not assets:
         raise ValueError(f"{objects_dir}: no objects in the library")
+    by_id = {a.id: a for a in assets}
     if data is None:
-        median = MedianMassBaseline.fit(a.mass_kg for a in assets).mass_kg
-        return assets, median, f"median of the {len(assets)} objects"
+        if len(assets) < 2:
+            raise ValueError(f"{objects_dir}: a train/test split needs at least 2 objects")
+        split = split_objects(list(by_id), seed, test_fraction)
+        train = [by_id[i] for i in split["train"]]
+        median = MedianMassBaseline.fit(a.mass_kg for a in train).mass_kg
+        source = f"a seeded split of {objects_dir} (seed {seed}, test fraction {test_fraction:g})"
+        return ObjectSplit([by_id[i] for i in split["test"]], train, median, source)
     from masslift.datagen.reader import RGBDDataset
 
     table = RGBDDataset(data, split="all").objects
     test_ids = set(table.loc[table["split"] == "test", "object_id"])
+    train_ids = set(table.loc[table["split"] == "train", "object_id"])
     train_mass = table.loc[table["split"] == "train", "mass_kg"].to_numpy()
     chosen = [a for a in assets if a.id in test_ids]
     missing = sorted(test_ids - {a.id for a in chosen})
@@ -124,13 +164,15 @@ def select_objects(objects_dir: Path, data: Path | None) -> tuple[list[Any], flo
     if not chosen:
         raise ValueError(f"{data}: the test split is empty")
     median = MedianMassBaseline.fit(train_mass).mass_kg
-    return chosen, median, f"median of the {len(train_mass)} training objects of {data}"
+    train = [a for a in assets if a.id in train_ids]
+    return ObjectSplit(chosen, train, median, f"the split of {data}")
 
 
 def parse_priors(specs: Sequence[str], runs: Sequence[Path], constant_kg: float) -> list[PriorSpec]:
     """Expand the CLI's prior list: ``constant`` alone means the median, ``estimator:RUN``
     accepts a run folder, each ``--runs`` entry adds an estimator prior."""
     from masslift.envs.priors import resolve_checkpoint
+    from masslift.envs.rollout import fixed_force_n
 
     out: list[PriorSpec] = []
     all_specs = list(specs) + [f"estimator:{r}" for r in runs]
@@ -150,6 +192,11 @@ def parse_priors(specs: Sequence[str], runs: Sequence[Path], constant_kg: float)
             mass = constant_kg if not arg else _float(spec, arg)
             label = f"constant {mass:.3g} kg" + ("" if arg else " (median)")
             out.append(PriorSpec(label, "constant", f"constant:{mass!r}", f"constant:{mass!r}"))
+        elif kind == "fixed" and arg.strip().lower() == "best":
+            out.append(PriorSpec("best fixed force", "fixed-best", "none", "fixed:best"))
+        elif kind == "fixed":
+            force = fixed_force_n(spec)
+            out.append(_fixed(force, f"fixed {force:g} N"))
         elif kind == "estimator" and arg:
             ckpt = resolve_checkpoint(arg)
             label = f"estimator {_checkpoint_variant(ckpt)}"
@@ -166,13 +213,20 @@ def parse_priors(specs: Sequence[str], runs: Sequence[Path], constant_kg: float)
         else:
             raise ValueError(
                 f"prior {spec!r} not understood; use oracle, noisy:SIGMA_LOG, constant[:KG], "
-                "none or estimator:RUN"
+                "fixed:N, fixed:best, none or estimator:RUN"
             )
     labels = [p.label for p in out]
     for p in out:
         if labels.count(p.label) > 1:
             raise ValueError(f"bench grasp: prior {p.label!r} given twice")
     return out
+
+
+def _fixed(force_n: float, label: str) -> PriorSpec:
+    """The fixed-force baseline: no prior in the observation, a controller squeezing N."""
+    return PriorSpec(
+        label, "fixed", "none", f"fixed:{force_n!r}", (("fixed_grip_force_n", force_n),)
+    )
 
 
 def _float(spec: str, arg: str) -> float:
@@ -232,37 +286,41 @@ def _paired_gap(records: list[dict], oracle: list[dict], seed: int, label: str) 
     return {"diff": float(np.mean(diffs)), "lo": lo, "hi": hi, "n": len(diffs)}
 
 
-def run_grasp_bench(cfg: GraspBenchConfig) -> dict[str, Any]:
-    """Run (or resume) every prior's episodes, then write the table, JSON and plot."""
+def _run_priors(
+    cfg: GraspBenchConfig,
+    priors: Sequence[PriorSpec],
+    plan: list,
+    assets: Sequence[Any],
+    store: Path,
+    desc: str,
+) -> dict[str, list[dict[str, Any]]]:
+    """Every prior's records on ``plan``: loaded from ``store`` where the fingerprint matches,
+    else run (in ``cfg.workers`` processes) and stored as each prior completes."""
     from tqdm import tqdm
 
-    from masslift.envs.rollout import CHUNK, episode_plan
+    from masslift.envs.rollout import CHUNK
 
-    t0 = time.perf_counter()
-    assets, constant_kg, constant_src = select_objects(Path(cfg.objects), cfg.data)
-    priors = parse_priors(cfg.priors, cfg.runs, constant_kg)
-    plan = episode_plan([a.id for a in assets], cfg.episodes, cfg.seed)
-    controller = cfg.controller.overrides()
+    base = cfg.controller.overrides()
     object_dirs = [str(a.folder) for a in assets]
-    out = Path(cfg.out)
     episodes: dict[str, list[dict[str, Any]]] = {}
-    todo: list[tuple[PriorSpec, str]] = []
+    todo: list[tuple[PriorSpec, str, dict[str, float]]] = []
     for p in priors:
+        controller = base | dict(p.controller)
         fp = _fingerprint(p, plan, assets, controller)
-        path = out / "episodes" / f"{_slug(p.label)}.json"
+        path = store / f"{_slug(p.label)}.json"
         if path.is_file():
             saved = read_json(path)
             if saved.get("fingerprint") == fp:
                 episodes[p.label] = saved["records"]
                 continue
-        todo.append((p, fp))
+        todo.append((p, fp, controller))
 
-    pending = {p.label: [] for p, _ in todo}
-    needed = {p.label: math.ceil(len(plan) / CHUNK) for p, _ in todo}
-    bar = tqdm(total=len(todo) * len(plan), desc="bench grasp", disable=not cfg.progress)
+    pending = {p.label: [] for p, _, _ in todo}
+    needed = {p.label: math.ceil(len(plan) / CHUNK) for p, _, _ in todo}
+    bar = tqdm(total=len(todo) * len(plan), desc=desc, disable=not cfg.progress)
     chunks = [
-        (p, fp, plan[start : start + CHUNK])
-        for p, fp in todo
+        (p, fp, controller, plan[start : start + CHUNK])
+        for p, fp, controller in todo
         for start in range(0, len(plan), CHUNK)
     ]
 
@@ -273,13 +331,13 @@ def run_grasp_bench(cfg: GraspBenchConfig) -> dict[str, Any]:
         if needed[p.label] == 0:
             done = sorted((r for c in pending[p.label] for r in c), key=lambda r: r["episode"])
             atomic_write_json(
-                out / "episodes" / f"{_slug(p.label)}.json",
+                store / f"{_slug(p.label)}.json",
                 {"prior": asdict(p), "fingerprint": fp, "records": done},
             )
             episodes[p.label] = done
 
     if cfg.workers == 1 or len(chunks) == 1:
-        for p, fp, chunk in chunks:  # in-process: no start-up cost, same records
+        for p, fp, controller, chunk in chunks:  # in-process: no start-up cost, same records
             finish(p, fp, run_episodes(object_dirs, p.env_spec, chunk, controller))
     elif chunks:
         # spawn, not fork: forked children would inherit the parent's OpenGL/EGL and torch
@@ -287,15 +345,72 @@ def run_grasp_bench(cfg: GraspBenchConfig) -> dict[str, Any]:
         with ProcessPoolExecutor(max_workers=cfg.workers, mp_context=get_context("spawn")) as pool:
             futures = {
                 pool.submit(run_episodes, object_dirs, p.env_spec, chunk, controller): (p, fp)
-                for p, fp, chunk in chunks
+                for p, fp, controller, chunk in chunks
             }
             for fut in as_completed(futures):
                 finish(*futures[fut], fut.result())
     bar.close()
-    return _write_outputs(cfg, priors, episodes, assets, constant_kg, constant_src, controller, t0)
+    return episodes
 
 
-def _write_outputs(cfg, priors, episodes, assets, constant_kg, constant_src, controller, t0):
+def tune_fixed_force(cfg: GraspBenchConfig, split: ObjectSplit) -> dict[str, Any]:
+    """The force of ``FIXED_FORCE_GRID_N`` with the most successes on the training objects
+    (ties: fewer crushes, then the smaller force), with every candidate's training rate."""
+    from masslift.envs.rollout import episode_plan
+
+    if not split.train:
+        raise ValueError(f"bench grasp: fixed:best needs training objects ({split.source})")
+    n = cfg.tune_episodes or cfg.episodes
+    plan = episode_plan([a.id for a in split.train], n, derive_seed(cfg.seed, "tune-fixed"))
+    candidates = [_fixed(f, f"fixed {f:g} N") for f in FIXED_FORCE_GRID_N]
+    runs = _run_priors(cfg, candidates, plan, split.train, Path(cfg.out) / "tuning", "tune fixed")
+    rows = []
+    for p, force in zip(candidates, FIXED_FORCE_GRID_N, strict=True):
+        ok = [r for r in runs[p.label] if "error" not in r]
+        rows.append(
+            {
+                "force_n": force,
+                "episodes": len(ok),
+                "success": sum(bool(r["success"]) for r in ok) / max(len(ok), 1),
+                "crushed": sum(bool(r["crushed"]) for r in ok) / max(len(ok), 1),
+            }
+        )
+    best = max(rows, key=lambda r: (r["success"], -r["crushed"], -r["force_n"]))
+    return {"force_n": best["force_n"], "train_objects": len(split.train), "candidates": rows}
+
+
+def run_grasp_bench(cfg: GraspBenchConfig) -> dict[str, Any]:
+    """Run (or resume) every prior's episodes, then write the table, JSON and plot."""
+    from masslift.envs.rollout import episode_plan
+
+    t0 = time.perf_counter()
+    split = select_objects(Path(cfg.objects), cfg.data, cfg.seed, cfg.test_fraction)
+    priors = parse_priors(cfg.priors, cfg.runs, split.constant_kg)
+    tuning = None
+    if any(p.kind == "fixed-best" for p in priors):
+        tuning = tune_fixed_force(cfg, split)
+        force = tuning["force_n"]
+        priors = [
+            _fixed(force, f"best fixed {force:g} N") if p.kind == "fixed-best" else p
+            for p in priors
+        ]
+    plan = episode_plan([a.id for a in split.test], cfg.episodes, cfg.seed)
+    episodes = _run_priors(cfg, priors, plan, split.test, Path(cfg.out) / "episodes", "bench grasp")
+    return _write_outputs(cfg, priors, episodes, split, tuning, t0)
+
+
+def _headroom(summaries: dict[str, Any], priors: Sequence[PriorSpec]) -> dict[str, Any]:
+    """Oracle success minus each fixed-force and constant baseline's, paired (95% bootstrap)."""
+    out = {}
+    for p in priors:
+        gap = summaries[p.label].get("success_gap_to_oracle")
+        if p.kind in ("fixed", "constant") and gap is not None and gap["n"]:
+            out[p.label] = {"diff": -gap["diff"], "lo": -gap["hi"], "hi": -gap["lo"], "n": gap["n"]}
+    return out
+
+
+def _write_outputs(cfg, priors, episodes, split: ObjectSplit, tuning, t0):
+    assets, controller = split.test, cfg.controller.overrides()
     records, errors = [], {}
     for p in priors:
         good = [
@@ -337,8 +452,24 @@ def _write_outputs(cfg, priors, episodes, assets, constant_kg, constant_src, con
         f"{len(assets)} objects)\n",
         grasp_table(summaries),
         "\nRates: 95% Wilson intervals; force: 95% t-interval. The same episodes (object, pose, "
-        f"friction) for every prior. Constant prior: {constant_src}.\n",
+        f"friction) for every prior, on the test objects of {split.source}; the constant prior "
+        f"is the median mass of its {len(split.train)} training objects.\n",
     ]
+    if tuning is not None:
+        md.append(
+            f"\nBest fixed force: {tuning['force_n']:g} N, the most successes of "
+            + ", ".join(f"{c['force_n']:g} N ({c['success']:.2f})" for c in tuning["candidates"])
+            + f" on {tuning['candidates'][0]['episodes']} episodes over the "
+            f"{tuning['train_objects']} training objects.\n"
+        )
+    headroom = _headroom(summaries, priors)
+    if headroom:
+        md.append("\n### Headroom: oracle success minus the baseline's (95% paired bootstrap)\n\n")
+        md.append("| baseline | oracle minus baseline | episodes |\n|---|---:|---:|\n")
+        md.extend(
+            f"| {k} | {h['diff']:+.3f} [{h['lo']:+.3f}, {h['hi']:+.3f}] | {h['n']} |\n"
+            for k, h in headroom.items()
+        )
     gaps = [
         (k, s["success_gap_to_oracle"])
         for k, s in summaries.items()
@@ -370,14 +501,21 @@ def _write_outputs(cfg, priors, episodes, assets, constant_kg, constant_src, con
         "objects": str(cfg.objects),
         "data": None if cfg.data is None else str(cfg.data),
         "object_ids": [a.id for a in assets],
+        "train_object_ids": [a.id for a in split.train],
+        "split_source": split.source,
         "episodes_per_prior": cfg.episodes,
         "seed": cfg.seed,
         "priors": [asdict(p) for p in priors],
-        "constant_prior_kg": constant_kg,
-        "constant_prior_source": constant_src,
+        "constant_prior_kg": split.constant_kg,
         "controller_overrides": controller,
     }
-    results = {"summary": summaries, "errors": errors, "by_material": by_material}
+    results = {
+        "summary": summaries,
+        "errors": errors,
+        "by_material": by_material,
+        "headroom": headroom,
+        "fixed_force_tuning": tuning,
+    }
     markdown = "".join(md)
     write_report(
         out,

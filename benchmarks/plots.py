@@ -112,26 +112,29 @@ def plot_cumulative_alde(
     return _save(fig, path)
 
 
+MASSLESS = ("none", "fixed")  # baselines that give the controller no mass
+
+
 @dataclass(frozen=True)
 class PriorPoint:
     """One prior's place on the success-vs-error plot."""
 
     label: str
-    kind: str  # "oracle", "noisy", "estimator", "constant", "none"
+    kind: str  # "oracle", "noisy", "estimator", "constant", "fixed", "none"
     prior_alde: float | None  # mean |ln m_prior - ln m_true|; None when the prior gives no mass
     success: float
     success_lo: float
     success_hi: float
 
     def __post_init__(self) -> None:
-        if self.kind not in ("oracle", "noisy", "estimator", "constant", "none"):
+        if self.kind not in ("oracle", "noisy", "estimator", "constant", "fixed", "none"):
             raise ValueError(f"PriorPoint {self.label!r}: unknown kind {self.kind!r}")
         if not (0.0 <= self.success_lo <= self.success <= self.success_hi <= 1.0):
             raise ValueError(
                 f"PriorPoint {self.label!r}: need 0 <= lo <= success <= hi <= 1, got "
                 f"{self.success_lo}, {self.success}, {self.success_hi}"
             )
-        if self.kind != "none" and (self.prior_alde is None or not self.prior_alde >= 0):
+        if self.kind not in MASSLESS and (self.prior_alde is None or not self.prior_alde >= 0):
             raise ValueError(f"PriorPoint {self.label!r}: prior_alde must be >= 0")
 
 
@@ -142,8 +145,8 @@ def plot_success_vs_alde(
 ) -> Path:
     """Oracle + noisy oracles as a line with 95% error bars; estimators and baselines as markers.
 
-    A prior without a mass estimate ("none": maximum force) has no ALDE and is drawn as a
-    horizontal band across the plot.
+    A prior without a mass estimate ("none": maximum force; "fixed": a fixed grip force) has no
+    ALDE and is drawn as a horizontal band across the plot.
     """
     if not points:
         raise ValueError("plot_success_vs_alde: no points")
@@ -184,7 +187,7 @@ def plot_success_vs_alde(
             continue
         color = next(colors, "k")
         err = [[p.success - p.success_lo], [p.success_hi - p.success]]
-        if p.kind == "none":
+        if p.kind in MASSLESS:
             ax.axhspan(p.success_lo, p.success_hi, color=color, alpha=0.12)
             ax.axhline(p.success, color=color, ls=":", lw=1.2, label=p.label)
             continue

@@ -42,7 +42,8 @@ def register(subparsers) -> None:
         "--prior",
         default="oracle",
         help="oracle | none | noisy:SIGMA_LOG | constant[:KG] (alone: the median mass) | "
-        "estimator:CHECKPOINT_OR_RUN (default oracle)",
+        "estimator:CHECKPOINT_OR_RUN | fixed:N (no prior; squeeze N newtons, a baseline) "
+        "(default oracle)",
     )
     p.add_argument("--episodes", type=int, default=0, help="number of episodes (0: one/object)")
     p.add_argument("--seed", type=int, default=0)

@@ -43,6 +43,8 @@ class ControllerConfig:
     """Parameters of the scripted controller; ``s``, ``a`` and ``mu_hat`` set the grip force."""
 
     safety_factor: float = 2.0  # s: margin over the friction bound
+    # A baseline that ignores the prior: squeeze this force (N) on every object (``fixed:N``).
+    fixed_grip_force_n: float | None = None
     # a: the lift's acceleration, also used in the force formula; gentle, because a fast start or
     # stop swings objects held by a rim (plates) out of the fingers.
     lift_accel_m_s2: float = 0.5
@@ -86,12 +88,20 @@ class ControllerConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"ControllerConfig.{name} must be positive, got {value!r}")
+        fixed = self.fixed_grip_force_n
+        if fixed is not None and not (
+            isinstance(fixed, int | float) and math.isfinite(fixed) and fixed > 0
+        ):
+            raise ValueError(f"ControllerConfig.fixed_grip_force_n must be positive, got {fixed!r}")
         for name in ("ramp_steps", "settle_steps", "phase_timeout_steps"):
             if getattr(self, name) < 1:
                 raise ValueError(f"ControllerConfig.{name} must be >= 1")
 
     def grip_force_n(self, mass_kg: float | None, max_force_n: float) -> float:
-        """``s m (g + a) / (2 mu)`` clipped to [min, max]; the maximum without a mass."""
+        """``s m (g + a) / (2 mu)`` clipped to [min, max]; the maximum without a mass; the fixed
+        force, whatever the mass, for the fixed-force baseline."""
+        if self.fixed_grip_force_n is not None:
+            return float(min(max(self.fixed_grip_force_n, self.min_grip_force_n), max_force_n))
         if mass_kg is None:
             return max_force_n
         force = (

@@ -19,7 +19,7 @@ import time
 from collections import Counter
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
@@ -54,7 +54,9 @@ class RolloutConfig:
     """One ``masslift rollout`` run (the CLI fills it)."""
 
     objects: Path  # library folder
-    prior: str = "oracle"  # a make_prior spec; "constant" alone = the objects' median mass
+    # A make_prior spec; "constant" alone = the objects' median mass; "fixed:N" = no prior and
+    # a controller that squeezes N newtons (the fixed-force baseline).
+    prior: str = "oracle"
     episodes: int = 0  # 0: one per object
     seed: int = 0
     workers: int = 1
@@ -84,6 +86,29 @@ def resolve_prior(spec: str, masses_kg: Sequence[float]) -> str:
     if spec.strip().lower() == "constant":
         return f"constant:{statistics.median(masses_kg)!r}"
     return spec
+
+
+def fixed_force_n(spec: str) -> float | None:
+    """N of a ``fixed:N`` baseline (the controller squeezes N newtons, no prior); else None."""
+    kind, _, arg = spec.strip().partition(":")
+    if kind.lower() != "fixed":
+        return None
+    try:
+        force = float(arg)
+    except ValueError:
+        raise ValueError(f"prior {spec!r}: fixed needs a force in newtons, e.g. fixed:20") from None
+    if not (math.isfinite(force) and force > 0):
+        raise ValueError(f"prior {spec!r}: the fixed force must be positive")
+    return force
+
+
+def controller_for(spec: str, controller: ControllerConfig) -> tuple[str, ControllerConfig]:
+    """(env prior spec, controller) for a CLI prior: ``fixed:N`` runs with no prior at all and
+    a controller that squeezes N newtons; every other spec keeps ``controller``."""
+    force = fixed_force_n(spec)
+    if force is None:
+        return spec, controller
+    return "none", replace(controller, fixed_grip_force_n=force)
 
 
 def run_episode(env, policy, seed: int, object_id: str, max_steps: int) -> dict[str, Any]:
@@ -183,6 +208,8 @@ def run_rollouts(
     t0 = time.perf_counter()
     assets = {a.id: a for a in load_library(cfg.objects)}
     prior = resolve_prior(cfg.prior, [a.mass_kg for a in assets.values()])
+    env_prior, controller_cfg = controller_for(prior, cfg.controller)
+    cfg = replace(cfg, controller=controller_cfg)
     plan = episode_plan(list(assets), cfg.episodes, cfg.seed)
     digests = {
         oid: sha256_bytes((a.folder / "object.json").read_bytes()) for oid, a in assets.items()
@@ -192,7 +219,7 @@ def run_rollouts(
     results: dict[int, list[dict[str, Any]]] = {}
     todo = []
     for i, chunk in enumerate(chunks):
-        fp = _fingerprint(cfg, prior, chunk, digests)
+        fp = _fingerprint(cfg, env_prior, chunk, digests)
         path = None if cfg.out is None else cfg.out / "episodes" / f"chunk_{i:05d}.json"
         if path is not None and path.is_file():
             try:
@@ -217,11 +244,11 @@ def run_rollouts(
     controller = asdict(cfg.controller)
     if cfg.workers == 1 or len(todo) <= 1:
         for i, chunk, fp, path in todo:
-            finish(i, fp, path, run_chunk(dirs, prior, chunk, controller, cfg.max_steps))
+            finish(i, fp, path, run_chunk(dirs, env_prior, chunk, controller, cfg.max_steps))
     else:
         with ProcessPoolExecutor(cfg.workers, mp_context=get_context("spawn")) as pool:
             futures = [
-                (i, fp, path, pool.submit(run_chunk, dirs, prior, c, controller, cfg.max_steps))
+                (i, fp, path, pool.submit(run_chunk, dirs, env_prior, c, controller, cfg.max_steps))
                 for i, c, fp, path in todo
             ]
             for i, fp, path, future in futures:

@@ -5,10 +5,6 @@ from pathlib import Path
 
 import pytest
 
-# torchvision imports triton, which segfaults when it is first imported after Mesa's EGL has
-# rendered in this process (the session-scoped dataset below renders in-process).
-import torchvision  # noqa: F401
-
 # (id, shape, size_m, density kg/m^3, crush force N): masses from 0.1 to 0.7 kg, one fragile.
 PRIMITIVES = (
     ("p0_box", "box", (0.06, 0.06, 0.10), 600.0, 40.0),

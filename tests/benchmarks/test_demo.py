@@ -68,6 +68,8 @@ def test_every_stage_is_a_valid_command(name, tmp_path):
         assert callable(args.func), stage
     grasp = parser.parse_args(dict(stages)["bench grasp"])
     assert "oracle" in grasp.priors and "constant" in grasp.priors and "none" in grasp.priors
+    assert "fixed:best" in grasp.priors  # the honest baseline, tuned on the training objects
+    assert grasp.tune_episodes == PROFILES[name].grasp_tune_episodes
     assert len(grasp.runs) == len(PROFILES[name].variants)  # each trained run is a prior
     assert str(grasp.data) == str(tmp_path / "data")  # held-out objects of the dataset
     # Every estimator trains on the turntable views and on the robot-camera tabletop views.

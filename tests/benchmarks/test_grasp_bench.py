@@ -18,14 +18,14 @@ def test_bench_grasp_runs_and_resumes(prim_library, tmp_path, monkeypatch):
     out = tmp_path / "grasp"
     result = run_grasp_bench(_cfg(prim_library, out))
     summary = result["results"]["summary"]
-    # Masses 0.115, 0.216, 0.304, 0.72 kg: the median of an even count is the geometric mean
-    # of the middle two, sqrt(0.216 * 0.3045) = 0.2565 kg.
-    assert list(summary) == ["oracle", "constant 0.256 kg (median)", "none (max force)"]
+    # The seeded half split holds out p1_cyl and p3_cyl; the training masses are 0.216 and
+    # 0.72 kg, and the median of an even count is the geometric mean: sqrt(0.216 * 0.72).
+    assert list(summary) == ["oracle", "constant 0.394 kg (median)", "none (max force)"]
     eps = result["episodes"]
     # Every prior sees the same objects with the same seeds; only the prior differs.
     plans = [[(r["episode"], r["seed"], r["object_id"]) for r in eps[k]] for k in summary]
     assert plans[0] == plans[1] == plans[2]
-    assert [p[2] for p in plans[0]] == ["p0_box", "p1_cyl", "p2_box", "p3_cyl"]
+    assert [p[2] for p in plans[0]] == ["p1_cyl", "p3_cyl", "p1_cyl", "p3_cyl"]
     assert summary["oracle"]["prior_alde"]["mean"] == 0.0
     assert summary["none (max force)"]["prior_alde"] is None
     for k, s in summary.items():
@@ -41,6 +41,9 @@ def test_bench_grasp_runs_and_resumes(prim_library, tmp_path, monkeypatch):
     by_material = result["results"]["by_material"]
     assert list(by_material["oracle"]) == ["plastic_abs"]
     assert by_material["oracle"]["plastic_abs"]["n"] == 4
+    # Headroom: the oracle's success minus the constant's, on the same episodes.
+    gap = summary["constant 0.394 kg (median)"]["success_gap_to_oracle"]
+    assert result["results"]["headroom"]["constant 0.394 kg (median)"]["diff"] == -gap["diff"]
     first = json.loads((out / "grasp.json").read_text())["results"]
 
     # Resume: nothing is rerun for unchanged settings ...
@@ -61,10 +64,36 @@ def test_bench_grasp_runs_and_resumes(prim_library, tmp_path, monkeypatch):
 def test_bench_grasp_with_dataset_uses_held_out_objects(prim_library, tiny_dataset):
     from masslift.datagen.reader import RGBDDataset
 
-    assets, median, source = grasp.select_objects(prim_library, tiny_dataset)
+    split = grasp.select_objects(prim_library, tiny_dataset)
     table = RGBDDataset(tiny_dataset, split="all").objects
-    assert [a.id for a in assets] == sorted(table.loc[table["split"] == "test", "object_id"])
-    assert "training objects" in source and median > 0
+    assert [a.id for a in split.test] == sorted(table.loc[table["split"] == "test", "object_id"])
+    assert [a.id for a in split.train] == sorted(table.loc[table["split"] == "train", "object_id"])
+    assert str(tiny_dataset) in split.source and split.constant_kg > 0
+
+
+def test_fixed_force_baseline_ignores_the_prior_and_best_force_is_tuned_on_train(
+    prim_library, tmp_path
+):
+    cfg = _cfg(
+        prim_library, tmp_path / "g", priors=("oracle", "fixed:7", "fixed:best"), tune_episodes=2
+    )
+    result = run_grasp_bench(cfg)
+    tuning = result["results"]["fixed_force_tuning"]
+    rates = {c["force_n"]: c["success"] for c in tuning["candidates"]}
+    assert sorted(rates) == list(grasp.FIXED_FORCE_GRID_N) and tuning["train_objects"] == 2
+    assert rates[tuning["force_n"]] == max(rates.values())
+    best = f"best fixed {tuning['force_n']:g} N"
+    assert list(result["results"]["summary"]) == ["oracle", "fixed 7 N", best]
+    for label, force in (("fixed 7 N", 7.0), (best, tuning["force_n"])):
+        records = result["episodes"][label]
+        # No mass in the observation; the same squeeze on light and heavy objects alike.
+        assert all(r["mass_prior_kg"] is None and r["grip_command_n"] == force for r in records)
+        # Tuned on the training objects only: none of their episodes is an evaluation episode.
+        assert {r["object_id"] for r in records} == {"p1_cyl", "p3_cyl"}
+    tuned = json.loads((tmp_path / "g" / "tuning" / "fixed_8_N.json").read_text())["records"]
+    assert {r["object_id"] for r in tuned} == {"p0_box", "p2_box"}
+    assert set(result["results"]["headroom"]) == {"fixed 7 N", best}
+    assert "### Headroom" in result["markdown"] and "Best fixed force" in result["markdown"]
 
 
 def test_parse_priors(tiny_checkpoint):
@@ -89,6 +118,12 @@ def test_parse_priors(tiny_checkpoint):
         parse_priors(["noisy:x"], [], 0.5)
     with pytest.raises(ValueError, match="given twice"):
         parse_priors(["oracle", "oracle"], [], 0.5)
+    fixed = parse_priors(["fixed:12", "fixed:best"], [], 0.5)
+    assert fixed[0].env_spec == "none" and fixed[0].controller == (("fixed_grip_force_n", 12.0),)
+    assert fixed[1].kind == "fixed-best"
+    for bad in ("fixed:", "fixed:-3", "fixed:strong"):
+        with pytest.raises(ValueError, match="fixed"):
+            parse_priors([bad], [], 0.5)
 
 
 def test_bench_grasp_cli_bad_prior(prim_library, tmp_path, capsys):

@@ -24,6 +24,25 @@ def test_grip_force_formula():
         ControllerConfig(friction_guess=0.0)
 
 
+def test_fixed_force_baseline_squeezes_the_same_whatever_the_mass():
+    cfg = ControllerConfig(fixed_grip_force_n=12.0)
+    assert {cfg.grip_force_n(m, 150.0) for m in (None, 0.01, 1.0, 50.0)} == {12.0}
+    assert ControllerConfig(fixed_grip_force_n=400.0).grip_force_n(1.0, 150.0) == 150.0
+    for bad in (0.0, -1.0, math.nan):
+        with pytest.raises(ValueError, match="fixed_grip_force_n"):
+            ControllerConfig(fixed_grip_force_n=bad)
+
+
+def test_rollout_with_a_fixed_force_runs_without_a_prior(library):
+    summary = run_rollouts(RolloutConfig(objects=library, prior="fixed:12", episodes=3))
+    assert summary["prior"] == "fixed:12" and summary["controller"]["fixed_grip_force_n"] == 12.0
+    records = summary["records"]
+    assert all(r["grip_command_n"] == 12.0 and r["mass_prior_kg"] is None for r in records)
+    for bad in ("fixed:x", "fixed:0"):
+        with pytest.raises(ValueError, match="fixed"):
+            run_rollouts(RolloutConfig(objects=library, prior=bad, episodes=1))
+
+
 def test_object_yaw_from_quaternion():
     for yaw in (-2.5, -0.3, 0.0, 1.0, 3.0):
         quat = np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
