@@ -69,6 +69,7 @@ class ProceduralJob:
     index: int
     seed: int
     category: str | None = None
+    preset: str = "default"  # a key of masslift.assets.procedural.PRESETS
 
     @property
     def label(self) -> str:
@@ -80,7 +81,7 @@ class ProceduralJob:
     def run(self, out_root: Path, settings: ImportSettings) -> ObjectAsset:
         from masslift.assets.procedural import build_procedural
 
-        return build_procedural(self.index, self.seed, out_root, self.category)
+        return build_procedural(self.index, self.seed, out_root, self.category, self.preset)
 
 
 @dataclass(frozen=True)

@@ -29,6 +29,12 @@ def register(subparsers) -> None:
     g.add_argument("--count", type=int, help="number of objects")
     g.add_argument("--seed", type=int, default=0, help="library seed")
     g.add_argument("--category", help="only this procedural category")
+    g.add_argument(
+        "--preset",
+        default="default",
+        help="category mix: default (15 household categories) or hard (flat objects, tools with "
+        "heavy heads, produce and eggs, full paper cups; masslift.assets.procedural.PRESETS)",
+    )
     g = p.add_argument_group("shapenetsem")
     g.add_argument("--root", type=Path, help="ShapeNetSem folder (models-OBJ/models/<hash>.obj)")
     g.add_argument("--metadata", type=Path, help="metadata.csv (default: ROOT/metadata.csv)")
@@ -110,8 +116,13 @@ def plan_jobs(args) -> tuple[list, dict]:
         _require(args, "procedural", "count")
         if args.count < 1:
             raise ValueError(f"--count must be >= 1, got {args.count}")
-        jobs = [ProceduralJob(i, args.seed, args.category) for i in range(args.count)]
-        return jobs, {"source": "procedural", "count": args.count, "seed": args.seed}
+        from masslift.assets.procedural import PRESETS
+
+        if args.preset not in PRESETS:
+            raise ValueError(f"--preset {args.preset!r}: choose from {', '.join(PRESETS)}")
+        jobs = [ProceduralJob(i, args.seed, args.category, args.preset) for i in range(args.count)]
+        report = {"source": "procedural", "count": args.count, "seed": args.seed}
+        return jobs, report | {"preset": args.preset}
     if args.source == "shapenetsem":
         from masslift.assets.shapenetsem import ShapeNetSemFilter, scan_shapenetsem
 

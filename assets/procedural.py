@@ -31,6 +31,7 @@ from types import MappingProxyType
 import numpy as np
 
 from masslift.assets import procedural_containers as containers
+from masslift.assets import procedural_hard as hard
 from masslift.assets import procedural_solids as solids
 from masslift.assets.object_asset import ObjectAsset
 from masslift.assets.procedural_design import Design, design_bounds, design_solids, design_to_build
@@ -55,9 +56,28 @@ SAMPLERS: Mapping[str, Callable[[np.random.Generator], Design]] = MappingProxyTy
         "tube": containers.tube,
         "candle": solids.candle,
         "vase": containers.vase,
+        "knife": hard.knife,
+        "scissors": hard.scissors,
+        "cutting_board": hard.cutting_board,
+        "wrench": hard.wrench,
+        "pan": hard.pan,
+        "egg": hard.egg,
+        "fruit": hard.fruit,
     }
 )
-CATEGORIES: tuple[str, ...] = tuple(SAMPLERS)
+# The default library's categories, taken in turn by index (its objects never change).
+CATEGORIES: tuple[str, ...] = tuple(SAMPLERS)[:15]
+# The hard library, taken in turn the same way: a fixed mix of what real households hold and the
+# default shapes lack. Flat things lying down (knife, scissors, cutting board, plate), heavy heads
+# on long handles (hammer = tool, wrench, pan), objects wider than tall (bowl), and fragile
+# objects whose mass varies (produce, eggs, paper cups and thin bottles full of liquid).
+HARD_CATEGORIES: tuple[str, ...] = (
+    "knife", "tool", "plate", "egg", "scissors", "wrench", "fruit", "cup", "cutting_board",
+    "pan", "bottle", "bowl",
+)  # fmt: skip
+PRESETS: Mapping[str, tuple[str, ...]] = MappingProxyType(
+    {"default": CATEGORIES, "hard": HARD_CATEGORIES}
+)
 
 MASS_RANGE_KG = (0.005, 5.0)
 SIZE_RANGE_M = (0.01, 0.40)  # largest bounding-box side
@@ -104,34 +124,45 @@ def sample_design(category: str, rng: np.random.Generator) -> Design:
     raise RuntimeError(f"{category}: no valid design in {MAX_DRAWS} draws ({reasons})")
 
 
-def object_id(seed: int, index: int, category: str) -> str:
-    """The id (and folder name) of procedural object ``index`` of ``seed``."""
-    return f"proc_{seed}_{index:05d}_{category}"
+def object_id(seed: int, index: int, category: str, preset: str = "default") -> str:
+    """The id (and folder name) of procedural object ``index`` of ``seed`` in ``preset``."""
+    prefix = "proc" if preset == "default" else preset
+    return f"{prefix}_{seed}_{index:05d}_{category}"
 
 
 def build_procedural(
-    index: int, seed: int, out_root: str | Path, category: str | None = None
+    index: int,
+    seed: int,
+    out_root: str | Path,
+    category: str | None = None,
+    preset: str = "default",
 ) -> ObjectAsset:
     """Build procedural object ``index`` of ``seed`` into ``out_root/<id>/`` and return it.
 
-    Deterministic in (seed, index): the generator is seeded with
-    ``derive_seed("procedural", seed, index)``. Without ``category`` the categories are taken in
-    turn (``CATEGORIES[index % len(CATEGORIES)]``), which guarantees coverage of every category.
+    Deterministic in (seed, index, preset): the generator is seeded with
+    ``derive_seed("procedural", seed, index)`` (``"procedural-<preset>"`` for other presets).
+    Without ``category`` the preset's categories are taken in turn
+    (``PRESETS[preset][index % len]``), which guarantees coverage of every one of them.
     """
     if not isinstance(index, int | np.integer) or index < 0:
         raise ValueError(f"index must be a non-negative integer, got {index!r}")
-    category = check_category(category) if category else CATEGORIES[index % len(CATEGORIES)]
-    rng = np.random.default_rng(derive_seed("procedural", seed, index))
+    if preset not in PRESETS:
+        raise ValueError(f"unknown procedural preset {preset!r}; choose from {tuple(PRESETS)}")
+    mix = PRESETS[preset]
+    category = check_category(category) if category else mix[index % len(mix)]
+    stream = "procedural" if preset == "default" else f"procedural-{preset}"
+    rng = np.random.default_rng(derive_seed(stream, seed, index))
     design = sample_design(category, rng)
-    oid = object_id(seed, int(index), category)
-    build = design_to_build(
-        design, oid, {"generator": GENERATOR, "seed": seed, "index": int(index)}
-    )
+    oid = object_id(seed, int(index), category, preset)
+    provenance = {"generator": GENERATOR, "seed": seed, "index": int(index), "preset": preset}
+    build = design_to_build(design, oid, provenance)
     return write_object(build, Path(out_root) / oid)
 
 
 __all__ = [
     "CATEGORIES",
+    "HARD_CATEGORIES",
+    "PRESETS",
     "MASS_RANGE_KG",
     "SAMPLERS",
     "SIZE_RANGE_M",

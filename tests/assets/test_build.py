@@ -205,3 +205,18 @@ def test_config_is_validated(tmp_path):
         BuildConfig(tmp_path, workers=-1)
     with pytest.raises(ValueError, match="start_method"):
         BuildConfig(tmp_path, start_method="thread")
+
+
+def test_cli_builds_the_hard_preset_and_rejects_an_unknown_one(tmp_path, capsys):
+    from masslift.cli import main
+
+    out = tmp_path / "hard"
+    rc = main(["assets", "build", "--source", "procedural", "--preset", "hard", "--count", "3",
+               "--out", str(out), "--workers", "1", "--no-progress"])  # fmt: skip
+    assert rc == 0
+    assert sorted(p.name for p in out.iterdir() if p.is_dir()) == [
+        "hard_0_00000_knife", "hard_0_00001_tool", "hard_0_00002_plate",
+    ]  # fmt: skip
+    rc = main(["assets", "build", "--source", "procedural", "--preset", "easy", "--count", "1",
+               "--out", str(tmp_path / "x"), "--no-progress"])  # fmt: skip
+    assert rc == 2 and "--preset 'easy'" in capsys.readouterr().err

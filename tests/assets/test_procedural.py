@@ -12,7 +12,9 @@ from masslift.assets.object_asset import ObjectAsset
 from masslift.assets.object_spec import load_object_spec
 from masslift.assets.procedural import (
     CATEGORIES,
+    HARD_CATEGORIES,
     MASS_RANGE_KG,
+    PRESETS,
     build_procedural,
     design_mass_kg,
     object_id,
@@ -349,3 +351,58 @@ def test_objects_rest_on_a_plane(library):
             mujoco.mj_step(model, data)
         z = data.body("obj/object").xpos[2]
         assert z == pytest.approx(a.dims_m[2] / 2, abs=0.004), a.id
+
+
+# Real objects of the hard preset's own categories: (mass kg, largest side m).
+HARD_PLAUSIBLE = {
+    "knife": ((0.03, 0.3), 0.34),
+    "scissors": ((0.03, 0.25), 0.25),
+    "cutting_board": ((0.15, 2.5), 0.39),
+    "wrench": ((0.02, 0.4), 0.30),
+    "pan": ((0.3, 3.2), 0.40),
+    "egg": ((0.04, 0.09), 0.07),
+    "fruit": ((0.04, 0.4), 0.10),
+}
+
+
+def test_hard_preset_builds_its_fixed_mix_and_leaves_the_default_alone(tmp_path):
+    mix = PRESETS["hard"]
+    assert mix == HARD_CATEGORIES and set(HARD_PLAUSIBLE) <= set(mix)
+    built = [build_procedural(i, 0, tmp_path / "hard", preset="hard") for i in range(len(mix))]
+    assert [a.category for a in built] == list(mix)
+    for i, a in enumerate(built):
+        assert a.id == object_id(0, i, a.category, "hard") and a.id.startswith("hard_0_")
+        assert a.provenance["preset"] == "hard"
+        model = mujoco.MjModel.from_xml_path(str(a.mjcf_path))
+        assert model.body("object").mass[0] == pytest.approx(a.mass_kg, rel=1e-6)
+        assert a.mass_kg == pytest.approx(closed_form_mass_kg(a.provenance["parts"]), rel=1e-9)
+    # The default library's objects are what they were: same ids, same generator stream.
+    assert build_procedural(0, 0, tmp_path / "default").id == "proc_0_00000_box"
+    with pytest.raises(ValueError, match="unknown procedural preset 'easy'"):
+        build_procedural(0, 0, tmp_path, preset="easy")
+
+
+@pytest.mark.parametrize("category", sorted(HARD_PLAUSIBLE))
+def test_hard_categories_have_real_masses_and_sizes(category):
+    (m_lo, m_hi), side = HARD_PLAUSIBLE[category]
+    rng = np.random.default_rng(5)
+    for _ in range(8):
+        design = sample_design(category, rng)
+        parts = [{"density_kg_m3": p.density_kg_m3, "shape": p.shape, "geometry": p.geometry}
+                 for p in design.parts]  # fmt: skip
+        mass = closed_form_mass_kg(parts)
+        assert design_mass_kg(design) == pytest.approx(mass, rel=1e-9)
+        b = design_bounds(design_solids(design))
+        assert m_lo <= mass <= m_hi and max(b[1] - b[0]) <= side, (category, mass, b)
+        assert b[0][2] == pytest.approx(0.0, abs=1e-9)  # lying on the table
+
+
+def test_produce_and_eggs_carry_measured_crush_forces():
+    rng = np.random.default_rng(0)
+    eggs = [sample_design("egg", rng).crush_force_n for _ in range(20)]
+    assert 30.0 <= min(eggs) and max(eggs) <= 45.0
+    fruit = [sample_design("fruit", rng) for _ in range(40)]
+    for d in fruit:
+        lo, hi = {"tomato": (15, 30), "apple": (40, 80), "orange": (50, 90)}[d.params["kind"]]
+        assert lo <= d.crush_force_n <= hi and d.material == d.params["kind"]
+    assert {d.params["kind"] for d in fruit} == {"tomato", "apple", "orange"}
