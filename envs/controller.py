@@ -64,7 +64,9 @@ class ControllerConfig:
     descend_speed_m_s: float = 0.25
     hover_clearance_m: float = 0.03  # fingertips above the object's top while approaching
     top_margin_m: float = 0.01  # palm underside above the object's top at the grasp
-    fingertip_clearance_m: float = 0.003  # fingertips above the table at the grasp
+    # Fingertips above the table at the grasp: low enough to pinch a 1.5 mm knife blade lying
+    # flat (at 3 mm the pads closed over it), high enough not to drag on the table.
+    fingertip_clearance_m: float = 0.0005
     pos_tolerance_m: float = 0.004
     yaw_tolerance_rad: float = 0.05
     stall_width_m: float = 5e-4  # finger width change per step below which the fingers stopped
