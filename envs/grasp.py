@@ -1,0 +1,370 @@
+"""The machinery every masslift grasping task shares (Gymnasium's MuJoCo-env pattern).
+
+``GraspTaskEnv`` owns the spaces, reset randomisation (object pose, friction, gripper start,
+the mass prior), the action's servo targets and force command, the observation dict, the grasp
+measurement (``progress.py``) and the state round trip. A task file adds its own docstring
+(Description, spaces, Rewards, Success, Version History) and overrides the hooks:
+``_task_spaces``, ``_task_reset``, ``_task_update``, ``_task_evaluate``, ``_task_obs`` and
+``_get_rew``. ``lift.py`` (MassLift) and ``carry.py`` (MassCarry) are the two tasks.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import mujoco
+import numpy as np
+from gymnasium import spaces
+
+from masslift.envs.base import MujocoSceneEnv
+from masslift.envs.config import GRAVITY_M_S2, TIMESTEP_S, LiftConfig
+from masslift.envs.objects import ObjectPool, ObjectSource
+from masslift.envs.priors import MassPrior, PriorContext, make_prior
+from masslift.envs.progress import Measurement, Progress, measure
+from masslift.envs.scene import FINGER_OPEN_HALF_WIDTH_M
+
+ACTION_NAMES = ("dx", "dy", "dz", "dyaw", "grip")
+# Open the fingers with 10% of the maximum force (they rest against their joint limit).
+OPEN_COMMAND = -0.1
+# Fingertips hang 2 cm below the pinch point (gripper.xml); keep them clear of the object top.
+START_CLEARANCE_M = 0.06
+LOG_MASS_BOUND = 12.0  # |ln kg| of the mass_prior entry (6 ug .. 160 t)
+MAX_LEAD_YAW_RAD = 0.5
+FELL_BELOW_M = 0.05  # object origin this far below the table surface: it fell off
+
+
+POS_BOUND_M = 2.0
+VEL_BOUND_M_S = 50.0
+ANGVEL_BOUND_RAD_S = 1000.0
+
+
+def _box(shape: tuple[int, ...], low: float, high: float) -> spaces.Box:
+    return spaces.Box(low, high, shape=shape, dtype=np.float32)
+
+
+class GraspTaskEnv(MujocoSceneEnv):
+    """Shared machinery of the grasping tasks; a task file (``lift.py``, ``carry.py``) adds its
+    success, reward and any task state through the hooks below."""
+
+    task_name = "grasp"
+
+    def __init__(
+        self,
+        objects: ObjectSource | ObjectPool | None = None,
+        prior: str | MassPrior | None = "oracle",
+        *,
+        config: LiftConfig | None = None,
+        render_mode: str | None = None,
+        **overrides: Any,
+    ) -> None:
+        try:
+            config = dataclasses.replace(config or LiftConfig(), **overrides)
+        except TypeError as e:
+            raise ValueError(f"{type(self).__name__}: unknown option ({e})") from None
+        super().__init__(config, render_mode)
+        self.objects = objects if isinstance(objects, ObjectPool) else ObjectPool(objects)
+        self.prior = make_prior(prior)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(5,), dtype=np.float32)
+        self.observation_space = spaces.Dict(self._obs_spaces())
+        self._delta_scale = np.array([config.max_delta_m] * 3 + [config.max_delta_yaw_rad])
+        self._lead = np.array([config.max_target_lead_m] * 3 + [MAX_LEAD_YAW_RAD])
+        self._progress = Progress()
+        self._measurement: Measurement | None = None
+        self._rest_z_m = 0.0
+        self._prior_kg: float | None = None
+        self._grip_command = 0.0
+
+    def _init_kwargs(self) -> dict[str, Any]:
+        return {
+            "objects": self.objects,
+            "prior": self.prior,
+            "config": self.config,
+            "render_mode": self.render_mode,
+        }
+
+    def _obs_spaces(self) -> dict[str, spaces.Space]:
+        cfg = self.config
+        # Finite bounds, generous enough for anything short of a diverged simulation (which
+        # raises): positions within 2 m of the table centre, a thrown object's speeds.
+        f_max = cfg.max_grip_force_n
+        obs = {
+            "gripper_pos_m": _box((3,), -POS_BOUND_M, POS_BOUND_M),
+            "gripper_vel_m_s": _box((3,), -VEL_BOUND_M_S, VEL_BOUND_M_S),
+            "gripper_yaw_rad": _box((1,), -math.pi, math.pi),
+            "gripper_target": _box((4,), -POS_BOUND_M, POS_BOUND_M),
+            # Joint limits are soft: a closed or forced-open hand may pass them by millimetres.
+            "finger_width_m": _box((1,), -0.01, 2 * FINGER_OPEN_HALF_WIDTH_M + 0.01),
+            # The measured squeeze may exceed the command briefly when the fingers hit.
+            "finger_force_n": _box((2,), -f_max, 10 * f_max),
+            "mass_prior": _box((1,), -LOG_MASS_BOUND, LOG_MASS_BOUND),
+            "mass_prior_valid": _box((1,), 0.0, 1.0),
+        }
+        if cfg.privileged:
+            obs |= {
+                "object_pos_m": _box((3,), -POS_BOUND_M, POS_BOUND_M),
+                "object_quat": _box((4,), -1.0, 1.0),
+                "object_vel_m_s": _box((3,), -VEL_BOUND_M_S, VEL_BOUND_M_S),
+                "object_angvel_rad_s": _box((3,), -ANGVEL_BOUND_RAD_S, ANGVEL_BOUND_RAD_S),
+                "object_com_m": _box((3,), -POS_BOUND_M, POS_BOUND_M),
+                "object_dims_m": _box((3,), 0.0, POS_BOUND_M),
+            }
+        obs |= self._task_spaces()
+        if cfg.obs_mode == "rgbd":
+            h, w = cfg.image_height, cfg.image_width
+            obs |= {
+                "rgb": spaces.Box(0, 255, shape=(h, w, 3), dtype=np.uint8),
+                "depth_m": _box((h, w), 0.0, self.cameras.kinect_obs.zfar_m),
+                "K": _box((3, 3), 0.0, 4.0 * max(w, h)),
+            }
+        return obs
+
+    # -- reset ---------------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        rng, cfg = self.np_random, self.config
+        asset = self.objects.choose(rng, options or {})
+        scene = self._use_asset(asset)
+        model, data, idx = scene.model, scene.data, scene.idx
+        scale = rng.uniform(*cfg.friction_scale_range)
+        model.geom_friction[idx.object_geoms] = scene.base_friction * scale
+        # Object upright on the table (its frame is centred on its bounding box), random pose.
+        x, y = rng.uniform(*cfg.object_xy_range_m, size=2)
+        yaw = rng.uniform(*cfg.object_yaw_range_rad)
+        height = asset.dims_m[2]
+        q = idx.object_qpos
+        data.qpos[q : q + 3] = (x, y, idx.table_z_m + height / 2 + 1e-3)
+        data.qpos[q + 3 : q + 7] = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
+        gx, gy = rng.uniform(*cfg.gripper_xy_range_m, size=2)
+        gz = rng.uniform(*cfg.gripper_height_range_m)
+        gz = min(max(gz, height + START_CLEARANCE_M), scene.gripper_ctrl_high[2])
+        gyaw = rng.uniform(*cfg.gripper_yaw_range_rad)
+        start = np.array([gx, gy, gz, gyaw])
+        data.qpos[idx.gripper_qpos] = start
+        data.ctrl[idx.gripper_actuators] = start
+        data.act[idx.gripper_act] = start
+        scene.set_grip(OPEN_COMMAND)
+        self._grip_command = OPEN_COMMAND
+        data.qpos[idx.finger_qpos] = 0.0
+        mujoco.mj_forward(model, data)
+        self._simulate(round(cfg.settle_time_s / TIMESTEP_S))
+        self._rest_z_m = float(data.qpos[q + 2])
+        self._progress = Progress()
+        self._measurement = measure(scene, self._rest_z_m)
+        self._task_reset(rng)
+        self._prior_kg = self.prior.estimate_kg(
+            PriorContext(asset=asset, np_random=rng, observe=self._observe_for_prior)
+        )
+        if self._prior_kg is not None and not (
+            math.isfinite(self._prior_kg) and self._prior_kg > 0
+        ):
+            raise RuntimeError(f"prior {self.prior.spec()!r} returned {self._prior_kg!r} kg")
+        ev = self.evaluate()
+        if self.render_mode == "human":
+            self.render()
+        return self._get_obs(), self._get_info(ev, {})
+
+    def _observe_for_prior(self):
+        return self.render_camera("kinect_sensor", mask_geoms=self.scene.idx.object_visual_geoms)
+
+    # -- step ----------------------------------------------------------------------------------
+    def step(self, action):
+        a = self._check_action(action)
+        cfg, scene = self.config, self.scene
+        v, idx = scene.views, scene.idx
+        q = v.qpos[idx.gripper_qpos]
+        target = v.ctrl[idx.gripper_actuators] + a[:4] * self._delta_scale
+        target = np.minimum(np.maximum(target, q - self._lead), q + self._lead)
+        v.ctrl[idx.gripper_actuators] = np.minimum(
+            np.maximum(target, scene.gripper_ctrl_low), scene.gripper_ctrl_high
+        )
+        scene.set_grip(float(a[4]))
+        self._grip_command = float(a[4])
+        self._simulate(cfg.substeps)
+        self._measurement = measure(scene, self._rest_z_m)
+        self._task_update(self._measurement, a)
+        ev = self.evaluate()
+        reward, terms = self._get_rew(ev)
+        terminated = (
+            (ev["success"] and cfg.terminate_on_success)
+            or (ev["crushed"] and cfg.terminate_on_crush)
+            or ev["fell"]
+        )
+        if self.render_mode == "human":
+            self.render()
+        return self._get_obs(), reward, terminated, False, self._get_info(ev, terms)
+
+    @staticmethod
+    def _check_action(action) -> np.ndarray:
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (5,):
+            raise ValueError(f"action must have shape (5,) {ACTION_NAMES}, got {a.shape}")
+        if all(-1.0 <= x <= 1.0 for x in a.tolist()):  # False for NaN
+            return a
+        if not (np.abs(a) <= 1.0 + 1e-6).all():
+            if not np.isfinite(a).all():
+                named = dict(zip(ACTION_NAMES, a.tolist(), strict=True))
+                raise ValueError(f"action has non-finite entries: {named}")
+            i = int(np.flatnonzero(np.abs(a) > 1.0 + 1e-6)[0])
+            raise ValueError(
+                f"action[{i}] ({ACTION_NAMES[i]}) = {float(a[i])!r} is outside [-1, 1]"
+            )
+        return np.clip(a, -1.0, 1.0)
+
+    # -- task outcome --------------------------------------------------------------------------
+    def evaluate(self) -> dict[str, Any]:
+        """The episode's outcome so far; reward, ``info`` and the benchmarks read this dict.
+
+        The grasp entries are the lift's (``progress.py``); a task's ``_task_evaluate`` may
+        add entries and redefine ``success``."""
+        m, p, cfg = self._measurement, self._progress, self.config
+        if m is None:
+            raise RuntimeError("call reset() before evaluate()")
+        scene = self.scene
+        asset, idx = scene.asset, scene.idx
+        thr = cfg.grasp_force_threshold_n
+        com = scene.views.xipos[idx.object_body].copy()
+        com[2] -= idx.table_z_m
+        return {
+            "success": p.success,
+            "grasped": m.squeeze_force_n > thr,
+            "lifted": m.height_m >= cfg.lift_height_m,
+            "lifted_off": p.lifted_off,
+            "slipped": p.slipped,
+            "crushed": p.crushed,
+            "fell": bool(m.object_pos_m[2] < -FELL_BELOW_M),
+            "finger_contacts": int(m.left_force_n > thr) + int(m.right_force_n > thr),
+            "grip_force_n": m.squeeze_force_n,
+            "peak_grip_force_n": p.peak_grip_force_n,
+            "object_height_m": m.height_m,
+            "max_object_height_m": p.max_height_m,
+            "hold_time_s": p.hold_steps * cfg.control_dt_s,
+            "reach_distance_m": math.dist(m.pinch_pos_m, com),
+            "object_id": asset.id,
+            "object_category": asset.category,
+            "object_mass_kg": asset.mass_kg,
+            "crush_force_n": asset.crush_force_n,
+            "object_friction": float(scene.views.geom_friction[idx.object_geoms[0], 0]),
+            "mass_prior_kg": math.nan if self._prior_kg is None else self._prior_kg,
+            "prior": self.prior.spec(),
+        } | self._task_evaluate(m)
+
+    def _grasp_terms(self, ev: dict[str, Any]) -> dict[str, float]:
+        """Dense terms every task shares, each weighted: reach, grasp quality, crush penalty."""
+        w = self.config.reward_weights
+        ratio = ev["grip_force_n"] / ev["crush_force_n"]
+        penalty = 1.0 if ev["crushed"] else math.tanh(5.0 * max(0.0, ratio - 0.8))
+        return {
+            "reach": w.reach * (1.0 - math.tanh(10.0 * ev["reach_distance_m"])),
+            "grasp": w.grasp * self._grasp_quality(ev),
+            "force_penalty": -w.force_penalty * penalty,
+        }
+
+    def _grasp_quality(self, ev: dict[str, Any]) -> float:
+        """Smooth in each finger's force and scale-free across objects: 0.76 per finger at the
+        force that just holds the object's weight, m g / (2 mu)."""
+        hold_n = ev["object_mass_kg"] * GRAVITY_M_S2 / (2.0 * ev["object_friction"])
+        m = self._measurement
+        return 0.5 * (math.tanh(m.left_force_n / hold_n) + math.tanh(m.right_force_n / hold_n))
+
+    # -- task hooks ----------------------------------------------------------------------------
+    def _task_spaces(self) -> dict[str, spaces.Space]:
+        """Observation entries of the task (boxes with finite bounds)."""
+        return {}
+
+    def _task_reset(self, rng: np.random.Generator) -> None:
+        """Draw the task's own episode state (after the object settled, before the prior)."""
+
+    def _task_update(self, m: Measurement, action: np.ndarray) -> None:
+        """Fold one control step into the episode's progress."""
+        self._progress.update(m, self.config, self.scene.asset.crush_force_n, action[4] > 0)
+
+    def _task_evaluate(self, m: Measurement) -> dict[str, Any]:
+        """Entries ``evaluate()`` adds or overrides for the task."""
+        return {}
+
+    def _task_obs(self) -> dict[str, np.ndarray]:
+        """The task's observation entries (fresh arrays)."""
+        return {}
+
+    def _get_rew(self, ev: dict[str, Any]) -> tuple[float, dict[str, float]]:
+        """(total, terms) with total == sum(terms.values())."""
+        raise NotImplementedError
+
+    def _get_info(self, ev: dict[str, Any], terms: dict[str, float]) -> dict[str, Any]:
+        info = dict(ev)
+        info.update({f"reward_{k}": v for k, v in terms.items()})
+        return info
+
+    def _get_obs(self) -> dict[str, np.ndarray]:
+        scene, cfg = self.scene, self.config
+        data, idx = scene.views, scene.idx
+        gq = data.qpos[idx.gripper_qpos]
+        valid = self._prior_kg is not None
+        log_mass = (
+            min(max(math.log(self._prior_kg), -LOG_MASS_BOUND), LOG_MASS_BOUND) if valid else 0.0
+        )
+        parts = [
+            gq,
+            data.qvel[idx.gripper_dof][:3],
+            data.ctrl[idx.gripper_actuators],
+            (
+                2.0 * FINGER_OPEN_HALF_WIDTH_M - sum(data.qpos[idx.finger_qpos].tolist()),
+                data.actuator_force[idx.grip_actuator],
+                self._measurement.squeeze_force_n,
+                log_mass,
+                float(valid),
+            ),
+        ]
+        if cfg.privileged:
+            q, v = idx.object_qpos, idx.object_dof
+            parts += [data.qpos[q : q + 7], data.qvel[v : v + 6], data.xipos[idx.object_body]]
+        # One fresh float32 buffer per call; the entries are non-overlapping slices of it.
+        flat = np.concatenate(parts, dtype=np.float32)
+        table_z = np.float32(idx.table_z_m)
+        obs = {
+            "gripper_pos_m": flat[0:3],
+            "gripper_vel_m_s": flat[4:7],
+            "gripper_yaw_rad": flat[3:4],
+            "gripper_target": flat[7:11],
+            "finger_width_m": flat[11:12],
+            "finger_force_n": flat[12:14],
+            "mass_prior": flat[14:15],
+            "mass_prior_valid": flat[15:16],
+        }
+        if cfg.privileged:
+            flat[18] -= table_z
+            flat[31] -= table_z
+            obs |= {
+                "object_pos_m": flat[16:19],
+                "object_quat": flat[19:23],
+                "object_vel_m_s": flat[23:26],
+                "object_angvel_rad_s": flat[26:29],
+                "object_com_m": flat[29:32],
+                "object_dims_m": np.array(scene.asset.dims_m, dtype=np.float32),
+            }
+        obs |= self._task_obs()
+        if cfg.obs_mode == "rgbd":
+            frame = self.render_camera("kinect_obs")
+            obs |= {"rgb": frame.rgb, "depth_m": frame.depth_m, "K": frame.K.astype(np.float32)}
+        return obs
+
+    # -- state ---------------------------------------------------------------------------------
+    def _get_task_state(self) -> dict[str, Any]:
+        return {
+            "rest_z_m": self._rest_z_m,
+            "prior_kg": self._prior_kg,
+            "grip_command": self._grip_command,
+            "progress": self._progress.to_dict(),
+        }
+
+    def _set_task_state(self, state: dict[str, Any]) -> None:
+        self._rest_z_m = float(state["rest_z_m"])
+        self._prior_kg = state["prior_kg"]
+        self._grip_command = float(state["grip_command"])
+        self.scene.set_grip(self._grip_command)
+        # The grip's force limit lives in the model: recompute forces and sensors with it.
+        mujoco.mj_forward(self.scene.model, self.scene.data)
+        self._progress = Progress.from_dict(state["progress"])
+        self._measurement = measure(self.scene, self._rest_z_m)
