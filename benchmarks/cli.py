@@ -61,6 +61,13 @@ def register_bench(sub: argparse._SubParsersAction) -> None:
         "prior and fixed:best come from its training objects",
     )
     p.add_argument(
+        "--task",
+        choices=("lift", "carry"),
+        default="lift",
+        help="lift (MassLift-v0: lift 10 cm, hold 2 s) or carry (MassCarry-v0: carry 30 cm and "
+        "set down within 5 s)",
+    )
+    p.add_argument(
         "--test-fraction",
         type=float,
         default=0.5,
@@ -70,7 +77,8 @@ def register_bench(sub: argparse._SubParsersAction) -> None:
         "--priors",
         nargs="*",
         default=None,
-        help="oracle, noisy:SIGMA_LOG, constant[:KG], fixed:N (squeeze N newtons, no prior), "
+        help="oracle, noisy:SIGMA_LOG, constant[:KG], fixed:N[@A] (squeeze N newtons, move at A "
+        "m/s^2, no prior), "
         "fixed:best (the fixed force that does best on the training objects), none, "
         "estimator:RUN (default: oracle, noisy 0.1/0.3/0.5/1.0, constant, fixed:best, none)",
     )
@@ -155,6 +163,7 @@ def _run_bench_grasp(args: argparse.Namespace) -> int:
         data=args.data,
         episodes=args.episodes,
         seed=args.seed,
+        task=args.task,
         test_fraction=args.test_fraction,
         tune_episodes=args.tune_episodes,
         workers=_workers(args.workers),

@@ -46,6 +46,7 @@ from masslift.benchmarks.grasp_table import (
 from masslift.benchmarks.plots import PriorPoint, plot_success_vs_alde
 from masslift.benchmarks.report import to_jsonable, write_report
 from masslift.benchmarks.stats import bootstrap_ci
+from masslift.envs.rollout import TASKS
 from masslift.fileio import atomic_write_json, derive_seed, read_json, sha256_file
 
 DEFAULT_PRIORS = (
@@ -54,6 +55,9 @@ DEFAULT_PRIORS = (
 # Candidate forces of fixed:best: ~1.6x apart (finer than the controller's own 2x margin) from
 # what holds a few grams to the gripper's 150 N maximum.
 FIXED_FORCE_GRID_N = (1.5, 3.0, 5.0, 8.0, 12.0, 20.0, 30.0, 50.0, 80.0, 150.0)
+# The carry's fixed baseline also picks its acceleration: slower needs less grip but must still
+# make the time limit (the carry controller's own is 2.5 m/s^2).
+FIXED_ACCEL_GRID_M_S2 = {"lift": (None,), "carry": (1.5, 2.5)}
 
 
 @dataclass(frozen=True)
@@ -91,6 +95,7 @@ class GraspBenchConfig:
     data: Path | None = None
     episodes: int = 100  # per prior
     seed: int = 0
+    task: str = "lift"  # "lift" (MassLift-v0) or "carry" (MassCarry-v0)
     # Without --data: the share of the library's objects held out for evaluation.
     test_fraction: float = 0.5
     tune_episodes: int = 0  # per candidate force of fixed:best, on training objects; 0: episodes
@@ -110,6 +115,8 @@ class GraspBenchConfig:
             raise ValueError(
                 f"bench grasp: test_fraction must be in (0, 1), got {self.test_fraction}"
             )
+        if self.task not in TASKS:
+            raise ValueError(f"bench grasp: task {self.task!r} not in {TASKS}")
         if self.tune_episodes < 0:
             raise ValueError(f"bench grasp: tune_episodes must be >= 0, got {self.tune_episodes}")
 
@@ -172,7 +179,7 @@ def parse_priors(specs: Sequence[str], runs: Sequence[Path], constant_kg: float)
     """Expand the CLI's prior list: ``constant`` alone means the median, ``estimator:RUN``
     accepts a run folder, each ``--runs`` entry adds an estimator prior."""
     from masslift.envs.priors import resolve_checkpoint
-    from masslift.envs.rollout import fixed_force_n
+    from masslift.envs.rollout import fixed_baseline
 
     out: list[PriorSpec] = []
     all_specs = list(specs) + [f"estimator:{r}" for r in runs]
@@ -195,8 +202,8 @@ def parse_priors(specs: Sequence[str], runs: Sequence[Path], constant_kg: float)
         elif kind == "fixed" and arg.strip().lower() == "best":
             out.append(PriorSpec("best fixed force", "fixed-best", "none", "fixed:best"))
         elif kind == "fixed":
-            force = fixed_force_n(spec)
-            out.append(_fixed(force, f"fixed {force:g} N"))
+            overrides = fixed_baseline(spec)
+            out.append(_fixed(overrides["fixed_grip_force_n"], overrides.get("lift_accel_m_s2")))
         elif kind == "estimator" and arg:
             ckpt = resolve_checkpoint(arg)
             label = f"estimator {_checkpoint_variant(ckpt)}"
@@ -222,11 +229,15 @@ def parse_priors(specs: Sequence[str], runs: Sequence[Path], constant_kg: float)
     return out
 
 
-def _fixed(force_n: float, label: str) -> PriorSpec:
-    """The fixed-force baseline: no prior in the observation, a controller squeezing N."""
-    return PriorSpec(
-        label, "fixed", "none", f"fixed:{force_n!r}", (("fixed_grip_force_n", force_n),)
-    )
+def _fixed(force_n: float, accel_m_s2: float | None = None, prefix: str = "fixed") -> PriorSpec:
+    """The fixed-force baseline: no prior in the observation, a controller squeezing N (and
+    moving at A m/s^2 if given, else at the task controller's acceleration)."""
+    label = f"{prefix} {force_n:g} N" + ("" if accel_m_s2 is None else f" @ {accel_m_s2:g} m/s²")
+    spec = f"fixed:{force_n!r}" + ("" if accel_m_s2 is None else f"@{accel_m_s2!r}")
+    controller = (("fixed_grip_force_n", force_n),)
+    if accel_m_s2 is not None:
+        controller += (("lift_accel_m_s2", accel_m_s2),)
+    return PriorSpec(label, "fixed", "none", spec, controller)
 
 
 def _float(spec: str, arg: str) -> float:
@@ -250,19 +261,23 @@ def run_episodes(
     env_spec: str,
     episodes: Sequence[tuple[int, int, str]],
     controller: dict[str, float],
+    task: str = "lift",
 ) -> list[dict[str, Any]]:
-    """Worker: ``masslift.envs.rollout.run_chunk`` for ``(k, seed, object_id)`` episodes with
-    one prior (an episode that raises becomes a record with its error), as plain JSON types."""
-    from masslift.envs.registration import MAX_EPISODE_STEPS
+    """Worker: ``masslift.envs.rollout.run_chunk`` for ``(k, seed, object_id)`` episodes of
+    ``task`` with one prior (an episode that raises becomes a record with its error), as plain
+    JSON types."""
     from masslift.envs.rollout import run_chunk
 
-    records = run_chunk(object_dirs, env_spec, episodes, controller, MAX_EPISODE_STEPS)
+    records = run_chunk(object_dirs, env_spec, episodes, controller, None, task)
     # Plain JSON types (NaN -> None), so fresh and reloaded records compare equal.
     return [to_jsonable(r) for r in records]
 
 
-def _fingerprint(prior: PriorSpec, plan: list, assets: Sequence[Any], controller: dict) -> str:
+def _fingerprint(
+    prior: PriorSpec, plan: list, assets: Sequence[Any], controller: dict, task: str
+) -> str:
     payload = {
+        "task": task,
         "prior": prior.fingerprint,
         "plan": plan,
         "objects": {a.id: sha256_file(a.folder / "object.json") for a in assets},
@@ -306,7 +321,7 @@ def _run_priors(
     todo: list[tuple[PriorSpec, str, dict[str, float]]] = []
     for p in priors:
         controller = base | dict(p.controller)
-        fp = _fingerprint(p, plan, assets, controller)
+        fp = _fingerprint(p, plan, assets, controller, cfg.task)
         path = store / f"{_slug(p.label)}.json"
         if path.is_file():
             saved = read_json(path)
@@ -338,13 +353,16 @@ def _run_priors(
 
     if cfg.workers == 1 or len(chunks) == 1:
         for p, fp, controller, chunk in chunks:  # in-process: no start-up cost, same records
-            finish(p, fp, run_episodes(object_dirs, p.env_spec, chunk, controller))
+            finish(p, fp, run_episodes(object_dirs, p.env_spec, chunk, controller, cfg.task))
     elif chunks:
         # spawn, not fork: forked children would inherit the parent's OpenGL/EGL and torch
         # thread state, which neither library supports.
         with ProcessPoolExecutor(max_workers=cfg.workers, mp_context=get_context("spawn")) as pool:
             futures = {
-                pool.submit(run_episodes, object_dirs, p.env_spec, chunk, controller): (p, fp)
+                pool.submit(run_episodes, object_dirs, p.env_spec, chunk, controller, cfg.task): (
+                    p,
+                    fp,
+                )
                 for p, fp, controller, chunk in chunks
             }
             for fut in as_completed(futures):
@@ -362,21 +380,28 @@ def tune_fixed_force(cfg: GraspBenchConfig, split: ObjectSplit) -> dict[str, Any
         raise ValueError(f"bench grasp: fixed:best needs training objects ({split.source})")
     n = cfg.tune_episodes or cfg.episodes
     plan = episode_plan([a.id for a in split.train], n, derive_seed(cfg.seed, "tune-fixed"))
-    candidates = [_fixed(f, f"fixed {f:g} N") for f in FIXED_FORCE_GRID_N]
+    grid = [(f, a) for a in FIXED_ACCEL_GRID_M_S2[cfg.task] for f in FIXED_FORCE_GRID_N]
+    candidates = [_fixed(f, a) for f, a in grid]
     runs = _run_priors(cfg, candidates, plan, split.train, Path(cfg.out) / "tuning", "tune fixed")
     rows = []
-    for p, force in zip(candidates, FIXED_FORCE_GRID_N, strict=True):
+    for p, (force, accel) in zip(candidates, grid, strict=True):
         ok = [r for r in runs[p.label] if "error" not in r]
         rows.append(
             {
                 "force_n": force,
+                "accel_m_s2": accel,
                 "episodes": len(ok),
                 "success": sum(bool(r["success"]) for r in ok) / max(len(ok), 1),
                 "crushed": sum(bool(r["crushed"]) for r in ok) / max(len(ok), 1),
             }
         )
     best = max(rows, key=lambda r: (r["success"], -r["crushed"], -r["force_n"]))
-    return {"force_n": best["force_n"], "train_objects": len(split.train), "candidates": rows}
+    return {
+        "force_n": best["force_n"],
+        "accel_m_s2": best["accel_m_s2"],
+        "train_objects": len(split.train),
+        "candidates": rows,
+    }
 
 
 def run_grasp_bench(cfg: GraspBenchConfig) -> dict[str, Any]:
@@ -389,11 +414,8 @@ def run_grasp_bench(cfg: GraspBenchConfig) -> dict[str, Any]:
     tuning = None
     if any(p.kind == "fixed-best" for p in priors):
         tuning = tune_fixed_force(cfg, split)
-        force = tuning["force_n"]
-        priors = [
-            _fixed(force, f"best fixed {force:g} N") if p.kind == "fixed-best" else p
-            for p in priors
-        ]
+        best = _fixed(tuning["force_n"], tuning["accel_m_s2"], prefix="best fixed")
+        priors = [best if p.kind == "fixed-best" else p for p in priors]
     plan = episode_plan([a.id for a in split.test], cfg.episodes, cfg.seed)
     episodes = _run_priors(cfg, priors, plan, split.test, Path(cfg.out) / "episodes", "bench grasp")
     return _write_outputs(cfg, priors, episodes, split, tuning, t0)
@@ -448,8 +470,8 @@ def _write_outputs(cfg, priors, episodes, split: ObjectSplit, tuning, t0):
     out = Path(cfg.out)
     plot_success_vs_alde(out / "success_vs_prior_alde.png", points)
     md = [
-        f"### Grasp success by mass prior ({cfg.episodes} episodes per prior over "
-        f"{len(assets)} objects)\n",
+        f"### {cfg.task.capitalize()} success by mass prior ({cfg.episodes} episodes per prior "
+        f"over {len(assets)} objects)\n",
         grasp_table(summaries),
         "\nRates: 95% Wilson intervals; force: 95% t-interval. The same episodes (object, pose, "
         f"friction) for every prior, on the test objects of {split.source}; the constant prior "
@@ -457,8 +479,15 @@ def _write_outputs(cfg, priors, episodes, split: ObjectSplit, tuning, t0):
     ]
     if tuning is not None:
         md.append(
-            f"\nBest fixed force: {tuning['force_n']:g} N, the most successes of "
-            + ", ".join(f"{c['force_n']:g} N ({c['success']:.2f})" for c in tuning["candidates"])
+            f"\nBest fixed force: {tuning['force_n']:g} N"
+            + ("" if tuning["accel_m_s2"] is None else f" at {tuning['accel_m_s2']:g} m/s²")
+            + ", the most successes of "
+            + ", ".join(
+                f"{c['force_n']:g} N"
+                + ("" if c["accel_m_s2"] is None else f"@{c['accel_m_s2']:g}")
+                + f" ({c['success']:.2f})"
+                for c in tuning["candidates"]
+            )
             + f" on {tuning['candidates'][0]['episodes']} episodes over the "
             f"{tuning['train_objects']} training objects.\n"
         )
@@ -503,6 +532,7 @@ def _write_outputs(cfg, priors, episodes, split: ObjectSplit, tuning, t0):
         "object_ids": [a.id for a in assets],
         "train_object_ids": [a.id for a in split.train],
         "split_source": split.source,
+        "task": cfg.task,
         "episodes_per_prior": cfg.episodes,
         "seed": cfg.seed,
         "priors": [asdict(p) for p in priors],

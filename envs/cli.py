@@ -14,19 +14,20 @@ from pathlib import Path
 def _controller_args(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("scripted controller (F = s m (g + a) / (2 mu))")
     g.add_argument("--safety-factor", type=float, help="s (default 2.0)")
-    g.add_argument("--lift-accel", type=float, help="a in m/s^2 (default 0.5)")
+    g.add_argument("--lift-accel", type=float, help="a in m/s^2 (default 0.5; carry 2.5)")
     g.add_argument("--friction-guess", type=float, help="mu (default 0.4)")
 
 
-def _controller_config(args):
-    from masslift.envs.controller import ControllerConfig
+def _controller_config(args, task: str = "lift"):
+    from masslift.envs.rollout import task_parts
 
     given = {
         "safety_factor": args.safety_factor,
         "lift_accel_m_s2": args.lift_accel,
         "friction_guess": args.friction_guess,
     }
-    return ControllerConfig(**{k: v for k, v in given.items() if v is not None})
+    defaults = task_parts(task)[2]
+    return defaults(**{k: v for k, v in given.items() if v is not None})
 
 
 def register(subparsers) -> None:
@@ -38,6 +39,7 @@ def register(subparsers) -> None:
         "stored as they complete and a rerun resumes.",
     )
     p.add_argument("--objects", type=Path, required=True, help="object library folder")
+    p.add_argument("--task", choices=("lift", "carry"), default="lift", help="default lift")
     p.add_argument(
         "--prior",
         default="oracle",
@@ -85,12 +87,13 @@ def _rollout(args) -> int:
 
     cfg = RolloutConfig(
         objects=args.objects,
+        task=args.task,
         prior=args.prior,
         episodes=args.episodes,
         seed=args.seed,
         workers=args.workers,
         out=args.out,
-        controller=_controller_config(args),
+        controller=_controller_config(args, args.task),
     )
     with tqdm(desc="rollout", unit="ep", disable=args.no_progress) as bar:
 

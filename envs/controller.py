@@ -15,7 +15,7 @@ the grasp height, close with a small touch force until the fingers stop, ramp to
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import IntEnum
 
 import numpy as np
@@ -36,6 +36,11 @@ class Phase(IntEnum):
     SQUEEZE = 3
     LIFT = 4
     HOLD = 5
+    # The carry task's phases after the lift (ScriptedCarryController).
+    TRANSPORT = 6
+    LOWER = 7
+    RELEASE = 8
+    RETREAT = 9
 
 
 @dataclass(frozen=True)
@@ -233,3 +238,85 @@ class ScriptedLiftController:
         goal[2] = min(goal[2] + self._lift_v * dt, self._lift_top)
         if goal[2] >= self._lift_top - 1e-9:
             self._next(Phase.HOLD)
+
+
+def carry_controller_config(**overrides) -> ControllerConfig:
+    """The carry's defaults: a brisk 2.5 m/s^2 and 0.6 m/s that make MassCarry's 6 s with time to
+    spare (the lift's gentle 0.5 m/s^2 would not), and a 12 cm lift that clears the table."""
+    return replace(
+        ControllerConfig(lift_accel_m_s2=2.5, lift_speed_m_s=0.6, lift_m=0.12), **overrides
+    )
+
+
+class ScriptedCarryController(ScriptedLiftController):
+    """Observation -> action policy for ``MassCarryEnv``: the lift controller's grasp and lift,
+    then a straight trapezoidal carry to the target at the same acceleration ``a`` (the grip
+    formula's), a trapezoidal descent to the grasp height, release and retreat.
+
+    The grip force ``s m (g + a) / (2 mu)`` covers the carry too: a horizontal acceleration
+    loads the grasp with ``m sqrt(g^2 + a^2) <= m (g + a)``.
+    """
+
+    release_steps = 5  # fingers open for 0.2 s before the hand moves away
+    retreat_m = 0.05
+
+    def reset(self) -> None:
+        super().reset()
+        self._path: tuple[np.ndarray, np.ndarray] | None = None  # (start xy, end xy) of the carry
+        self._travelled = 0.0
+        self._speed = 0.0
+
+    def _lift_step(self, goal: np.ndarray, dt: float) -> None:
+        super()._lift_step(goal, dt)
+        if self.phase == Phase.HOLD:  # the lift is done: carry instead of holding
+            self._next(Phase.TRANSPORT)
+
+    def _trapezoid(self, remaining: float, dt: float) -> float:
+        """Distance to advance this step: accelerate, cruise, then brake to stop at the end."""
+        cfg = self.config
+        a = cfg.lift_accel_m_s2
+        self._speed = min(
+            self._speed + a * dt, cfg.lift_speed_m_s, math.sqrt(max(2 * a * remaining, 0.0))
+        )
+        return min(self._speed * dt, remaining)
+
+    def __call__(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        if self.phase < Phase.TRANSPORT:
+            action = super().__call__(obs)
+            if self.phase < Phase.TRANSPORT:
+                return action
+        cfg, env_cfg, goal = self.config, self.env_config, self._goal
+        dt = env_cfg.control_dt_s
+        grip = self.grip_force_n / env_cfg.max_grip_force_n
+        self._phase_steps += 1
+        if self.phase == Phase.TRANSPORT:
+            if self._path is None:
+                # Where the pinch must end so that the object's origin lands on the target.
+                offset = obs["object_pos_m"][:2].astype(float) - obs["gripper_pos_m"][:2]
+                end = obs["target_pos_m"][:2].astype(float) - offset
+                self._path, self._travelled, self._speed = (goal[:2].copy(), end), 0.0, 0.0
+            start, end = self._path
+            length = float(np.linalg.norm(end - start))
+            self._travelled += self._trapezoid(length - self._travelled, dt)
+            goal[:2] = start + (end - start) * (self._travelled / length if length else 1.0)
+            if self._travelled >= length - 1e-9:
+                self._next(Phase.LOWER)
+                self._speed = 0.0
+        elif self.phase == Phase.LOWER:
+            goal[2] -= self._trapezoid(goal[2] - self._grasp_z, dt)
+            pos_z = float(obs["gripper_pos_m"][2])
+            done = goal[2] <= self._grasp_z + 1e-9 and pos_z - goal[2] < cfg.pos_tolerance_m
+            if done or self._phase_steps > cfg.phase_timeout_steps:
+                self._next(Phase.RELEASE)
+        elif self.phase == Phase.RELEASE:
+            grip = OPEN_COMMAND
+            if self._phase_steps >= self.release_steps:
+                self._next(Phase.RETREAT)
+                self._lift_top = goal[2] + self.retreat_m
+        else:  # RETREAT: up and away, fingers open
+            grip = OPEN_COMMAND
+            goal[2] = min(goal[2] + cfg.descend_speed_m_s * dt, self._lift_top)
+        action = np.zeros(5)
+        action[:4] = (goal - obs["gripper_target"].astype(float)) / self._scale
+        action[4] = grip
+        return np.clip(action, -1.0, 1.0).astype(np.float32)

@@ -10,10 +10,12 @@ prior import is needed. Ids:
 | ``MassLiftSparse-v0`` | state observations, sparse reward (1 on success) |
 | ``MassLiftRGBD-v0`` | adds the Kinect RGB, depth and K at 128 x 128 |
 | ``MassLiftRGBD640-v0`` | the same at the sensor's 640 x 480 |
+| ``MassCarry-v0`` | carry the object 30 cm and set it down within 5 s (``carry.py``) |
 
 Every id takes ``objects=`` (default: the procedural library, built on first use), ``prior=``
 (default ``"oracle"``), ``obs_mode=``, ``render_mode=`` and any ``LiftConfig`` field as keyword
-arguments. Episodes are limited to 8 s (200 steps at 25 Hz).
+arguments (``CarryConfig`` fields for MassCarry). Lift episodes are limited to 8 s (200 steps
+at 25 Hz), carry episodes to its 5 s time limit (125 steps).
 """
 
 from __future__ import annotations
@@ -21,23 +23,27 @@ from __future__ import annotations
 import gymnasium
 
 ENTRY_POINT = "masslift.envs.lift:MassLiftEnv"
-MAX_EPISODE_STEPS = 200
+CARRY_ENTRY_POINT = "masslift.envs.carry:MassCarryEnv"
+MAX_EPISODE_STEPS = 200  # the lift: 8 s at 25 Hz
+CARRY_MAX_EPISODE_STEPS = 125  # the carry's time limit, CarryConfig.time_limit_s = 5 s
+# id -> (entry point, time limit in steps, keyword arguments)
 ENV_IDS = {
-    "MassLift-v0": {},
-    "MassLiftSparse-v0": {"reward_mode": "sparse"},
-    "MassLiftRGBD-v0": {"obs_mode": "rgbd"},
-    "MassLiftRGBD640-v0": {"obs_mode": "rgbd", "image_width": 640, "image_height": 480},
-}
+    "MassLift-v0": (ENTRY_POINT, MAX_EPISODE_STEPS, {}),
+    "MassLiftSparse-v0": (ENTRY_POINT, MAX_EPISODE_STEPS, {"reward_mode": "sparse"}),
+    "MassLiftRGBD-v0": (ENTRY_POINT, MAX_EPISODE_STEPS, {"obs_mode": "rgbd"}),
+    "MassLiftRGBD640-v0": (
+        ENTRY_POINT, MAX_EPISODE_STEPS, {"obs_mode": "rgbd", "image_width": 640, "image_height": 480},
+    ),
+    "MassCarry-v0": (CARRY_ENTRY_POINT, CARRY_MAX_EPISODE_STEPS, {}),
+}  # fmt: skip
+TASK_IDS = {"lift": "MassLift-v0", "carry": "MassCarry-v0"}  # what bench grasp --task runs
 
 
 def register_envs() -> None:
     """Register every id in ``ENV_IDS`` with Gymnasium (no-op for ids already registered)."""
-    for env_id, kwargs in ENV_IDS.items():
+    for env_id, (entry_point, steps, kwargs) in ENV_IDS.items():
         if env_id in gymnasium.registry:
             continue
         gymnasium.register(
-            id=env_id,
-            entry_point=ENTRY_POINT,
-            max_episode_steps=MAX_EPISODE_STEPS,
-            kwargs=dict(kwargs),
+            id=env_id, entry_point=entry_point, max_episode_steps=steps, kwargs=dict(kwargs)
         )

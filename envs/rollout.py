@@ -19,7 +19,7 @@ import time
 from collections import Counter
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, replace
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
@@ -46,6 +46,8 @@ EPISODE_FIELDS = (
     "object_friction",
     "mass_prior_kg",
 )
+# Entries of the carry task's evaluate() kept as well.
+TASK_FIELDS = ("placed", "dropped", "time_to_place_s")
 CHUNK = 10  # episodes per task: balances two workers, amortises compiling each object's scene
 
 
@@ -54,6 +56,7 @@ class RolloutConfig:
     """One ``masslift rollout`` run (the CLI fills it)."""
 
     objects: Path  # library folder
+    task: str = "lift"  # "lift" (MassLift-v0) or "carry" (MassCarry-v0)
     # A make_prior spec; "constant" alone = the objects' median mass; "fixed:N" = no prior and
     # a controller that squeezes N newtons (the fixed-force baseline).
     prior: str = "oracle"
@@ -61,8 +64,8 @@ class RolloutConfig:
     seed: int = 0
     workers: int = 1
     out: Path | None = None  # folder for episodes/ and rollout.json; None: nothing written
-    controller: ControllerConfig = field(default_factory=ControllerConfig)
-    max_steps: int = 200  # the registered time limit (8 s at 25 Hz)
+    controller: ControllerConfig | None = None  # None: the task's defaults
+    max_steps: int | None = None  # None: the task's registered time limit
     chunk: int = CHUNK  # episodes per task and per stored file
 
     def __post_init__(self) -> None:
@@ -70,8 +73,10 @@ class RolloutConfig:
             raise ValueError(f"rollout: episodes must be >= 0, got {self.episodes}")
         if self.workers < 1:
             raise ValueError(f"rollout: workers must be >= 1, got {self.workers}")
-        if self.max_steps < 1 or self.chunk < 1:
+        if (self.max_steps is not None and self.max_steps < 1) or self.chunk < 1:
             raise ValueError(f"rollout: max_steps and chunk must be >= 1, got {self}")
+        if self.task not in TASKS:
+            raise ValueError(f"rollout: task {self.task!r} not in {TASKS}")
 
 
 def episode_plan(object_ids: Sequence[str], episodes: int, seed: int) -> list[tuple[int, int, str]]:
@@ -88,27 +93,63 @@ def resolve_prior(spec: str, masses_kg: Sequence[float]) -> str:
     return spec
 
 
-def fixed_force_n(spec: str) -> float | None:
-    """N of a ``fixed:N`` baseline (the controller squeezes N newtons, no prior); else None."""
+def fixed_baseline(spec: str) -> dict[str, float] | None:
+    """Controller overrides of a ``fixed:N`` or ``fixed:N@A`` baseline (squeeze N newtons, move
+    at A m/s^2, no prior); None for every other spec."""
     kind, _, arg = spec.strip().partition(":")
     if kind.lower() != "fixed":
         return None
+    force_text, at, accel_text = arg.partition("@")
     try:
-        force = float(arg)
+        force = float(force_text)
+        accel = float(accel_text) if at else None
     except ValueError:
-        raise ValueError(f"prior {spec!r}: fixed needs a force in newtons, e.g. fixed:20") from None
-    if not (math.isfinite(force) and force > 0):
-        raise ValueError(f"prior {spec!r}: the fixed force must be positive")
-    return force
+        raise ValueError(
+            f"prior {spec!r}: fixed needs a force in newtons and optionally an acceleration in "
+            "m/s^2, e.g. fixed:20 or fixed:20@2.5"
+        ) from None
+    if not (math.isfinite(force) and force > 0) or (
+        accel is not None and not (math.isfinite(accel) and accel > 0)
+    ):
+        raise ValueError(f"prior {spec!r}: the fixed force and acceleration must be positive")
+    return {"fixed_grip_force_n": force} | ({} if accel is None else {"lift_accel_m_s2": accel})
 
 
 def controller_for(spec: str, controller: ControllerConfig) -> tuple[str, ControllerConfig]:
-    """(env prior spec, controller) for a CLI prior: ``fixed:N`` runs with no prior at all and
-    a controller that squeezes N newtons; every other spec keeps ``controller``."""
-    force = fixed_force_n(spec)
-    if force is None:
+    """(env prior spec, controller) for a CLI prior: ``fixed:N[@A]`` runs with no prior at all
+    and a controller that squeezes N newtons; every other spec keeps ``controller``."""
+    overrides = fixed_baseline(spec)
+    if overrides is None:
         return spec, controller
-    return "none", replace(controller, fixed_grip_force_n=force)
+    return "none", replace(controller, **overrides)
+
+
+TASKS = ("lift", "carry")
+
+
+def task_parts(task: str):
+    """(env class, controller class, controller defaults factory, time limit in steps)."""
+    from masslift.envs import registration
+    from masslift.envs.controller import (
+        ScriptedCarryController,
+        ScriptedLiftController,
+        carry_controller_config,
+    )
+
+    if task == "lift":
+        from masslift.envs.lift import MassLiftEnv
+
+        return MassLiftEnv, ScriptedLiftController, ControllerConfig, registration.MAX_EPISODE_STEPS
+    if task == "carry":
+        from masslift.envs.carry import MassCarryEnv
+
+        return (
+            MassCarryEnv,
+            ScriptedCarryController,
+            carry_controller_config,
+            registration.CARRY_MAX_EPISODE_STEPS,
+        )
+    raise ValueError(f"task {task!r} not in {TASKS}")
 
 
 def run_episode(env, policy, seed: int, object_id: str, max_steps: int) -> dict[str, Any]:
@@ -121,7 +162,7 @@ def run_episode(env, policy, seed: int, object_id: str, max_steps: int) -> dict[
         if terminated:
             break
     ev = env.evaluate()
-    record = {name: ev[name] for name in EPISODE_FIELDS}
+    record = {name: ev[name] for name in EPISODE_FIELDS + TASK_FIELDS if name in ev}
     if math.isnan(record["mass_prior_kg"]):
         record["mass_prior_kg"] = None  # no prior; strict JSON has no NaN
     record.update(steps=steps, grip_command_n=policy.grip_force_n)
@@ -133,18 +174,20 @@ def run_chunk(
     prior: str,
     episodes: Sequence[tuple[int, int, str]],
     controller: dict[str, Any],
-    max_steps: int,
+    max_steps: int | None = None,
+    task: str = "lift",
 ) -> list[dict[str, Any]]:
-    """Worker: run ``episodes`` with one env; failures become records with an ``error``."""
-    from masslift.envs.controller import ScriptedLiftController
-    from masslift.envs.lift import MassLiftEnv
-
+    """Worker: run ``episodes`` of ``task`` with one env (``controller``: overrides of the
+    task's controller defaults; ``max_steps``: the task's time limit if None); failures become
+    records with an ``error``."""
+    env_cls, policy_cls, defaults, limit = task_parts(task)
     if prior.startswith("estimator:"):
         import torch
 
         torch.set_num_threads(1)  # one process per core; inference must not oversubscribe
-    env = MassLiftEnv(objects=list(object_dirs), prior=prior)
-    policy = ScriptedLiftController(env.config, ControllerConfig(**controller))
+    env = env_cls(objects=list(object_dirs), prior=prior)
+    policy = policy_cls(env.config, defaults(**controller))
+    max_steps = limit if max_steps is None else max_steps
     records = []
     try:
         for k, seed, object_id in episodes:
@@ -190,6 +233,7 @@ def summarize(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
 
 def _fingerprint(cfg: RolloutConfig, prior: str, chunk, digests: dict[str, str]) -> str:
     payload = {
+        "task": cfg.task,
         "prior": prior,
         "controller": asdict(cfg.controller),
         "max_steps": cfg.max_steps,
@@ -208,8 +252,9 @@ def run_rollouts(
     t0 = time.perf_counter()
     assets = {a.id: a for a in load_library(cfg.objects)}
     prior = resolve_prior(cfg.prior, [a.mass_kg for a in assets.values()])
-    env_prior, controller_cfg = controller_for(prior, cfg.controller)
-    cfg = replace(cfg, controller=controller_cfg)
+    _, _, defaults, limit = task_parts(cfg.task)
+    env_prior, controller_cfg = controller_for(prior, cfg.controller or defaults())
+    cfg = replace(cfg, controller=controller_cfg, max_steps=cfg.max_steps or limit)
     plan = episode_plan(list(assets), cfg.episodes, cfg.seed)
     digests = {
         oid: sha256_bytes((a.folder / "object.json").read_bytes()) for oid, a in assets.items()
@@ -244,17 +289,25 @@ def run_rollouts(
     controller = asdict(cfg.controller)
     if cfg.workers == 1 or len(todo) <= 1:
         for i, chunk, fp, path in todo:
-            finish(i, fp, path, run_chunk(dirs, env_prior, chunk, controller, cfg.max_steps))
+            finish(
+                i, fp, path, run_chunk(dirs, env_prior, chunk, controller, cfg.max_steps, cfg.task)
+            )
     else:
         with ProcessPoolExecutor(cfg.workers, mp_context=get_context("spawn")) as pool:
             futures = [
-                (i, fp, path, pool.submit(run_chunk, dirs, env_prior, c, controller, cfg.max_steps))
+                (
+                    i,
+                    fp,
+                    path,
+                    pool.submit(run_chunk, dirs, env_prior, c, controller, cfg.max_steps, cfg.task),
+                )
                 for i, c, fp, path in todo
             ]
             for i, fp, path, future in futures:
                 finish(i, fp, path, future.result())
     records = [r for i in sorted(results) for r in results[i]]
     summary = {
+        "task": cfg.task,
         "prior": prior,
         "objects": str(cfg.objects),
         "seed": cfg.seed,

@@ -11,7 +11,8 @@ from masslift.benchmarks.grasp import GraspBenchConfig, parse_priors, run_grasp_
 
 def _cfg(lib, out, **kw):
     kw.setdefault("priors", ("oracle", "constant", "none"))
-    return GraspBenchConfig(objects=lib, out=out, episodes=4, workers=1, progress=False, **kw)
+    kw.setdefault("episodes", 4)
+    return GraspBenchConfig(objects=lib, out=out, workers=1, progress=False, **kw)
 
 
 def test_bench_grasp_runs_and_resumes(prim_library, tmp_path, monkeypatch):
@@ -148,3 +149,18 @@ def test_bench_grasp_with_relative_paths(prim_library, tmp_path, monkeypatch):
     result = run_grasp_bench(cfg)
     assert not result["results"]["errors"]
     assert (tmp_path / "out" / "grasp.md").is_file()
+
+
+def test_bench_grasp_carry_tunes_force_and_acceleration(prim_library, tmp_path):
+    cfg = _cfg(prim_library, tmp_path / "c", priors=("oracle", "fixed:best"), task="carry",
+               tune_episodes=2, episodes=2)  # fmt: skip
+    result = run_grasp_bench(cfg)
+    tuning = result["results"]["fixed_force_tuning"]
+    grid = {(c["force_n"], c["accel_m_s2"]) for c in tuning["candidates"]}
+    assert grid == {(f, a) for f in grasp.FIXED_FORCE_GRID_N for a in (1.5, 2.5)}
+    label = f"best fixed {tuning['force_n']:g} N @ {tuning['accel_m_s2']:g} m/s²"
+    assert list(result["results"]["summary"]) == ["oracle", label]
+    assert all("placed" in r for r in result["episodes"]["oracle"])
+    assert result["markdown"].startswith("### Carry success by mass prior")
+    with pytest.raises(ValueError, match="task 'throw'"):
+        _cfg(prim_library, tmp_path / "x", task="throw")
