@@ -70,6 +70,7 @@ class ProceduralJob:
     seed: int
     category: str | None = None
     preset: str = "default"  # a key of masslift.assets.procedural.PRESETS
+    mass_range_kg: tuple[float, float] | None = None  # None: the generator's 5 g - 5 kg
 
     @property
     def label(self) -> str:
@@ -81,7 +82,9 @@ class ProceduralJob:
     def run(self, out_root: Path, settings: ImportSettings) -> ObjectAsset:
         from masslift.assets.procedural import build_procedural
 
-        return build_procedural(self.index, self.seed, out_root, self.category, self.preset)
+        return build_procedural(
+            self.index, self.seed, out_root, self.category, self.preset, self.mass_range_kg
+        )
 
 
 @dataclass(frozen=True)

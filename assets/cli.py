@@ -39,8 +39,14 @@ def register(subparsers) -> None:
     g.add_argument("--root", type=Path, help="ShapeNetSem folder (models-OBJ/models/<hash>.obj)")
     g.add_argument("--metadata", type=Path, help="metadata.csv (default: ROOT/metadata.csv)")
     g.add_argument("--categories", help="comma-separated category filter, e.g. Bottle,Book")
-    g.add_argument("--min-mass-kg", type=float, default=0.005)
-    g.add_argument("--max-mass-kg", type=float, default=5.0)
+    g.add_argument(
+        "--min-mass-kg",
+        type=float,
+        default=0.005,
+        help="lightest object kept (procedural: designs are redrawn; e.g. 0.02 with "
+        "--max-mass-kg 1.2 for household masses)",
+    )
+    g.add_argument("--max-mass-kg", type=float, default=5.0, help="heaviest object kept")
     g.add_argument("--limit", type=int, help="import at most this many rows")
     g = p.add_argument_group("folder")
     g.add_argument("--csv", type=Path, help="CSV of name,mesh,mass_kg[,unit,up,category,material]")
@@ -116,13 +122,18 @@ def plan_jobs(args) -> tuple[list, dict]:
         _require(args, "procedural", "count")
         if args.count < 1:
             raise ValueError(f"--count must be >= 1, got {args.count}")
-        from masslift.assets.procedural import PRESETS
+        from masslift.assets.procedural import MASS_RANGE_KG, PRESETS
 
         if args.preset not in PRESETS:
             raise ValueError(f"--preset {args.preset!r}: choose from {', '.join(PRESETS)}")
-        jobs = [ProceduralJob(i, args.seed, args.category, args.preset) for i in range(args.count)]
+        masses = (args.min_mass_kg, args.max_mass_kg)
+        masses = None if masses == MASS_RANGE_KG else masses  # the default: as built before
+        jobs = [
+            ProceduralJob(i, args.seed, args.category, args.preset, masses)
+            for i in range(args.count)
+        ]
         report = {"source": "procedural", "count": args.count, "seed": args.seed}
-        return jobs, report | {"preset": args.preset}
+        return jobs, report | {"preset": args.preset, "mass_range_kg": masses}
     if args.source == "shapenetsem":
         from masslift.assets.shapenetsem import ShapeNetSemFilter, scan_shapenetsem
 

@@ -97,11 +97,14 @@ def design_mass_kg(design: Design) -> float:
     return float(sum(s.mesh.volume * s.density_kg_m3 for s in design_solids(design)))
 
 
-def sample_design(category: str, rng: np.random.Generator) -> Design:
+def sample_design(
+    category: str, rng: np.random.Generator, mass_range_kg: tuple[float, float] = MASS_RANGE_KG
+) -> Design:
     """Draw one design of ``category`` from ``rng`` (no files written).
 
     Draws are repeated (from the same generator, so still deterministic) until the computed mass
-    lies in MASS_RANGE_KG and the largest side in SIZE_RANGE_M.
+    lies in ``mass_range_kg`` (a library restricted to household masses passes a narrower one)
+    and the largest side in SIZE_RANGE_M.
     """
     sampler = SAMPLERS[check_category(category)]
     reasons: dict[str, int] = {}
@@ -115,7 +118,7 @@ def sample_design(category: str, rng: np.random.Generator) -> Design:
         mass = float(sum(s.mesh.volume * s.density_kg_m3 for s in solids_))
         bounds = design_bounds(solids_)
         size = float(np.max(bounds[1] - bounds[0]))
-        if not MASS_RANGE_KG[0] <= mass <= MASS_RANGE_KG[1]:
+        if not mass_range_kg[0] <= mass <= mass_range_kg[1]:
             reasons["mass out of range"] = reasons.get("mass out of range", 0) + 1
         elif not SIZE_RANGE_M[0] <= size <= SIZE_RANGE_M[1]:
             reasons["size out of range"] = reasons.get("size out of range", 0) + 1
@@ -136,6 +139,7 @@ def build_procedural(
     out_root: str | Path,
     category: str | None = None,
     preset: str = "default",
+    mass_range_kg: tuple[float, float] | None = None,
 ) -> ObjectAsset:
     """Build procedural object ``index`` of ``seed`` into ``out_root/<id>/`` and return it.
 
@@ -143,6 +147,7 @@ def build_procedural(
     ``derive_seed("procedural", seed, index)`` (``"procedural-<preset>"`` for other presets).
     Without ``category`` the preset's categories are taken in turn
     (``PRESETS[preset][index % len]``), which guarantees coverage of every one of them.
+    ``mass_range_kg`` (inside MASS_RANGE_KG) redraws designs outside it, from the same stream.
     """
     if not isinstance(index, int | np.integer) or index < 0:
         raise ValueError(f"index must be a non-negative integer, got {index!r}")
@@ -152,9 +157,14 @@ def build_procedural(
     category = check_category(category) if category else mix[index % len(mix)]
     stream = "procedural" if preset == "default" else f"procedural-{preset}"
     rng = np.random.default_rng(derive_seed(stream, seed, index))
-    design = sample_design(category, rng)
+    lo, hi = mass_range_kg or MASS_RANGE_KG
+    if not MASS_RANGE_KG[0] <= lo < hi <= MASS_RANGE_KG[1]:
+        raise ValueError(f"mass_range_kg {mass_range_kg!r} must lie within {MASS_RANGE_KG} kg")
+    design = sample_design(category, rng, (lo, hi))
     oid = object_id(seed, int(index), category, preset)
     provenance = {"generator": GENERATOR, "seed": seed, "index": int(index), "preset": preset}
+    if mass_range_kg is not None:
+        provenance["mass_range_kg"] = [lo, hi]
     build = design_to_build(design, oid, provenance)
     return write_object(build, Path(out_root) / oid)
 

@@ -406,3 +406,16 @@ def test_produce_and_eggs_carry_measured_crush_forces():
         lo, hi = {"tomato": (15, 30), "apple": (40, 80), "orange": (50, 90)}[d.params["kind"]]
         assert lo <= d.crush_force_n <= hi and d.material == d.params["kind"]
     assert {d.params["kind"] for d in fruit} == {"tomato", "apple", "orange"}
+
+
+def test_a_mass_range_restricts_the_library_from_the_same_stream(tmp_path):
+    household = [
+        build_procedural(i, 2, tmp_path / "h", mass_range_kg=(0.02, 1.2)) for i in range(15)
+    ]
+    assert all(0.02 <= a.mass_kg <= 1.2 for a in household)
+    assert household[0].provenance["mass_range_kg"] == [0.02, 1.2]
+    again = build_procedural(4, 2, tmp_path / "again", mass_range_kg=(0.02, 1.2))
+    assert again.to_json_dict() == household[4].to_json_dict()  # deterministic
+    for bad in ((0.001, 1.0), (1.0, 0.5), (0.1, 9.0)):
+        with pytest.raises(ValueError, match="mass_range_kg"):
+            build_procedural(0, 0, tmp_path / "bad", mass_range_kg=bad)
