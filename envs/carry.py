@@ -98,8 +98,6 @@ class Placement:
 class MassCarryEnv(GraspTaskEnv):
     """The carry task; see the module docstring for spaces, rewards and success."""
 
-    task_name = "carry"
-
     def __init__(self, objects=None, prior="oracle", *, config=None, render_mode=None, **kw):
         super().__init__(
             objects, prior, config=config or CarryConfig(), render_mode=render_mode, **kw
@@ -161,23 +159,14 @@ class MassCarryEnv(GraspTaskEnv):
     def _task_obs(self) -> dict[str, np.ndarray]:
         return {"target_pos_m": self._target_m.astype(np.float32)}
 
-    def _get_rew(self, ev: dict[str, Any]) -> tuple[float, dict[str, float]]:
-        cfg = self.config
-        if cfg.reward_mode == "sparse":
-            terms = {"success": float(ev["success"])}
-            return sum(terms.values()), terms
-        w = cfg.reward_weights
-        shared = self._grasp_terms(ev)
+    def _task_terms(self, ev: dict[str, Any]) -> dict[str, float]:
+        w = self.config.reward_weights
         carried = self._progress.lifted_off and not ev["released"]
         closeness = 1.0 - math.tanh(5.0 * ev["target_distance_m"])
-        terms = {
-            "reach": shared["reach"],
-            "grasp": shared["grasp"],
+        return {
             "carry": w.lift * self._grasp_quality(ev) * closeness if carried else 0.0,
             "place": w.hold * float(ev["placed"]),
-            "force_penalty": shared["force_penalty"],
         }
-        return sum(terms.values()), terms
 
     def _get_task_state(self) -> dict[str, Any]:
         return super()._get_task_state() | {

@@ -5,7 +5,7 @@ the mass prior), the action's servo targets and force command, the observation d
 measurement (``progress.py``) and the state round trip. A task file adds its own docstring
 (Description, spaces, Rewards, Success, Version History) and overrides the hooks:
 ``_task_spaces``, ``_task_reset``, ``_task_update``, ``_task_evaluate``, ``_task_obs`` and
-``_get_rew``. ``lift.py`` (MassLift) and ``carry.py`` (MassCarry) are the two tasks.
+``_task_terms``. ``lift.py`` (MassLift) and ``carry.py`` (MassCarry) are the two tasks.
 """
 
 from __future__ import annotations
@@ -47,8 +47,6 @@ def _box(shape: tuple[int, ...], low: float, high: float) -> spaces.Box:
 class GraspTaskEnv(MujocoSceneEnv):
     """Shared machinery of the grasping tasks; a task file (``lift.py``, ``carry.py``) adds its
     success, reward and any task state through the hooks below."""
-
-    task_name = "grasp"
 
     def __init__(
         self,
@@ -250,16 +248,23 @@ class GraspTaskEnv(MujocoSceneEnv):
             "prior": self.prior.spec(),
         } | self._task_evaluate(m)
 
-    def _grasp_terms(self, ev: dict[str, Any]) -> dict[str, float]:
-        """Dense terms every task shares, each weighted: reach, grasp quality, crush penalty."""
-        w = self.config.reward_weights
+    def _get_rew(self, ev: dict[str, Any]) -> tuple[float, dict[str, float]]:
+        """(total, terms) with total == sum(terms.values()): the shared dense terms (reach,
+        grasp quality, crush penalty, each weighted) around the task's own; sparse: success."""
+        cfg = self.config
+        if cfg.reward_mode == "sparse":
+            terms = {"success": float(ev["success"])}
+            return sum(terms.values()), terms
+        w = cfg.reward_weights
         ratio = ev["grip_force_n"] / ev["crush_force_n"]
         penalty = 1.0 if ev["crushed"] else math.tanh(5.0 * max(0.0, ratio - 0.8))
-        return {
+        terms = {
             "reach": w.reach * (1.0 - math.tanh(10.0 * ev["reach_distance_m"])),
             "grasp": w.grasp * self._grasp_quality(ev),
+            **self._task_terms(ev),
             "force_penalty": -w.force_penalty * penalty,
         }
+        return sum(terms.values()), terms
 
     def _grasp_quality(self, ev: dict[str, Any]) -> float:
         """Smooth in each finger's force and scale-free across objects: 0.76 per finger at the
@@ -288,8 +293,8 @@ class GraspTaskEnv(MujocoSceneEnv):
         """The task's observation entries (fresh arrays)."""
         return {}
 
-    def _get_rew(self, ev: dict[str, Any]) -> tuple[float, dict[str, float]]:
-        """(total, terms) with total == sum(terms.values())."""
+    def _task_terms(self, ev: dict[str, Any]) -> dict[str, float]:
+        """The task's weighted dense reward terms, each bounded."""
         raise NotImplementedError
 
     def _get_info(self, ev: dict[str, Any], terms: dict[str, float]) -> dict[str, Any]:

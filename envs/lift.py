@@ -78,23 +78,11 @@ from masslift.envs.grasp import GraspTaskEnv
 class MassLiftEnv(GraspTaskEnv):
     """The lift task; see the module docstring for spaces, rewards and success."""
 
-    task_name = "lift"
-
-    def _get_rew(self, ev: dict[str, Any]) -> tuple[float, dict[str, float]]:
-        """(total, terms) with total == sum(terms.values())."""
+    def _task_terms(self, ev: dict[str, Any]) -> dict[str, float]:
         cfg = self.config
-        if cfg.reward_mode == "sparse":
-            terms = {"success": float(ev["success"])}
-            return sum(terms.values()), terms
         w = cfg.reward_weights
-        quality = self._grasp_quality(ev)
         lift = min(max(ev["object_height_m"] / cfg.lift_height_m, 0.0), 1.0)
-        shared = self._grasp_terms(ev)
-        terms = {
-            "reach": shared["reach"],
-            "grasp": shared["grasp"],
-            "lift": w.lift * quality * lift,
+        return {
+            "lift": w.lift * self._grasp_quality(ev) * lift,
             "hold": w.hold * min(ev["hold_time_s"] / cfg.hold_time_s, 1.0),
-            "force_penalty": shared["force_penalty"],
         }
-        return sum(terms.values()), terms
