@@ -204,6 +204,18 @@ def parse_priors(specs: Sequence[str], runs: Sequence[Path], constant_kg: float)
         elif kind == "fixed":
             overrides = fixed_baseline(spec)
             out.append(_fixed(overrides["fixed_grip_force_n"], overrides.get("lift_accel_m_s2")))
+        elif kind == "python" and arg:
+            from masslift.envs.priors import PluginPrior
+
+            prior = PluginPrior(arg)  # imports and calls the factory: a bad plug-in fails here
+            out.append(PriorSpec(f"python {arg}", "python", prior.spec(), _plugin_digest(arg)))
+        elif kind == "csv" and arg:
+            from masslift.envs.priors import CsvPrior
+
+            prior = CsvPrior(arg)
+            out.append(
+                PriorSpec(f"csv {Path(arg).name}", "csv", prior.spec(), f"csv:{prior.sha256}")
+            )
         elif kind == "estimator" and arg:
             ckpt = resolve_checkpoint(arg)
             label = f"estimator {_checkpoint_variant(ckpt)}"
@@ -220,13 +232,28 @@ def parse_priors(specs: Sequence[str], runs: Sequence[Path], constant_kg: float)
         else:
             raise ValueError(
                 f"prior {spec!r} not understood; use oracle, noisy:SIGMA_LOG, constant[:KG], "
-                "fixed:N, fixed:best, none or estimator:RUN"
+                "fixed:N, fixed:best, none, estimator:RUN, python:MODULE:FACTORY or csv:PATH"
             )
     labels = [p.label for p in out]
     for p in out:
         if labels.count(p.label) > 1:
             raise ValueError(f"bench grasp: prior {p.label!r} given twice")
     return out
+
+
+def _plugin_digest(target: str) -> str:
+    """Fingerprint of a python: prior: its target and the bytes of the module's source file,
+    so that editing the plug-in reruns its episodes."""
+    import importlib.util
+
+    module_name = target.rpartition(":")[0]
+    if module_name.endswith(".py"):
+        source = Path(module_name)
+    else:
+        spec = importlib.util.find_spec(module_name)
+        source = Path(spec.origin) if spec is not None and spec.origin else None
+    digest = sha256_file(source) if source is not None and source.is_file() else "unknown"
+    return f"python:{target}:{digest}"
 
 
 def _fixed(force_n: float, accel_m_s2: float | None = None, prefix: str = "fixed") -> PriorSpec:

@@ -120,14 +120,15 @@ class PriorPoint:
     """One prior's place on the success-vs-error plot."""
 
     label: str
-    kind: str  # "oracle", "noisy", "estimator", "constant", "fixed", "none"
+    kind: str  # "oracle", "noisy", "estimator", "python", "csv", "constant", "fixed", "none"
     prior_alde: float | None  # mean |ln m_prior - ln m_true|; None when the prior gives no mass
     success: float
     success_lo: float
     success_hi: float
 
     def __post_init__(self) -> None:
-        if self.kind not in ("oracle", "noisy", "estimator", "constant", "fixed", "none"):
+        if self.kind not in ("oracle", "noisy", "estimator", "python", "csv", "constant", "fixed",
+                             "none"):  # fmt: skip
             raise ValueError(f"PriorPoint {self.label!r}: unknown kind {self.kind!r}")
         if not (0.0 <= self.success_lo <= self.success <= self.success_hi <= 1.0):
             raise ValueError(
@@ -178,7 +179,7 @@ def plot_success_vs_alde(
                 fontsize=7,
                 color="tab:gray",
             )
-    markers = {"estimator": ("*", 12), "constant": ("s", 7)}
+    markers = {"estimator": ("*", 12), "python": ("*", 12), "csv": ("*", 12), "constant": ("s", 7)}
     colors = iter(["tab:red", "tab:blue", "tab:purple", "tab:orange", "tab:brown", "tab:olive"])
     xs = [p.prior_alde for p in points if p.prior_alde is not None]
     xmax = max(xs + [LN2]) * 1.15 + 0.05

@@ -8,17 +8,24 @@ trained estimator). The answer goes into the observation (``mass_prior`` in log-
 
 ``make_prior`` turns the strings used by the CLI and ``gymnasium.make(prior=...)`` into priors:
 ``none``, ``oracle``, ``noisy:SIGMA_LOG``, ``constant:MASS_KG``, ``estimator:CHECKPOINT`` (a
-checkpoint file or a ``masslift train`` run folder).
+checkpoint file or a ``masslift train`` run folder), and two ways to plug in an estimator of
+your own: ``python:MODULE:FACTORY`` (``MODULE`` a module name or a ``.py`` file; ``FACTORY()``
+returns an object following ``MassEstimatorLike``) and ``csv:PATH`` (masses predicted elsewhere,
+a row per object: ``object_id,mass_kg``).
 """
 
 from __future__ import annotations
 
+import csv
+import hashlib
+import importlib
+import importlib.util
 import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -106,6 +113,36 @@ class ConstantPrior(MassPrior):
         return f"constant:{self.mass_kg!r}"
 
 
+@runtime_checkable
+class MassEstimatorLike(Protocol):
+    """What a visual mass estimator plugged in as a prior provides; ``MassEstimator`` is one.
+
+    ``predict`` gets one 640 x 480 Kinect view: ``rgb`` (H, W, 3) uint8, ``depth_m`` (H, W)
+    float32 planar depth in metres (0 = no return), ``K`` (3, 3) intrinsics in pixels and
+    ``mask`` (H, W) bool, the object's pixels (outside it: white RGB, zero depth). It returns the
+    mass in kg: a float, or any object with a ``mass_kg`` attribute.
+    """
+
+    def predict(
+        self, rgb: np.ndarray, depth_m: np.ndarray, K: np.ndarray, mask: np.ndarray
+    ) -> Any: ...
+
+
+def _mass_from_prediction(result: Any, who: str, object_id: str) -> float:
+    """The mass in kg of a ``predict`` result; RuntimeError naming what came back otherwise."""
+    value = getattr(result, "mass_kg", result)
+    try:
+        mass_kg = float(np.asarray(value, dtype=np.float64).reshape(()))
+    except (TypeError, ValueError):
+        raise RuntimeError(
+            f"{who}: predict returned {result!r} ({type(result).__name__}) for {object_id!r}; "
+            "expected a mass in kg (a float, or an object with a mass_kg attribute)"
+        ) from None
+    if not (math.isfinite(mass_kg) and mass_kg > 0):
+        raise RuntimeError(f"{who}: estimator returned {mass_kg!r} kg for {object_id!r}")
+    return mass_kg
+
+
 class EstimatorPrior(MassPrior):
     """The trained visual estimator, run on the robot's Kinect view of the scene at reset.
 
@@ -149,12 +186,8 @@ class EstimatorPrior(MassPrior):
         if self.isolate:
             rgb = np.where(frame.mask[..., None], rgb, np.uint8(255))  # (H, W, 3), a new array
             depth_m = np.where(frame.mask, depth_m, np.float32(0.0))  # (H, W)
-        mass_kg = float(np.asarray(estimator.predict(rgb, depth_m, frame.K, frame.mask)))
-        if not (math.isfinite(mass_kg) and mass_kg > 0):
-            raise RuntimeError(
-                f"EstimatorPrior: estimator returned {mass_kg!r} kg for {ctx.asset.id!r}"
-            )
-        return mass_kg
+        result = estimator.predict(rgb, depth_m, frame.K, frame.mask)
+        return _mass_from_prediction(result, type(self).__name__, ctx.asset.id)
 
     def spec(self) -> str:
         return f"estimator:{self.checkpoint}"
@@ -164,6 +197,112 @@ class EstimatorPrior(MassPrior):
         if state["checkpoint"].is_file():
             state["_estimator"] = None  # reloaded from the file in the receiving process
         return state
+
+
+def load_factory(target: str) -> Callable[[], Any]:
+    """``MODULE:FACTORY`` -> the callable; MODULE is a module name or a path to a ``.py`` file."""
+    module_name, sep, attr = target.rpartition(":")
+    if not sep or not module_name or not attr:
+        raise ValueError(f"prior 'python:{target}': expected python:MODULE:FACTORY")
+    if module_name.endswith(".py"):
+        path = Path(module_name)
+        if not path.is_file():
+            raise ValueError(f"prior 'python:{target}': file {path} not found")
+        spec = importlib.util.spec_from_file_location(f"masslift_plugin_{path.stem}", path)
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+    else:
+        try:
+            module = importlib.import_module(module_name)
+        except ModuleNotFoundError as e:
+            raise ValueError(f"prior 'python:{target}': cannot import {module_name!r} ({e})") from e
+    factory = getattr(module, attr, None)
+    if factory is None:
+        raise ValueError(f"prior 'python:{target}': {module_name!r} has no function {attr!r}")
+    if not callable(factory):
+        raise ValueError(f"prior 'python:{target}': {attr!r} is not callable")
+    return factory
+
+
+class PluginPrior(EstimatorPrior):
+    """Your own estimator: ``FACTORY()`` from ``python:MODULE:FACTORY``, run like the trained
+    one on the robot's view. The factory is called once per process (here at once, so that a
+    bad plug-in fails before any episode); the prior pickles as its target."""
+
+    name = "python"
+
+    def __init__(self, target: str, *, isolate: bool = True) -> None:
+        self.target = target
+        self.isolate = isolate
+        self._estimator = self._build()
+
+    def _build(self):
+        estimator = load_factory(self.target)()
+        if not isinstance(estimator, MassEstimatorLike):
+            raise ValueError(
+                f"prior 'python:{self.target}': the factory returned a "
+                f"{type(estimator).__name__} without predict(rgb, depth_m, K, mask)"
+            )
+        return estimator
+
+    @property
+    def estimator(self):
+        if self._estimator is None:
+            self._estimator = self._build()
+        return self._estimator
+
+    def spec(self) -> str:
+        return f"python:{self.target}"
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {"target": self.target, "isolate": self.isolate, "_estimator": None}
+
+
+class CsvPrior(MassPrior):
+    """Masses predicted elsewhere: a CSV with a header and a row per object, ``object_id,mass_kg``
+    (other columns are ignored). Read and checked at construction; an object without a row is
+    an error naming it."""
+
+    name = "csv"
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        try:
+            with open(self.path, newline="", encoding="utf-8-sig") as f:
+                rows = list(csv.DictReader(f))
+        except FileNotFoundError:
+            raise FileNotFoundError(f"prior csv:{self.path}: file not found") from None
+        missing = {"object_id", "mass_kg"} - set(rows[0] if rows else ())
+        if missing:
+            raise ValueError(f"prior csv:{self.path}: needs columns object_id and mass_kg")
+        self.masses_kg: dict[str, float] = {}
+        for line, row in enumerate(rows, start=2):
+            oid, text = (row["object_id"] or "").strip(), (row["mass_kg"] or "").strip()
+            try:
+                mass = float(text)
+            except ValueError:
+                mass = math.nan
+            if not oid or not (math.isfinite(mass) and mass > 0):
+                raise ValueError(
+                    f"prior csv:{self.path}, line {line}: need an object_id and a positive "
+                    f"mass_kg, got {oid!r}, {text!r}"
+                )
+            if oid in self.masses_kg:
+                raise ValueError(f"prior csv:{self.path}, line {line}: {oid!r} given twice")
+            self.masses_kg[oid] = mass
+        self.sha256 = hashlib.sha256(self.path.read_bytes()).hexdigest()
+
+    def estimate_kg(self, ctx: PriorContext) -> float:
+        try:
+            return self.masses_kg[ctx.asset.id]
+        except KeyError:
+            raise ValueError(
+                f"prior csv:{self.path}: no row for object {ctx.asset.id!r} "
+                f"({len(self.masses_kg)} objects in the file)"
+            ) from None
+
+    def spec(self) -> str:
+        return f"csv:{self.path}"
 
 
 CHECKPOINT_NAMES = ("final.pt", "checkpoint.pt")  # what ``masslift train`` leaves in a run folder
@@ -182,7 +321,10 @@ def resolve_checkpoint(path: str | Path) -> Path:
     raise FileNotFoundError(f"{path}: estimator checkpoint or run folder not found")
 
 
-PRIOR_SPECS = ("none", "oracle", "noisy:SIGMA_LOG", "constant:MASS_KG", "estimator:CHECKPOINT")
+PRIOR_SPECS = (
+    "none", "oracle", "noisy:SIGMA_LOG", "constant:MASS_KG", "estimator:CHECKPOINT",
+    "python:MODULE:FACTORY", "csv:PATH",
+)  # fmt: skip
 
 
 def make_prior(spec: str | MassPrior | None) -> MassPrior:
@@ -208,4 +350,8 @@ def make_prior(spec: str | MassPrior | None) -> MassPrior:
         raise ValueError(f"prior {spec!r}: {e}") from None
     if kind == "estimator" and arg:
         return EstimatorPrior(arg)
+    if kind == "python" and arg:
+        return PluginPrior(arg)
+    if kind == "csv" and arg:
+        return CsvPrior(arg)
     raise ValueError(f"prior {spec!r} not understood; expected one of {PRIOR_SPECS}")

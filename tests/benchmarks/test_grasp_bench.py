@@ -164,3 +164,21 @@ def test_bench_grasp_carry_tunes_force_and_acceleration(prim_library, tmp_path):
     assert result["markdown"].startswith("### Carry success by mass prior")
     with pytest.raises(ValueError, match="task 'throw'"):
         _cfg(prim_library, tmp_path / "x", task="throw")
+
+
+def test_bench_grasp_with_a_python_and_a_csv_prior(prim_library, tmp_path):
+    example = Path(__file__).parents[2] / "docs" / "examples" / "box_density.py"
+    table = tmp_path / "preds.csv"
+    table.write_text("object_id,mass_kg\n" + "".join(f"{p},0.3\n" for p in ("p1_cyl", "p3_cyl")))
+    cfg = _cfg(prim_library, tmp_path / "g", priors=("oracle", f"python:{example}:make",
+                                                     f"csv:{table}"))  # fmt: skip
+    summary = run_grasp_bench(cfg)["results"]["summary"]
+    assert list(summary) == ["oracle", f"python {example}:make", "csv preds.csv"]
+    assert summary["csv preds.csv"]["kind"] == "csv" and summary["csv preds.csv"]["n"] == 4
+    assert summary[f"python {example}:make"]["prior_alde"]["mean"] > 0
+    table.write_text("object_id,mass_kg\np1_cyl,0.3\n")  # p3_cyl missing: its episodes fail
+    result = run_grasp_bench(_cfg(prim_library, tmp_path / "h", priors=("oracle", f"csv:{table}")))
+    errors = result["results"]["errors"]["csv preds.csv"]
+    assert len(errors) == 2 and "no row for object 'p3_cyl'" in errors[0]["error"]
+    with pytest.raises(ValueError, match="has no function 'nope'"):
+        parse_priors([f"python:{example}:nope"], [], 0.5)

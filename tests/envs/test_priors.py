@@ -7,6 +7,7 @@ import os
 import pickle
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -178,3 +179,85 @@ def test_render_then_estimator_prior_in_one_process(two_objects, estimator_run):
     )
     assert result.returncode == 0, f"exit {result.returncode}: {result.stderr[-2000:]}"
     assert result.stdout.split()[0] == "ok" and result.stdout.split()[-1] == "True"
+
+
+EXAMPLE_ESTIMATOR = Path(__file__).parents[2] / "docs" / "examples" / "box_density.py"
+_PLUGIN = """
+import numpy as np
+
+class Pixels:
+    def predict(self, rgb, depth_m, K, mask):
+        assert rgb.shape == (480, 640, 3) and depth_m.shape == (480, 640) and K.shape == (3, 3)
+        return 1e-4 * float(mask.sum())
+
+def make():
+    return Pixels()
+
+def make_text():
+    class Text:
+        def predict(self, rgb, depth_m, K, mask):
+            return "heavy"
+    return Text()
+
+def make_nothing():
+    return object()
+
+NOT_A_FUNCTION = 3
+"""
+
+
+def test_python_plugin_prior_runs_your_estimator_on_the_robot_view(two_objects, tmp_path):
+    from masslift.envs.priors import MassEstimatorLike, PluginPrior
+
+    plugin = tmp_path / "my_estimator.py"
+    plugin.write_text(_PLUGIN)
+    prior = make_prior(f"python:{plugin}:make")
+    assert isinstance(prior, PluginPrior) and isinstance(prior.estimator, MassEstimatorLike)
+    env = MassLiftEnv([two_objects[0]], prior=prior)
+    obs, info = env.reset(seed=0)
+    assert info["prior"] == f"python:{plugin}:make" and info["mass_prior_kg"] > 0
+    clone = pickle.loads(pickle.dumps(env))  # pickles as its target, rebuilt in the receiver
+    assert clone.reset(seed=0)[1]["mass_prior_kg"] == info["mass_prior_kg"]
+    # The tutorial's example estimator, by path.
+    example = make_prior(f"python:{EXAMPLE_ESTIMATOR}:make")
+    assert MassLiftEnv([two_objects[1]], prior=example).reset(seed=1)[1]["mass_prior_kg"] > 0
+
+
+def test_python_plugin_errors_name_what_is_wrong(two_objects, tmp_path):
+    plugin = tmp_path / "my_estimator.py"
+    plugin.write_text(_PLUGIN)
+    for spec, match in (
+        (f"python:{tmp_path / 'gone.py'}:make", "gone.py not found"),
+        ("python:no_such_module_xyz:make", "cannot import 'no_such_module_xyz'"),
+        (f"python:{plugin}:missing", "has no function 'missing'"),
+        (f"python:{plugin}:NOT_A_FUNCTION", "'NOT_A_FUNCTION' is not callable"),
+        (f"python:{plugin}:make_nothing", "returned a object without predict"),
+        ("python:make", "expected python:MODULE:FACTORY"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            make_prior(spec)
+    env = MassLiftEnv([two_objects[0]], prior=f"python:{plugin}:make_text")
+    with pytest.raises(RuntimeError, match=r"predict returned 'heavy' \(str\) for 'box_light'"):
+        env.reset(seed=0)
+
+
+def test_csv_prior_reads_masses_per_object_and_names_missing_ones(two_objects, tmp_path):
+    from masslift.envs.priors import CsvPrior
+
+    table = tmp_path / "predictions.csv"
+    table.write_text("object_id,mass_kg,model\nbox_light,0.33,mine\n")
+    env = MassLiftEnv(two_objects, prior=f"csv:{table}")
+    assert env.reset(seed=0, options={"object_id": "box_light"})[1]["mass_prior_kg"] == 0.33
+    with pytest.raises(ValueError, match=r"no row for object 'cyl_mid' \(1 objects"):
+        env.reset(seed=0, options={"object_id": "cyl_mid"})
+    for text, match in (
+        ("id,mass\nbox_light,0.3\n", "needs columns object_id and mass_kg"),
+        ("object_id,mass_kg\nbox_light,-1\n", "line 2: need an object_id and a positive"),
+        ("object_id,mass_kg\nbox_light,heavy\n", "'heavy'"),
+        ("object_id,mass_kg\nbox_light,0.3\nbox_light,0.4\n", "line 3: 'box_light' given twice"),
+    ):
+        table.write_text(text)
+        with pytest.raises(ValueError, match=match):
+            CsvPrior(table)
+    with pytest.raises(FileNotFoundError, match="gone.csv: file not found"):
+        make_prior(f"csv:{tmp_path / 'gone.csv'}")
