@@ -100,6 +100,19 @@ def register_bench(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_run_bench_grasp)
 
     p = sub.add_parser(
+        "export-views",
+        help="the robot's view of each bench grasp test object, for models that run elsewhere",
+        description="Writes rgb.png, depth_mm.png and mask.png per test object and views.csv; "
+        "score the masses your model predicts from them with bench grasp --priors csv:FILE.",
+    )
+    p.add_argument("--objects", type=Path, required=True, help="object library folder")
+    p.add_argument("--data", type=Path, default=None, help="dataset whose split to use")
+    p.add_argument("--seed", type=int, default=0, help="the bench grasp seed")
+    p.add_argument("--test-fraction", type=float, default=0.5)
+    p.add_argument("--out", type=Path, required=True, help="folder for the views")
+    p.set_defaults(func=_run_export_views)
+
+    p = sub.add_parser(
         "speed", help="datagen views/s, env steps/s, inference ms, training samples/s, one table"
     )
     p.add_argument("--out", type=Path, default=Path("results/bench-speed"))
@@ -174,6 +187,15 @@ def _run_bench_grasp(args: argparse.Namespace) -> int:
     result = run_grasp_bench(cfg)
     print(result["markdown"])
     print(f"wrote {args.out}/grasp.json, grasp.md, success_vs_prior_alde.png, episodes/")
+    return 0
+
+
+def _run_export_views(args: argparse.Namespace) -> int:
+    from masslift.benchmarks.export_views import export_views
+
+    result = export_views(args.objects, args.out, args.data, args.seed, args.test_fraction)
+    print(f"wrote {result['objects']} views of the test objects of {result['source']}: "
+          f"{result['csv']}")  # fmt: skip
     return 0
 
 

@@ -128,6 +128,14 @@ class MassEstimatorLike(Protocol):
     ) -> Any: ...
 
 
+def isolated(frame: RGBDFrame) -> tuple[np.ndarray, np.ndarray]:
+    """(rgb (H, W, 3) uint8, depth_m (H, W) float32), new arrays: the object's pixels kept, the
+    rest set to the dataset's background (white, no depth), as a robot's segmentation would."""
+    rgb = np.where(frame.mask[..., None], frame.rgb, np.uint8(255))
+    depth_m = np.where(frame.mask, frame.depth_m, np.float32(0.0))
+    return rgb, depth_m
+
+
 def _mass_from_prediction(result: Any, who: str, object_id: str) -> float:
     """The mass in kg of a ``predict`` result; RuntimeError naming what came back otherwise."""
     value = getattr(result, "mass_kg", result)
@@ -182,10 +190,7 @@ class EstimatorPrior(MassPrior):
             raise RuntimeError(
                 f"EstimatorPrior: object {ctx.asset.id!r} is not visible from the Kinect"
             )
-        rgb, depth_m = frame.rgb, frame.depth_m
-        if self.isolate:
-            rgb = np.where(frame.mask[..., None], rgb, np.uint8(255))  # (H, W, 3), a new array
-            depth_m = np.where(frame.mask, depth_m, np.float32(0.0))  # (H, W)
+        rgb, depth_m = isolated(frame) if self.isolate else (frame.rgb, frame.depth_m)
         result = estimator.predict(rgb, depth_m, frame.K, frame.mask)
         return _mass_from_prediction(result, type(self).__name__, ctx.asset.id)
 

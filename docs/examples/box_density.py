@@ -22,11 +22,16 @@ class BoxDensityEstimator:
         if len(u) < 10:
             return 0.1  # nothing measurable (glass): a light guess
         z = depth_m[v, u].astype(np.float64)
+        # Through glass the Kinect sees what lies behind: keep the surface near the object.
+        near = z <= np.median(z) + 0.25
+        u, v, z = u[near], v[near], z[near]
         x = (u - K[0, 2]) * z / K[0, 0]
         y = (v - K[1, 2]) * z / K[1, 1]
-        width, height = np.ptp(x), np.ptp(y)
-        # The camera sees the front surface only: take the depth as deep as the object is wide.
-        depth = max(np.ptp(z), min(width, height))
+        # Robust extents (5th to 95th percentile): a few stray pixels (edges, the table seen
+        # through glass) must not inflate the box.
+        width, height, deep = (float(np.subtract(*np.percentile(c, [95, 5]))) for c in (x, y, z))
+        # The camera sees the front surface only: the object is about as deep as it is wide.
+        depth = min(max(deep, min(width, height)), max(width, height))
         return float(max(width * height * depth * self.density_kg_m3, 1e-3))
 
 

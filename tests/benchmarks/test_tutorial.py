@@ -1,0 +1,55 @@
+"""docs/evaluate_your_estimator.md: its commands run as written, on fewer objects and episodes."""
+
+from __future__ import annotations
+
+import re
+import shlex
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+from masslift.cli import main
+
+DOCS = Path(__file__).parents[2] / "docs"
+# The tutorial's sizes, reduced so that CI runs every command in seconds.
+REDUCED = {"--count": "6", "--episodes": "3", "--tune-episodes": "1"}
+
+
+def tutorial_commands() -> list[list[str]]:
+    text = (DOCS / "evaluate_your_estimator.md").read_text()
+    blocks = re.findall(r"```bash\n(.*?)```", text, flags=re.S)
+    commands = []
+    for block in blocks:
+        for line in block.splitlines():
+            if line.startswith(("masslift ", "python docs/")):
+                argv = shlex.split(line)
+                for i, word in enumerate(argv[:-1]):
+                    if word in REDUCED:
+                        argv[i + 1] = REDUCED[word]
+                commands.append(argv)
+    return commands
+
+
+def test_the_tutorial_runs_from_install_to_a_score(tmp_path, monkeypatch):
+    commands = tutorial_commands()
+    assert [c[:3] for c in commands if c[0] == "masslift"] == [
+        ["masslift", "assets", "build"],
+        ["masslift", "bench", "grasp"],
+        ["masslift", "bench", "export-views"],
+        ["masslift", "bench", "grasp"],
+    ]
+    shutil.copytree(DOCS, tmp_path / "docs")
+    monkeypatch.chdir(tmp_path)
+    for argv in commands:
+        if argv[0] == "masslift":
+            quiet = [] if argv[1:3] == ["bench", "export-views"] else ["--no-progress"]
+            assert main([*argv[1:], *quiet]) == 0, argv
+        else:
+            subprocess.run([sys.executable, *argv[1:]], check=True, timeout=120)
+    assert (tmp_path / "tut" / "grasp" / "grasp.md").is_file()
+    scored = (tmp_path / "tut" / "grasp_csv" / "grasp.md").read_text()
+    assert "csv predictions.csv" in scored
+    assert (
+        "python docs/examples/box_density.py:make" in (tmp_path / "tut/grasp/grasp.md").read_text()
+    )
