@@ -52,7 +52,13 @@ def register_bench(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_run_bench_mass)
 
     p = sub.add_parser("grasp", help="grasp success under each mass prior (scripted controller)")
-    p.add_argument("--objects", type=Path, required=True, help="object library folder")
+    p.add_argument("--objects", type=Path, help="object library folder (not with --protocol)")
+    p.add_argument(
+        "--protocol",
+        choices=("v1",),
+        help="the frozen benchmark: its libraries (built under --out), tasks, episodes and "
+        "baselines, one headline per prior; refused if versions or libraries drift",
+    )
     p.add_argument(
         "--data",
         type=Path,
@@ -161,6 +167,24 @@ def _run_bench_mass(args: argparse.Namespace) -> int:
 
 
 def _run_bench_grasp(args: argparse.Namespace) -> int:
+    if args.protocol:
+        from masslift.benchmarks.protocol import run_protocol
+
+        if args.objects is not None or args.data is not None:
+            raise ValueError("--protocol fixes the objects: leave out --objects and --data")
+        result = run_protocol(
+            args.protocol,
+            priors=[] if args.priors is None else args.priors,
+            runs=args.runs,
+            out=args.out,
+            workers=_workers(args.workers),
+            progress=not args.no_progress,
+        )
+        print(result["markdown"])
+        print(f"wrote {args.out}/protocol.json, protocol.md")
+        return 0
+    if args.objects is None:
+        raise ValueError("bench grasp needs --objects (or --protocol)")
     from masslift.benchmarks.grasp import (
         DEFAULT_PRIORS,
         ControllerParams,

@@ -1,0 +1,295 @@
+"""Benchmark protocols: one frozen definition of the grasp benchmark whose numbers can be quoted.
+
+``masslift bench grasp --protocol v1 --priors ... --out DIR`` builds (or reuses) the protocol's
+object libraries under ``DIR/libraries``, checks their content hashes and the pinned versions,
+runs ``bench grasp`` on every (library, task) with the protocol's split, episodes, baselines and
+controller defaults, and reports one headline per prior: the success rate on the test objects
+averaged over the libraries and tasks, with a 95% bootstrap interval (episodes resampled within
+each run) and the paired gaps to the oracle and to the best fixed force. A report whose
+libraries or versions drift from the protocol is still written, but without a headline: it is
+an unofficial result. A change to anything the protocol fixes is a new protocol version.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.metadata
+import math
+import platform
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any
+
+import numpy as np
+
+from masslift.fileio import derive_seed
+
+BASELINES = ("oracle", "constant", "fixed:best", "none")
+
+
+@dataclass(frozen=True)
+class LibraryDef:
+    """A procedural library of the protocol, and the content hash of what it must build to."""
+
+    name: str
+    preset: str
+    count: int
+    seed: int
+    sha256: str  # library_sha256 of the built folder
+
+
+@dataclass(frozen=True)
+class ProtocolDef:
+    version: str
+    libraries: tuple[LibraryDef, ...]
+    tasks: tuple[str, ...]
+    episodes: int  # per prior and run, over the test objects
+    tune_episodes: int  # per fixed-force candidate, over the training objects
+    seed: int
+    test_fraction: float
+    # Versions the figures depend on: physics (mujoco), estimators (torch), the code (masslift).
+    pins: Mapping[str, str]
+
+
+PROTOCOLS: Mapping[str, ProtocolDef] = MappingProxyType(
+    {
+        "v1": ProtocolDef(
+            version="v1",
+            libraries=(
+                LibraryDef(
+                    "default",
+                    "default",
+                    200,
+                    0,
+                    "af5dfd0f5147001918ae5f69dd23a575bc418ba38c5eb21a3b61e46277a54dd8",
+                ),
+                LibraryDef(
+                    "hard",
+                    "hard",
+                    240,
+                    0,
+                    "a9a0e118d9175b935d565b3b5a332aacf6551ef31671b0048a8aec276051b8fc",
+                ),
+            ),  # fmt: skip
+            tasks=("lift", "carry"),
+            episodes=200,
+            tune_episodes=100,
+            seed=0,
+            test_fraction=0.5,
+            pins=MappingProxyType(
+                {"masslift": "0.1.0", "mujoco": "4.2.0", "torch": "2.14.1", "python": "3.11"}
+            ),
+        )
+    }
+)
+
+
+def library_sha256(folder: Path) -> str:
+    """Hash of what decides the physics of a library: every object's ``object.json``, its MJCF
+    and its collision meshes (visual meshes and textures, which only cameras see, are left out)."""
+    import json
+
+    digest = hashlib.sha256()
+    for meta in sorted(Path(folder).glob("*/object.json")):
+        record = json.loads(meta.read_bytes())
+        for name in ("object.json", record["mjcf"], *record["collision_meshes"]):
+            path = meta.parent / name
+            digest.update(f"{meta.parent.name}/{name}".encode() + b"\0" + path.read_bytes())
+    return digest.hexdigest()
+
+
+def current_versions() -> dict[str, str]:
+    """The versions a protocol pins, as installed (torch read from its metadata, not imported)."""
+    import mujoco
+
+    import masslift
+
+    try:
+        torch = importlib.metadata.version("torch")
+    except importlib.metadata.PackageNotFoundError:
+        torch = "not installed"
+    return {
+        "masslift": masslift.__version__,
+        "mujoco": mujoco.__version__,
+        "torch": torch,
+        "python": platform.python_version(),
+    }
+
+
+def _build_library(lib: LibraryDef, folder: Path, workers: int) -> None:
+    """Build (or complete) ``lib`` in ``folder`` with the asset pipeline's resumable builder."""
+    from masslift.assets.build import BuildConfig, ProceduralJob, build_library
+
+    jobs = [ProceduralJob(i, lib.seed, None, lib.preset) for i in range(lib.count)]
+    build_library(jobs, BuildConfig(out_root=folder, workers=workers, progress=False))
+
+
+def drift(proto: ProtocolDef, hashes: Mapping[str, str], versions: Mapping[str, str]) -> list[str]:
+    """What differs from the protocol's definition (empty: an official result)."""
+    problems = []
+    for lib in proto.libraries:
+        if hashes[lib.name] != lib.sha256:
+            problems.append(
+                f"library {lib.name!r} hashes to {hashes[lib.name][:12]}..., the protocol pins "
+                f"{lib.sha256[:12]}..."
+            )
+    for name, pinned in proto.pins.items():
+        have = versions.get(name, "unknown")
+        if not (have == pinned or have.startswith(pinned + ".")):
+            problems.append(f"{name} {have} (protocol {proto.version} pins {pinned})")
+    return problems
+
+
+def _success(records: Sequence[dict]) -> dict[int, float]:
+    return {r["episode"]: float(r["success"]) for r in records if "error" not in r}
+
+
+def _stratified(runs: Sequence[dict[int, float]], rng: np.random.Generator, n: int = 2000):
+    """(mean over runs of the run means, 2.5 and 97.5 percentiles over bootstrap resamples of
+    the episodes within each run)."""
+    values = [np.array(list(r.values())) for r in runs]
+    point = float(np.mean([v.mean() for v in values]))
+    boot = np.zeros(n)
+    for v in values:
+        boot += v[rng.integers(0, len(v), (n, len(v)))].mean(axis=1)
+    boot /= len(values)
+    return point, float(np.percentile(boot, 2.5)), float(np.percentile(boot, 97.5))
+
+
+def headline(per_run: Sequence[Mapping[str, dict[int, float]]], seed: int) -> dict[str, Any]:
+    """Per prior: success averaged over runs, and its paired gaps to the oracle and best fixed."""
+    out: dict[str, Any] = {}
+    for prior in per_run[0]:
+        rng = np.random.default_rng(derive_seed(seed, "protocol", prior))
+        point = _stratified([r[prior] for r in per_run], rng)
+        row: dict[str, Any] = dict(zip(("success", "lo", "hi"), point, strict=True))
+        for ref in ("oracle", "fixed:best"):
+            if ref in per_run[0] and ref != prior:
+                diffs = [
+                    {k: r[prior][k] - r[ref][k] for k in r[prior].keys() & r[ref].keys()}
+                    for r in per_run
+                ]
+                gap = _stratified(diffs, rng)
+                row[f"minus_{ref}"] = dict(zip(("diff", "lo", "hi"), gap, strict=True))
+        out[prior] = row
+    return out
+
+
+def run_protocol(
+    version: str,
+    priors: Sequence[str],
+    runs: Sequence[Path],
+    out: Path,
+    workers: int = 2,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Run protocol ``version`` for ``priors`` (the baselines are always included)."""
+    import time
+
+    from masslift.benchmarks.grasp import GraspBenchConfig, run_grasp_bench
+    from masslift.benchmarks.report import markdown_table, write_report
+
+    if version not in PROTOCOLS:
+        raise ValueError(f"unknown protocol {version!r}; choose from {', '.join(PROTOCOLS)}")
+    proto = PROTOCOLS[version]
+    t0 = time.perf_counter()
+    specs = list(dict.fromkeys([*BASELINES, *priors, *(f"estimator:{r}" for r in runs)]))
+    out = Path(out)
+    hashes = {}
+    for lib in proto.libraries:
+        folder = out / "libraries" / lib.name
+        _build_library(lib, folder, workers)
+        hashes[lib.name] = library_sha256(folder)
+    versions = current_versions()
+    problems = drift(proto, hashes, versions)
+    per_run, tables = [], {}
+    for lib in proto.libraries:
+        for task in proto.tasks:
+            cfg = GraspBenchConfig(
+                objects=out / "libraries" / lib.name,
+                out=out / f"{lib.name}_{task}",
+                priors=tuple(specs),
+                episodes=proto.episodes,
+                seed=proto.seed,
+                task=task,
+                test_fraction=proto.test_fraction,
+                tune_episodes=proto.tune_episodes,
+                workers=workers,
+                progress=progress,
+            )
+            result = run_grasp_bench(cfg)
+            labels = list(result["results"]["summary"])  # in the order of ``specs``
+            per_run.append(
+                {s: _success(result["episodes"][lab]) for s, lab in zip(specs, labels, strict=True)}
+            )
+            tables[f"{lib.name} {task}"] = {
+                s: result["results"]["summary"][lab]["success"]["rate"]
+                for s, lab in zip(specs, labels, strict=True)
+            }
+    scores = headline(per_run, proto.seed)
+    md = [f"## masslift grasp benchmark, protocol {version}\n\n"]
+    if problems:
+        md.append(
+            "**No headline: this run drifts from protocol "
+            f"{version}** ({'; '.join(problems)}). The per-run tables below are an unofficial "
+            "result; run without --protocol to label it as one.\n\n"
+        )
+    else:
+        rows = [
+            [
+                s,
+                f"{v['success']:.3f} [{v['lo']:.3f}, {v['hi']:.3f}]",
+                _gap(v.get("minus_oracle")),
+                _gap(v.get("minus_fixed:best")),
+            ]
+            for s, v in scores.items()
+        ]
+        header = ["prior", "headline success", "minus oracle", "minus best fixed force"]
+        md.append(markdown_table(header, rows) + "\n\n")
+    run_names = list(tables)
+    md.append("Success per library and task:\n\n")
+    md.append(
+        markdown_table(
+            ["prior", *run_names],
+            [[s, *(f"{tables[r][s]:.2f}" for r in run_names)] for s in specs],
+        )
+        + "\n"
+    )
+    md.append(
+        f"\nVersions: {', '.join(f'{k} {v}' for k, v in versions.items())}. Library hashes: "
+        + ", ".join(f"{k} {v[:12]}" for k, v in hashes.items())
+        + ".\n"
+    )
+    results = {
+        "protocol": {
+            **{k: getattr(proto, k) for k in ("version", "tasks", "episodes", "tune_episodes")},
+            **{k: getattr(proto, k) for k in ("seed", "test_fraction")},
+            "libraries": [asdict(lib) for lib in proto.libraries],
+            "pins": dict(proto.pins),
+        },
+        "official": not problems,
+        "drift": problems,
+        "versions": versions,
+        "library_sha256": hashes,
+        "headline": scores if not problems else None,
+        "per_run_success": tables,
+    }
+    markdown = "".join(md)
+    write_report(
+        out,
+        "protocol",
+        settings={"protocol": version, "priors": specs},
+        results=results,
+        markdown=markdown,
+        wall_s=time.perf_counter() - t0,
+        command=None,
+    )
+    return {"results": results, "markdown": markdown}
+
+
+def _gap(g: dict | None) -> str:
+    if g is None or not all(math.isfinite(g[k]) for k in ("diff", "lo", "hi")):
+        return "-"
+    return f"{g['diff']:+.3f} [{g['lo']:+.3f}, {g['hi']:+.3f}]"
