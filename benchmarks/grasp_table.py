@@ -20,7 +20,7 @@ from masslift.benchmarks.report import format_ci, format_number, markdown_table,
 from masslift.benchmarks.stats import mean_summary, rate_summary
 
 RATE_KEYS = ("success", "grasped", "slipped", "crushed")
-CAUSES = ("crushed", "slipped", "not grasped", "grasped, not held")
+CAUSES = ("crushed", "slipped", "not grasped", "grasped, not held", "not placed in time")
 PRIOR_BUCKETS = ("prior < true/2", "within 2x", "prior > 2 x true", "no prior")
 
 
@@ -46,7 +46,7 @@ def summarize_prior(records: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
         raise ValueError("summarize_prior: no episodes")
     out: dict[str, Any] = {"n": len(records)}
     for key in RATE_KEYS:
-        out[key] = rate_summary([bool(r[key]) for r in records])
+        out[key] = rate_summary([bool(_value(r, key)) for r in records])
     out["peak_grip_force_n"] = mean_summary([float(r["peak_grip_force_n"]) for r in records])
     errors = prior_alde(records)
     given = np.isfinite(errors)
@@ -107,6 +107,14 @@ def grasp_table(summaries: Mapping[str, Mapping[str, Any]]) -> str:
     return markdown_table(header, rows)
 
 
+def _value(record: Mapping[str, Any], key: str) -> Any:
+    """``record[key]``; a carry episode (it has ``placed``) ends with the fingers open, so its
+    ``grasped`` is whether it was ever lifted off in a grasp."""
+    if key == "grasped" and "placed" in record:
+        return record["lifted_off"]
+    return record[key]
+
+
 def failure_cause(record: Mapping[str, Any]) -> str:
     """Why an unsuccessful episode failed, in the order that decides it (a crushed object may
     also have slipped; crushing is the cause)."""
@@ -114,9 +122,9 @@ def failure_cause(record: Mapping[str, Any]) -> str:
         return "crushed"
     if record["slipped"]:
         return "slipped"
-    if not record["grasped"]:
+    if not _value(record, "grasped"):
         return "not grasped"
-    return "grasped, not held"
+    return "not placed in time" if "placed" in record else "grasped, not held"
 
 
 def prior_bucket(record: Mapping[str, Any]) -> str:

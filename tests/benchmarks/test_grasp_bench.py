@@ -182,3 +182,15 @@ def test_bench_grasp_with_a_python_and_a_csv_prior(prim_library, tmp_path):
     assert len(errors) == 2 and "no row for object 'p3_cyl'" in errors[0]["error"]
     with pytest.raises(ValueError, match="has no function 'nope'"):
         parse_priors([f"python:{example}:nope"], [], 0.5)
+
+
+def test_carry_failures_are_told_apart_from_lift_failures():
+    from masslift.benchmarks.grasp_table import failure_cause
+
+    base = {"crushed": False, "slipped": False, "grasped": False}
+    assert failure_cause(base) == "not grasped"
+    assert failure_cause(base | {"grasped": True}) == "grasped, not held"
+    carry = base | {"placed": False, "lifted_off": True}  # fingers open at the end
+    assert failure_cause(carry) == "not placed in time"
+    assert failure_cause(carry | {"lifted_off": False}) == "not grasped"
+    assert failure_cause(carry | {"slipped": True}) == "slipped"
