@@ -37,7 +37,14 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def register_bench(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("mass", help="mass metrics of trained runs and baselines (Table II)")
-    p.add_argument("--data", type=Path, required=True, help="dataset (datagen output)")
+    p.add_argument("--data", type=Path, help="dataset (datagen output; not with --protocol)")
+    p.add_argument(
+        "--protocol",
+        choices=("v1",),
+        help="the frozen benchmark: its libraries rendered from the robot's rig under --out, "
+        "the runs scored on their test views, one headline per model",
+    )
+    p.add_argument("--workers", type=int, default=0, help="with --protocol: processes (0: all)")
     p.add_argument(
         "--runs", type=Path, nargs="*", default=[], help="run folders or checkpoints to evaluate"
     )
@@ -141,6 +148,19 @@ def _command() -> tuple[str, ...]:
 
 
 def _run_bench_mass(args: argparse.Namespace) -> int:
+    if args.protocol:
+        from masslift.benchmarks.protocol import run_mass_protocol
+
+        if args.data is not None:
+            raise ValueError("--protocol fixes the data: leave out --data")
+        result = run_mass_protocol(
+            args.protocol, args.runs, args.out, _workers(args.workers), not args.no_progress
+        )
+        print(result["markdown"])
+        print(f"wrote {args.out}/protocol_mass.json, protocol_mass.md")
+        return 0
+    if args.data is None:
+        raise ValueError("bench mass needs --data (or --protocol)")
     import torch
 
     from masslift.benchmarks.mass import MassBenchConfig, run_mass_bench

@@ -126,6 +126,28 @@ def _build_library(lib: LibraryDef, folder: Path, workers: int) -> None:
     build_library(jobs, BuildConfig(out_root=folder, workers=workers, progress=False))
 
 
+def _prepare(proto: ProtocolDef, out: Path, workers: int):
+    """Build (or reuse) the protocol's libraries under ``out/libraries``; (their hashes, the
+    installed versions, what drifts from the protocol)."""
+    hashes = {}
+    for lib in proto.libraries:
+        folder = out / "libraries" / lib.name
+        _build_library(lib, folder, workers)
+        hashes[lib.name] = library_sha256(folder)
+    versions = current_versions()
+    return hashes, versions, drift(proto, hashes, versions)
+
+
+def _record(proto: ProtocolDef) -> dict[str, Any]:
+    """The protocol's definition as plain data, for the reports."""
+    return {
+        **{k: getattr(proto, k) for k in ("version", "tasks", "episodes", "tune_episodes")},
+        **{k: getattr(proto, k) for k in ("seed", "test_fraction")},
+        "libraries": [asdict(lib) for lib in proto.libraries],
+        "pins": dict(proto.pins),
+    }
+
+
 def drift(proto: ProtocolDef, hashes: Mapping[str, str], versions: Mapping[str, str]) -> list[str]:
     """What differs from the protocol's definition (empty: an official result)."""
     problems = []
@@ -197,13 +219,7 @@ def run_protocol(
     t0 = time.perf_counter()
     specs = list(dict.fromkeys([*BASELINES, *priors, *(f"estimator:{r}" for r in runs)]))
     out = Path(out)
-    hashes = {}
-    for lib in proto.libraries:
-        folder = out / "libraries" / lib.name
-        _build_library(lib, folder, workers)
-        hashes[lib.name] = library_sha256(folder)
-    versions = current_versions()
-    problems = drift(proto, hashes, versions)
+    hashes, versions, problems = _prepare(proto, out, workers)
     per_run, tables = [], {}
     for lib in proto.libraries:
         for task in proto.tasks:
@@ -263,12 +279,7 @@ def run_protocol(
         + ".\n"
     )
     results = {
-        "protocol": {
-            **{k: getattr(proto, k) for k in ("version", "tasks", "episodes", "tune_episodes")},
-            **{k: getattr(proto, k) for k in ("seed", "test_fraction")},
-            "libraries": [asdict(lib) for lib in proto.libraries],
-            "pins": dict(proto.pins),
-        },
+        "protocol": _record(proto),
         "official": not problems,
         "drift": problems,
         "versions": versions,
@@ -293,3 +304,79 @@ def _gap(g: dict | None) -> str:
     if g is None or not all(math.isfinite(g[k]) for k in ("diff", "lo", "hi")):
         return "-"
     return f"{g['diff']:+.3f} [{g['lo']:+.3f}, {g['hi']:+.3f}]"
+
+
+def run_mass_protocol(
+    version: str, runs: Sequence[Path], out: Path, workers: int = 2, progress: bool = True
+) -> dict[str, Any]:
+    """``bench mass --protocol``: each library rendered from the robot's rig (the tabletop
+    scene, the protocol's seed and split, so its test objects are the grasp benchmark's), every
+    run and baseline scored on the test views; headline: ALDE and q averaged over libraries."""
+    import time
+
+    from masslift.benchmarks.mass import MassBenchConfig, run_mass_bench
+    from masslift.benchmarks.report import markdown_table, write_report
+    from masslift.datagen.generate import DatagenConfig
+    from masslift.datagen.run import RunOptions, generate_dataset
+
+    if version not in PROTOCOLS:
+        raise ValueError(f"unknown protocol {version!r}; choose from {', '.join(PROTOCOLS)}")
+    proto = PROTOCOLS[version]
+    t0 = time.perf_counter()
+    out = Path(out)
+    hashes, versions, problems = _prepare(proto, out, workers)
+    config = DatagenConfig(scene="tabletop", seed=proto.seed, test_fraction=proto.test_fraction)
+    per_library = {}
+    for lib in proto.libraries:
+        data = out / "data" / lib.name
+        generate_dataset(
+            out / "libraries" / lib.name,
+            data,
+            config,
+            RunOptions(workers=workers, progress=progress),
+        )
+        bench = MassBenchConfig(data=data, out=out / f"{lib.name}_mass", runs=tuple(runs),
+                                seed=proto.seed, progress=progress)  # fmt: skip
+        per_library[lib.name] = run_mass_bench(bench)["results"]["summary"]
+    models = list(next(iter(per_library.values())))
+    scores = {
+        m: {
+            "alde": float(np.mean([per_library[lib][m]["alde"] for lib in per_library])),
+            "q": float(np.mean([per_library[lib][m]["q"] for lib in per_library])),
+        }
+        for m in models
+    }
+    md = [f"## masslift mass benchmark, protocol {version} (robot views)\n\n"]
+    if problems:
+        md.append(f"**No headline: this run drifts from protocol {version}** "
+                  f"({'; '.join(problems)}).\n\n")  # fmt: skip
+    else:
+        header = ["model", "headline ALDE", "headline q"]
+        rows = [[m, f"{v['alde']:.3f}", f"{v['q']:.3f}"] for m, v in scores.items()]
+        md.append(markdown_table(header, rows) + "\n\n")
+    header = ["model", *(f"{lib} ALDE [95% CI]" for lib in per_library)]
+    rows = [
+        [
+            m,
+            *(
+                f"{s[m]['alde']:.3f} [{s[m]['alde_lo']:.3f}, {s[m]['alde_hi']:.3f}]"
+                for s in per_library.values()
+            ),
+        ]  # fmt: skip
+        for m in models
+    ]
+    md.append("Per library (test views):\n\n" + markdown_table(header, rows) + "\n")
+    md.append(f"\nVersions: {', '.join(f'{k} {v}' for k, v in versions.items())}.\n")
+    results = {
+        "protocol": _record(proto),
+        "official": not problems,
+        "drift": problems,
+        "versions": versions,
+        "library_sha256": hashes,
+        "headline": scores if not problems else None,
+        "per_library": per_library,
+    }
+    markdown = "".join(md)
+    write_report(out, "protocol_mass", settings={"protocol": version, "runs": [str(r) for r in runs]},
+                 results=results, markdown=markdown, wall_s=time.perf_counter() - t0)  # fmt: skip
+    return {"results": results, "markdown": markdown}
