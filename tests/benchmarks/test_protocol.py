@@ -87,3 +87,19 @@ def test_cli_protocol_and_objects_do_not_mix(tmp_path, capsys):
     rc = main(["bench", "grasp", "--protocol", "v1", "--objects", str(tmp_path), "--out",
                str(tmp_path / "o"), "--no-progress"])  # fmt: skip
     assert rc == 2 and "--protocol fixes the objects" in capsys.readouterr().err
+
+
+def test_mass_protocol_scores_the_robot_views_of_the_test_objects(tiny, tmp_path):
+    from masslift.datagen.reader import RGBDDataset
+
+    result = protocol.run_mass_protocol("t1", [], tmp_path / "m", workers=1, progress=False)
+    res = result["results"]
+    assert res["official"] and set(res["headline"]) == {"median-mass", "bbox-density"}
+    assert all(v["alde"] > 0 for v in res["headline"].values())
+    data = RGBDDataset(tmp_path / "m" / "data" / "tiny", split="all")
+    test = sorted(data.objects.loc[data.objects["split"] == "test", "object_id"])
+    from masslift.benchmarks.grasp import select_objects
+
+    split = select_objects(tmp_path / "m" / "libraries" / "tiny", None, 0, 0.5)
+    assert test == [a.id for a in split.test]  # the grasp benchmark's test objects
+    assert "headline ALDE" in result["markdown"]
