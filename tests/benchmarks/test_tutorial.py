@@ -18,7 +18,7 @@ REDUCED = {"--count": "6", "--episodes": "3", "--tune-episodes": "1"}
 
 def tutorial_commands() -> list[list[str]]:
     text = (DOCS / "evaluate_your_estimator.md").read_text()
-    blocks = re.findall(r"```bash\n(.*?)```", text, flags=re.S)
+    blocks = re.findall(r"```(?:bash|console)\n(.*?)```", text, flags=re.S)
     commands = []
     for block in blocks:
         for line in block.splitlines():
@@ -31,6 +31,24 @@ def tutorial_commands() -> list[list[str]]:
     return commands
 
 
+def _tiny_v1(tmp_path, monkeypatch) -> None:
+    """Protocol v1 shrunk to a 4-object library and 2 episodes, pinned to this machine, so
+    that the tutorial's protocol command runs in seconds."""
+    import dataclasses
+    from types import MappingProxyType
+
+    import masslift.benchmarks.protocol as protocol
+
+    lib = protocol.LibraryDef("default", "default", 4, 0, sha256="")
+    protocol._build_library(lib, tmp_path / "v1ref", workers=1)
+    lib = dataclasses.replace(lib, sha256=protocol.library_sha256(tmp_path / "v1ref"))
+    tiny = dataclasses.replace(
+        protocol.PROTOCOLS["v1"], libraries=(lib,), episodes=2, tune_episodes=1,
+        pins=MappingProxyType(protocol.current_versions()),
+    )  # fmt: skip
+    monkeypatch.setattr(protocol, "PROTOCOLS", MappingProxyType({"v1": tiny}))
+
+
 def test_the_tutorial_runs_from_install_to_a_score(tmp_path, monkeypatch):
     commands = tutorial_commands()
     assert [c[:3] for c in commands if c[0] == "masslift"] == [
@@ -38,7 +56,9 @@ def test_the_tutorial_runs_from_install_to_a_score(tmp_path, monkeypatch):
         ["masslift", "bench", "grasp"],
         ["masslift", "bench", "export-views"],
         ["masslift", "bench", "grasp"],
+        ["masslift", "bench", "grasp"],  # --protocol v1
     ]
+    _tiny_v1(tmp_path, monkeypatch)
     shutil.copytree(DOCS, tmp_path / "docs")
     monkeypatch.chdir(tmp_path)
     for argv in commands:
@@ -53,3 +73,5 @@ def test_the_tutorial_runs_from_install_to_a_score(tmp_path, monkeypatch):
     assert (
         "python docs/examples/box_density.py:make" in (tmp_path / "tut/grasp/grasp.md").read_text()
     )
+    v1 = (tmp_path / "tut" / "v1" / "protocol.md").read_text()
+    assert "headline success" in v1 and "python:docs/examples/box_density.py:make" in v1
