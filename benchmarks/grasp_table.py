@@ -157,12 +157,14 @@ def failure_breakdown(records: Sequence[Mapping[str, Any]]) -> dict[str, dict[st
 
 
 def failure_table(breakdowns: Mapping[str, Mapping[str, Mapping[str, int]]]) -> str:
-    """Markdown: failed episodes per prior, by cause, each cause split by the prior's error."""
-    header = ["prior", *CAUSES]
+    """Markdown: failed episodes per prior, by cause, each cause split by the prior's error
+    (the carry's "not placed in time" column only where a carry failed that way)."""
+    causes = [c for c in CAUSES if c != CAUSES[-1] or any(c in b for b in breakdowns.values())]
+    header = ["prior", *causes]
     rows = []
     for label, b in breakdowns.items():
         cells = []
-        for cause in CAUSES:
+        for cause in causes:
             split = b.get(cause, {})
             total = sum(split.values())
             detail = ", ".join(f"{n} {k}" for k, n in split.items())

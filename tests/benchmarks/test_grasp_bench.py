@@ -194,3 +194,8 @@ def test_carry_failures_are_told_apart_from_lift_failures():
     assert failure_cause(carry) == "not placed in time"
     assert failure_cause(carry | {"lifted_off": False}) == "not grasped"
     assert failure_cause(carry | {"slipped": True}) == "slipped"
+    from masslift.benchmarks.grasp_table import failure_table
+
+    carry_table = failure_table({"fixed": {"not placed in time": {"no prior": 2}}})
+    assert carry_table.splitlines()[0].endswith("| not placed in time |")
+    assert "| fixed | 0 | 0 | 0 | 0 | 2 (2 no prior) |" in carry_table
