@@ -2,8 +2,8 @@
 
 ``masslift bench grasp --protocol v1 --priors ... --out DIR`` builds (or reuses) the protocol's
 object libraries under ``DIR/libraries``, checks their content hashes and the pinned versions,
-runs ``bench grasp`` on every (library, task) with the protocol's split, episodes, baselines and
-controller defaults, and reports one headline per prior: the success rate on the test objects
+checks that the tasks' env and controller defaults are those the protocol was defined with,
+runs ``bench grasp`` on every (library, task) with the protocol's split, episodes and baselines, and reports one headline per prior: the success rate on the test objects
 averaged over the libraries and tasks, with a 95% bootstrap interval (episodes resampled within
 each run) and the paired gaps to the oracle and to the best fixed force. A report whose
 libraries or versions drift from the protocol is still written, but without a headline: it is
@@ -51,6 +51,8 @@ class ProtocolDef:
     test_fraction: float
     # Versions the figures depend on: physics (mujoco), estimators (torch), the code (masslift).
     pins: Mapping[str, str]
+    # task_settings_sha256(): every default of the envs and scripted controllers of the tasks.
+    task_settings_sha256: str = ""
 
 
 PROTOCOLS: Mapping[str, ProtocolDef] = MappingProxyType(
@@ -81,6 +83,7 @@ PROTOCOLS: Mapping[str, ProtocolDef] = MappingProxyType(
             pins=MappingProxyType(
                 {"masslift": "0.1.0", "mujoco": "4.2.0", "torch": "2.14.1", "python": "3.11"}
             ),
+            task_settings_sha256="9a65025dd2aa199c6615e63faf097411e9297e84cfd8f8ee1a94ef8c9f71c6c0",
         )
     }
 )
@@ -98,6 +101,22 @@ def library_sha256(folder: Path) -> str:
             path = meta.parent / name
             digest.update(f"{meta.parent.name}/{name}".encode() + b"\0" + path.read_bytes())
     return digest.hexdigest()
+
+
+def task_settings_sha256() -> str:
+    """Hash of the tasks' settings as the code defines them now: env configurations (time
+    limits, randomisation, thresholds) and scripted-controller defaults, lift and carry."""
+    import json
+
+    from masslift.envs.carry import CarryConfig
+    from masslift.envs.config import LiftConfig
+    from masslift.envs.controller import ControllerConfig, carry_controller_config
+
+    settings = {
+        "lift": {"env": asdict(LiftConfig()), "controller": asdict(ControllerConfig())},
+        "carry": {"env": asdict(CarryConfig()), "controller": asdict(carry_controller_config())},
+    }
+    return hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()
 
 
 def current_versions() -> dict[str, str]:
@@ -157,6 +176,11 @@ def drift(proto: ProtocolDef, hashes: Mapping[str, str], versions: Mapping[str, 
                 f"library {lib.name!r} hashes to {hashes[lib.name][:12]}..., the protocol pins "
                 f"{lib.sha256[:12]}..."
             )
+    if proto.task_settings_sha256 and task_settings_sha256() != proto.task_settings_sha256:
+        problems.append(
+            "the tasks' env or controller defaults differ from those protocol "
+            f"{proto.version} was defined with"
+        )
     for name, pinned in proto.pins.items():
         have = versions.get(name, "unknown")
         if not (have == pinned or have.startswith(pinned + ".")):

@@ -103,3 +103,18 @@ def test_mass_protocol_scores_the_robot_views_of_the_test_objects(tiny, tmp_path
     split = select_objects(tmp_path / "m" / "libraries" / "tiny", None, 0, 0.5)
     assert test == [a.id for a in split.test]  # the grasp benchmark's test objects
     assert "headline ALDE" in result["markdown"]
+
+
+def test_changed_task_settings_refuse_the_headline(tiny, monkeypatch):
+    pinned = dataclasses.replace(tiny, task_settings_sha256=protocol.task_settings_sha256())
+    hashes = {"tiny": tiny.libraries[0].sha256}
+    assert protocol.drift(pinned, hashes, protocol.current_versions()) == []
+    # Someone changes a controller or env default: v1's numbers would no longer be v1's.
+    monkeypatch.setattr(protocol, "task_settings_sha256", lambda: "0" * 64)
+    problems = protocol.drift(pinned, hashes, protocol.current_versions())
+    assert problems == ["the tasks' env or controller defaults differ from those protocol t1 "
+                        "was defined with"]  # fmt: skip
+
+
+def test_v1_is_defined_with_the_current_task_settings():
+    assert protocol.PROTOCOLS["v1"].task_settings_sha256 == protocol.task_settings_sha256()
