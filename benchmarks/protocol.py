@@ -235,7 +235,7 @@ def run_protocol(
     import time
 
     from masslift.benchmarks.grasp import GraspBenchConfig, run_grasp_bench
-    from masslift.benchmarks.report import markdown_table, write_report
+    from masslift.benchmarks.report import markdown_table
 
     if version not in PROTOCOLS:
         raise ValueError(f"unknown protocol {version!r}; choose from {', '.join(PROTOCOLS)}")
@@ -302,25 +302,30 @@ def run_protocol(
         + ", ".join(f"{k} {v[:12]}" for k, v in hashes.items())
         + ".\n"
     )
-    results = {
+    results = _results(proto, problems, versions, hashes, scores) | {"per_run_success": tables}
+    return _write(out, "protocol", {"protocol": version, "priors": specs}, results, md, t0)
+
+
+def _results(proto, problems, versions, hashes, scores) -> dict[str, Any]:
+    """What every protocol report records; the headline only for an official run."""
+    return {
         "protocol": _record(proto),
         "official": not problems,
         "drift": problems,
         "versions": versions,
         "library_sha256": hashes,
         "headline": scores if not problems else None,
-        "per_run_success": tables,
     }
+
+
+def _write(out: Path, name: str, settings: dict, results: dict, md: list[str], t0: float):
+    import time
+
+    from masslift.benchmarks.report import write_report
+
     markdown = "".join(md)
-    write_report(
-        out,
-        "protocol",
-        settings={"protocol": version, "priors": specs},
-        results=results,
-        markdown=markdown,
-        wall_s=time.perf_counter() - t0,
-        command=None,
-    )
+    write_report(out, name, settings=settings, results=results, markdown=markdown,
+                 wall_s=time.perf_counter() - t0)  # fmt: skip
     return {"results": results, "markdown": markdown}
 
 
@@ -339,7 +344,7 @@ def run_mass_protocol(
     import time
 
     from masslift.benchmarks.mass import MassBenchConfig, run_mass_bench
-    from masslift.benchmarks.report import markdown_table, write_report
+    from masslift.benchmarks.report import markdown_table
     from masslift.datagen.generate import DatagenConfig
     from masslift.datagen.run import RunOptions, generate_dataset
 
@@ -391,16 +396,6 @@ def run_mass_protocol(
     ]
     md.append("Per library (test views):\n\n" + markdown_table(header, rows) + "\n")
     md.append(f"\nVersions: {', '.join(f'{k} {v}' for k, v in versions.items())}.\n")
-    results = {
-        "protocol": _record(proto),
-        "official": not problems,
-        "drift": problems,
-        "versions": versions,
-        "library_sha256": hashes,
-        "headline": scores if not problems else None,
-        "per_library": per_library,
-    }
-    markdown = "".join(md)
-    write_report(out, "protocol_mass", settings={"protocol": version, "runs": [str(r) for r in runs]},
-                 results=results, markdown=markdown, wall_s=time.perf_counter() - t0)  # fmt: skip
-    return {"results": results, "markdown": markdown}
+    results = _results(proto, problems, versions, hashes, scores) | {"per_library": per_library}
+    settings = {"protocol": version, "runs": [str(r) for r in runs]}
+    return _write(out, "protocol_mass", settings, results, md, t0)
