@@ -3,7 +3,8 @@
 - ``masslift.envs.lift.MassLiftEnv`` (``gymnasium.make("MassLift-v0", objects=..., prior=...,
   obs_mode=...)``; ids in ``registration.py``), its ``evaluate()`` outcome dict, and
   ``masslift.envs.carry.MassCarryEnv`` (``MassCarry-v0``: carry 30 cm, set down within 5 s),
-  both thin task files over ``masslift.envs.grasp.GraspTaskEnv``;
+  both thin task files over ``masslift.envs.grasp.GraspTaskEnv``, and
+  ``masslift.envs.grip.MassLiftGripEnv`` (``MassLiftGrip-v0``: one action, the grip force);
 - ``masslift.envs.priors``: ``MassPrior``, ``OraclePrior``, ``NoisyOraclePrior``,
   ``ConstantPrior``, ``EstimatorPrior``, ``NoPrior``, ``make_prior(spec)``;
 - ``masslift.envs.controller.ScriptedLiftController`` (F = s m (g + a) / (2 mu)) and

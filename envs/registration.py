@@ -11,11 +11,13 @@ prior import is needed. Ids:
 | ``MassLiftRGBD-v0`` | adds the Kinect RGB, depth and K at 128 x 128 |
 | ``MassLiftRGBD640-v0`` | the same at the sensor's 640 x 480 |
 | ``MassCarry-v0`` | carry the object 30 cm and set it down within 5 s (``carry.py``) |
+| ``MassLiftGrip-v0`` | one action, the grip force; the scripted controller lifts (``grip.py``) |
 
 Every id takes ``objects=`` (default: the procedural library, built on first use), ``prior=``
 (default ``"oracle"``), ``obs_mode=``, ``render_mode=`` and any ``LiftConfig`` field as keyword
 arguments (``CarryConfig`` fields for MassCarry). Lift episodes are limited to 8 s (200 steps
-at 25 Hz), carry episodes to its 5 s time limit (125 steps).
+at 25 Hz), carry episodes to its 5 s time limit (125 steps); a grip episode ends after its one
+step.
 """
 
 from __future__ import annotations
@@ -35,6 +37,8 @@ ENV_IDS = {
         ENTRY_POINT, MAX_EPISODE_STEPS, {"obs_mode": "rgbd", "image_width": 640, "image_height": 480},
     ),
     "MassCarry-v0": (CARRY_ENTRY_POINT, CARRY_MAX_EPISODE_STEPS, {}),
+    # One decision: the grip force; the scripted controller runs the lift inside the step.
+    "MassLiftGrip-v0": ("masslift.envs.grip:MassLiftGripEnv", None, {}),  # ends itself
 }  # fmt: skip
 TASK_IDS = {"lift": "MassLift-v0", "carry": "MassCarry-v0"}  # what bench grasp --task runs
 

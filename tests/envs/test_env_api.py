@@ -86,7 +86,8 @@ def test_every_registered_id_makes_and_module_prefix_imports(two_objects):
     for env_id, (_, steps, _) in ENV_IDS.items():
         kwargs = {"image_width": 16, "image_height": 16} if "RGBD" in env_id else {}
         env = gymnasium.make(env_id, objects=two_objects, **kwargs)
-        assert env.spec.max_episode_steps == steps == (125 if "Carry" in env_id else 200)
+        expected = 125 if "Carry" in env_id else None if "Grip" in env_id else 200
+        assert env.spec.max_episode_steps == steps == expected
         env.close()
     env = gymnasium.make("masslift.envs:MassLift-v0", objects=two_objects, prior="none")
     obs, _ = env.reset(seed=0)

@@ -1,0 +1,111 @@
+"""MassLiftGrip: choose the grip force; the scripted controller does everything else.
+
+## Description
+MassLift (``lift.py``) with one decision left to the policy. On reset the scripted controller
+(``ScriptedLiftController``) approaches, descends and closes the fingers until they touch the
+object; the observation is taken there, before any squeeze. The single action sets the grip
+force; the controller then ramps to it, lifts 10 cm and holds for 2 s, and the episode ends. It
+isolates the decision a mass prior is for: how hard to squeeze an object of unknown mass.
+
+## Action Space
+``Box(-1, 1, (1,), float32)``: the grip force, log-uniform in the action between ``F_MIN_N``
+(0.5 N) at -1 and the gripper's ``max_grip_force_n`` (150 N) at +1.
+
+## Observation Space
+MassLift's ``Dict`` (``lift.py``), at the moment both fingers touch the object: proprioception,
+``mass_prior`` / ``mass_prior_valid`` and the privileged object state. Identical in every prior
+condition (no prior: zeros with valid 0).
+
+## Rewards
+1 on success; -1 if the object was crushed; 0 otherwise (it slipped or was not held).
+``info`` carries ``reward_success``, ``reward_crush`` and the whole ``evaluate()`` dict.
+
+## Success
+MassLift's ``evaluate()["success"]`` at the end of the scripted lift and hold.
+
+## Version History
+- v0: initial version.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+
+from masslift.envs.controller import ControllerConfig, Phase, ScriptedLiftController
+from masslift.envs.lift import MassLiftEnv
+
+F_MIN_N = 0.5  # the lightest grip a policy can ask for
+INNER_STEPS = 200  # the lift's time limit, for the whole scripted episode
+
+
+class MassLiftGripEnv(MassLiftEnv):
+    """The grip-force task; see the module docstring."""
+
+    def __init__(self, objects=None, prior="oracle", *, controller=None, **kwargs) -> None:
+        super().__init__(objects, prior, **kwargs)
+        self._lift_space = self.observation_space
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
+        self.controller_config = controller or ControllerConfig()
+        self._policy = ScriptedLiftController(self.config, self.controller_config)
+        self._obs: dict[str, np.ndarray] | None = None
+        self._steps = 0
+
+    def _init_kwargs(self) -> dict[str, Any]:
+        return super()._init_kwargs() | {"controller": self.controller_config}
+
+    def force_n(self, action) -> float:
+        """The grip force of ``action`` (log-uniform from F_MIN_N to the gripper maximum)."""
+        a = float(np.clip(np.asarray(action, dtype=np.float64).reshape(-1)[0], -1.0, 1.0))
+        lo, hi = math.log(F_MIN_N), math.log(self.config.max_grip_force_n)
+        return math.exp(lo + (a + 1.0) / 2.0 * (hi - lo))
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        obs, info = super().reset(seed=seed, options=options)
+        self._policy.reset()
+        self._steps = 0
+        # Scripted approach until the fingers stand on the object, before the squeeze.
+        while self._policy.phase < Phase.SQUEEZE and self._steps < INNER_STEPS:
+            obs, _, terminated, _, info = super().step(self._policy(obs))
+            self._steps += 1
+            if terminated:
+                break
+        self._obs = obs
+        return obs, info
+
+    def step(self, action):
+        a = np.asarray(action, dtype=np.float64).reshape(-1)
+        if a.shape != (1,) or not np.isfinite(a).all() or abs(a[0]) > 1.0 + 1e-6:
+            raise ValueError(f"action must be one finite value in [-1, 1], got {action!r}")
+        if self._obs is None:
+            raise RuntimeError("call reset() before step()")
+        self._policy.grip_force_n = self.force_n(a)
+        obs, terminated = self._obs, False
+        while not terminated and self._steps < INNER_STEPS:
+            obs, _, terminated, _, info = super().step(self._policy(obs))
+            self._steps += 1
+        ev = self.evaluate()
+        terms = {"success": float(ev["success"]), "crush": -float(ev["crushed"])}
+        info = dict(ev) | {f"reward_{k}": v for k, v in terms.items()}
+        info["grip_force_n_chosen"] = self._policy.grip_force_n
+        self._obs = None
+        return obs, sum(terms.values()), True, False, info
+
+    def _get_task_state(self) -> dict[str, Any]:
+        obs = None if self._obs is None else {k: v.copy() for k, v in self._obs.items()}
+        return super()._get_task_state() | {
+            "policy": copy.deepcopy(self._policy),
+            "decision_obs": obs,
+            "inner_steps": self._steps,
+        }
+
+    def _set_task_state(self, state: dict[str, Any]) -> None:
+        super()._set_task_state(state)
+        self._policy = copy.deepcopy(state["policy"])
+        obs = state["decision_obs"]
+        self._obs = None if obs is None else {k: v.copy() for k, v in obs.items()}
+        self._steps = int(state["inner_steps"])
