@@ -151,7 +151,30 @@ def _mass_from_prediction(result: Any, who: str, object_id: str) -> float:
     return mass_kg
 
 
-class EstimatorPrior(MassPrior):
+class ViewPrior(MassPrior):
+    """A prior that runs a ``MassEstimatorLike`` on the robot's Kinect view at reset; a subclass
+    says where its estimator comes from (``estimator``) and how it rebuilds (``spec``)."""
+
+    isolate: bool = True
+
+    @property
+    @abstractmethod
+    def estimator(self) -> MassEstimatorLike:
+        """The estimator, built on first use in this process."""
+
+    def estimate_kg(self, ctx: PriorContext) -> float:
+        estimator = self.estimator  # loaded on first use (torch is imported only then)
+        frame = ctx.observe()
+        if not frame.mask.any():
+            raise RuntimeError(
+                f"{type(self).__name__}: object {ctx.asset.id!r} is not visible from the Kinect"
+            )
+        rgb, depth_m = isolated(frame) if self.isolate else (frame.rgb, frame.depth_m)
+        result = estimator.predict(rgb, depth_m, frame.K, frame.mask)
+        return _mass_from_prediction(result, type(self).__name__, ctx.asset.id)
+
+
+class EstimatorPrior(ViewPrior):
     """The trained visual estimator, run on the robot's Kinect view of the scene at reset.
 
     The view is rendered by the env (640 x 480, the sensor the estimator was trained with), the
@@ -182,17 +205,6 @@ class EstimatorPrior(MassPrior):
 
             self._estimator = MassEstimator.from_checkpoint(self.checkpoint, device=self.device)
         return self._estimator
-
-    def estimate_kg(self, ctx: PriorContext) -> float:
-        estimator = self.estimator  # loaded on first use (torch is imported only then)
-        frame = ctx.observe()
-        if not frame.mask.any():
-            raise RuntimeError(
-                f"EstimatorPrior: object {ctx.asset.id!r} is not visible from the Kinect"
-            )
-        rgb, depth_m = isolated(frame) if self.isolate else (frame.rgb, frame.depth_m)
-        result = estimator.predict(rgb, depth_m, frame.K, frame.mask)
-        return _mass_from_prediction(result, type(self).__name__, ctx.asset.id)
 
     def spec(self) -> str:
         return f"estimator:{self.checkpoint}"
@@ -229,7 +241,7 @@ def load_factory(target: str) -> Callable[[], Any]:
     return factory
 
 
-class PluginPrior(EstimatorPrior):
+class PluginPrior(ViewPrior):
     """Your own estimator: ``FACTORY()`` from ``python:MODULE:FACTORY``, run like the trained
     one on the robot's view. The factory is called once per process (here at once, so that a
     bad plug-in fails before any episode); the prior pickles as its target."""
