@@ -35,15 +35,20 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_run_demo)
 
 
+def _protocol_option(p: argparse.ArgumentParser, what: str) -> None:
+    # The versions are masslift.benchmarks.protocol.PROTOCOLS; run_protocol names them on a typo.
+    p.add_argument(
+        "--protocol",
+        metavar="VERSION",
+        help=f"a frozen benchmark, e.g. v1: {what}; no headline if versions or libraries drift",
+    )
+
+
 def register_bench(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("mass", help="mass metrics of trained runs and baselines (Table II)")
     p.add_argument("--data", type=Path, help="dataset (datagen output; not with --protocol)")
-    p.add_argument(
-        "--protocol",
-        choices=("v1",),
-        help="the frozen benchmark: its libraries rendered from the robot's rig under --out, "
-        "the runs scored on their test views, one headline per model",
-    )
+    _protocol_option(p, "its libraries rendered from the robot's rig under --out, the runs "
+                     "scored on their test views, one headline per model")  # fmt: skip
     p.add_argument("--workers", type=int, default=0, help="with --protocol: processes (0: all)")
     p.add_argument(
         "--runs", type=Path, nargs="*", default=[], help="run folders or checkpoints to evaluate"
@@ -60,12 +65,8 @@ def register_bench(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("grasp", help="grasp success under each mass prior (scripted controller)")
     p.add_argument("--objects", type=Path, help="object library folder (not with --protocol)")
-    p.add_argument(
-        "--protocol",
-        choices=("v1",),
-        help="the frozen benchmark: its libraries (built under --out), tasks, episodes and "
-        "baselines, one headline per prior; refused if versions or libraries drift",
-    )
+    _protocol_option(p, "its libraries (built under --out), tasks, episodes and baselines, "
+                     "one headline per prior")  # fmt: skip
     p.add_argument(
         "--data",
         type=Path,

@@ -48,7 +48,6 @@ class MassLiftGripEnv(MassLiftEnv):
 
     def __init__(self, objects=None, prior="oracle", *, controller=None, **kwargs) -> None:
         super().__init__(objects, prior, **kwargs)
-        self._lift_space = self.observation_space
         self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
         self.controller_config = controller or ControllerConfig()
         self._policy = ScriptedLiftController(self.config, self.controller_config)
