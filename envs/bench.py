@@ -8,14 +8,20 @@ Modes, each on the same objects (procedural ones built into a temporary folder u
   without resets, then the very same controls replayed from the same reset in a bare
   ``mj_step(model, data, 20)`` loop, i.e. the physics alone of the identical trajectory; the
   raw rate (per 20 mj_steps) bounds what any Python env could reach;
-- ``rgbd WxH, random actions``: the state mode plus one Kinect RGB-D render per step.
+- ``rgbd WxH, random actions``: the state mode plus one Kinect RGB-D render per step;
+- start-up: in a fresh Python process each, the import of ``masslift.envs``, ``gymnasium.make``
+  and the first ``reset`` (which compiles the object's scene), for the state and the rgbd env:
+  what every vector-env worker pays before its first step.
 The process is pinned to one CPU core while measuring. Rates are wall-clock; CPU-time rates are
 reported too because a shared machine's load inflates wall time.
 """
 
 from __future__ import annotations
 
+import json
 import os
+import subprocess
+import sys
 import tempfile
 import time
 from collections.abc import Callable, Sequence
@@ -101,6 +107,40 @@ def _raw_steps(env, controls: list[tuple[np.ndarray, np.ndarray]], seed: int) ->
     return len(controls) * substeps
 
 
+# Run in a fresh interpreter so that imports, JIT compilation and GL set-up are all counted.
+_STARTUP_SCRIPT = """
+import json, sys, time
+t0 = time.perf_counter()
+import gymnasium
+import masslift.envs
+from masslift.assets.object_asset import load_library
+t1 = time.perf_counter()
+assets = load_library(sys.argv[2])
+t2 = time.perf_counter()
+env = gymnasium.make(sys.argv[1], objects=assets, disable_env_checker=True)
+t3 = time.perf_counter()
+env.reset(seed=0)
+t4 = time.perf_counter()
+env.close()
+print(json.dumps({"import_s": t1 - t0, "make_s": t3 - t2, "first_reset_s": t4 - t3}))
+"""
+
+
+def _startup(env_id: str, library: str) -> dict[str, Any]:
+    """Import, make and first-reset times (s) of ``env_id`` in a fresh process."""
+    env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
+    done = subprocess.run(
+        [sys.executable, "-c", _STARTUP_SCRIPT, env_id, library],
+        capture_output=True,
+        text=True,
+        env=env,
+        check=False,
+    )
+    if done.returncode != 0:
+        raise RuntimeError(f"bench env: start-up of {env_id} failed: {done.stderr.strip()[-2000:]}")
+    return {"mode": f"start-up, {env_id}", **json.loads(done.stdout.strip().splitlines()[-1])}
+
+
 def _bench_objects(objects: Path | None, n_objects: int, seed: int, tmp: str) -> list[Any]:
     from masslift.assets.object_asset import load_library
 
@@ -130,6 +170,8 @@ def run_benchmark(
     modes = []
     with tempfile.TemporaryDirectory(prefix="masslift_bench_env_") as tmp:
         assets = _bench_objects(objects, n_objects, seed, tmp)
+        library = str(objects) if objects is not None else tmp
+        startup = [_startup(env_id, library) for env_id in ("MassLift-v0", "MassLiftRGBD-v0")]
         restore = _pinned()
         try:
             state = gymnasium.make("MassLift-v0", objects=assets, disable_env_checker=True)
@@ -197,6 +239,7 @@ def run_benchmark(
         "objects": str(objects) if objects else f"{n_objects} procedural (seed {seed})",
         "load_average_1min": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
         "modes": modes,
+        "startup": startup,
     }
 
 
@@ -214,5 +257,11 @@ def format_table(result: dict[str, Any]) -> str:
             note = f"{m['mj_steps_per_s']:.0f} mj_step/s; {note}"
         lines.append(
             f"| {m['mode']} | {m['steps_per_s']:.0f} | {m['cpu_steps_per_s']:.0f} | {note} |"
+        )
+    lines += ["", "| start-up (fresh process) | import (s) | make (s) | first reset (s) |"]
+    lines.append("|---|---|---|---|")
+    for m in result.get("startup", []):
+        lines.append(
+            f"| {m['mode']} | {m['import_s']:.2f} | {m['make_s']:.2f} | {m['first_reset_s']:.2f} |"
         )
     return "\n".join(lines)

@@ -120,4 +120,9 @@ def test_bench_env_reports_every_mode(library, tmp_path, capsys):
     assert all(m["steps_per_s"] > 0 and m["steps"] > 0 for m in result["modes"])
     raw = result["modes"][3]
     assert raw["mj_steps_per_s"] == pytest.approx(20 * raw["steps_per_s"])
-    assert "| state, random actions |" in capsys.readouterr().out
+    startup = {m["mode"]: m for m in result["startup"]}
+    assert sorted(startup) == ["start-up, MassLift-v0", "start-up, MassLiftRGBD-v0"]
+    for row in startup.values():
+        assert all(row[k] > 0 for k in ("import_s", "make_s", "first_reset_s"))
+    printed = capsys.readouterr().out
+    assert "| state, random actions |" in printed and "| start-up, MassLift-v0 |" in printed
