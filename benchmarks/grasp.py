@@ -178,8 +178,8 @@ def select_objects(
 def parse_priors(specs: Sequence[str], runs: Sequence[Path], constant_kg: float) -> list[PriorSpec]:
     """Expand the CLI's prior list: ``constant`` alone means the median, ``estimator:RUN``
     accepts a run folder, each ``--runs`` entry adds an estimator prior."""
-    from masslift.envs.priors import resolve_checkpoint
     from masslift.envs.rollout import fixed_baseline
+    from masslift.estimator.runs import resolve_checkpoint
 
     out: list[PriorSpec] = []
     all_specs = list(specs) + [f"estimator:{r}" for r in runs]

@@ -76,8 +76,8 @@ class _Predictor:
 
 
 def _estimator_predictor(run: Path, taken: set[str]) -> _Predictor:
-    from masslift.envs.priors import resolve_checkpoint
     from masslift.estimator.inference import MassEstimator
+    from masslift.estimator.runs import resolve_checkpoint
 
     ckpt = resolve_checkpoint(run)
     est = MassEstimator.from_checkpoint(ckpt)

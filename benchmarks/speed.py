@@ -48,16 +48,6 @@ class SpeedBenchConfig:
                 raise ValueError(f"bench speed: {name} must be >= 1, got {getattr(self, name)}")
 
 
-def parse_markdown_table(text: str) -> list[dict[str, str]]:
-    """The rows of the first Markdown table in ``text`` as ``{header: cell}`` dicts."""
-    lines = [ln.strip() for ln in text.splitlines() if ln.strip().startswith("|")]
-    if len(lines) < 2:
-        raise ValueError("no Markdown table found")
-    split = lambda ln: [c.strip() for c in ln.strip("|").split("|")]  # noqa: E731
-    header = split(lines[0])
-    return [dict(zip(header, split(ln), strict=True)) for ln in lines[2:]]
-
-
 def probe_datagen(cfg: SpeedBenchConfig) -> list[dict[str, Any]]:
     from masslift.datagen.bench import run_benchmark
 
@@ -93,7 +83,7 @@ def probe_infer(cfg: SpeedBenchConfig) -> list[dict[str, Any]]:
     from masslift.estimator.model import build_model
 
     if cfg.run is not None:
-        from masslift.envs.priors import resolve_checkpoint
+        from masslift.estimator.runs import resolve_checkpoint
 
         ckpt = resolve_checkpoint(cfg.run)
         est, what = MassEstimator.from_checkpoint(ckpt), f"checkpoint {ckpt}"
@@ -119,13 +109,11 @@ def probe_infer(cfg: SpeedBenchConfig) -> list[dict[str, Any]]:
 def probe_train(cfg: SpeedBenchConfig) -> list[dict[str, Any]]:
     from masslift.estimator.bench import bench_train
 
-    # bench_train yields the lines of its Markdown table; its rows carry the figures.
-    lines = bench_train(list(cfg.train_variants), "cpu", cfg.train_steps, 3780)
-    rows = parse_markdown_table("\n".join(lines))
+    records = bench_train(list(cfg.train_variants), "cpu", cfg.train_steps, 3780)
     return [
-        _row("estimator", f"training samples/s ({r['variant']}, cpu preset)", float(r["samples/s"]),
-             "samples/s", f"{r['image px']} px, batch {r['batch']}")
-        for r in rows
+        _row("estimator", f"training samples/s ({r['variant']}, cpu preset)", r["samples_per_s"],
+             "samples/s", f"{r['image_px']} px, batch {r['batch']}")
+        for r in records
     ]  # fmt: skip
 
 

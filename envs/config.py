@@ -14,6 +14,9 @@ REWARD_MODES = ("dense", "sparse")
 RENDER_MODES = ("rgb_array", "human")
 TIMESTEP_S = 0.002  # must match <option timestep> in assets/scene/lift.xml (checked at load)
 GRAVITY_M_S2 = 9.81  # MuJoCo's default gravity, used by the controller and the reward
+# The grip action that opens the hand: 10% of the maximum force outwards (the fingers then rest
+# against their joint limit). The env starts every episode with it; controllers release with it.
+OPEN_COMMAND = -0.1
 
 
 def _check_range(name: str, value: tuple[float, float], lo: float = -math.inf) -> None:

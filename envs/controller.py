@@ -20,9 +20,8 @@ from enum import IntEnum
 
 import numpy as np
 
-from masslift.envs.config import GRAVITY_M_S2, LiftConfig
+from masslift.envs.config import GRAVITY_M_S2, OPEN_COMMAND, LiftConfig
 
-OPEN_COMMAND = -0.1
 # Geometry of the hand (assets/scene/gripper.xml): fingertips 2 cm below the pinch point, palm
 # underside 23 cm above it.
 FINGERTIP_BELOW_PINCH_M = 0.02

@@ -19,15 +19,13 @@ import numpy as np
 from gymnasium import spaces
 
 from masslift.envs.base import MujocoSceneEnv
-from masslift.envs.config import GRAVITY_M_S2, TIMESTEP_S, LiftConfig
+from masslift.envs.config import GRAVITY_M_S2, OPEN_COMMAND, TIMESTEP_S, LiftConfig
 from masslift.envs.objects import ObjectPool, ObjectSource
 from masslift.envs.priors import MassPrior, PriorContext, make_prior
 from masslift.envs.progress import Measurement, Progress, measure
 from masslift.envs.scene import FINGER_OPEN_HALF_WIDTH_M
 
 ACTION_NAMES = ("dx", "dy", "dz", "dyaw", "grip")
-# Open the fingers with 10% of the maximum force (they rest against their joint limit).
-OPEN_COMMAND = -0.1
 # Fingertips hang 2 cm below the pinch point (gripper.xml); keep them clear of the object top.
 START_CLEARANCE_M = 0.06
 LOG_MASS_BOUND = 12.0  # |ln kg| of the mass_prior entry (6 ug .. 160 t)
@@ -38,6 +36,21 @@ FELL_BELOW_M = 0.05  # object origin this far below the table surface: it fell o
 POS_BOUND_M = 2.0
 VEL_BOUND_M_S = 50.0
 ANGVEL_BOUND_RAD_S = 1000.0
+
+
+def _split_like(space: spaces.Dict, parts: dict[str, Any]) -> dict[str, np.ndarray]:
+    """``parts`` as float32 arrays of the shapes ``space`` gives them, all views into one fresh
+    buffer: one allocation per step, and no entry shares memory with an earlier observation."""
+    values = [np.asarray(value, dtype=np.float32).ravel() for value in parts.values()]
+    flat = np.concatenate(values)
+    obs, offset = {}, 0
+    for key, value in zip(parts, values, strict=True):
+        shape = space[key].shape
+        if value.size != math.prod(shape):
+            raise RuntimeError(f"observation {key!r}: {value.size} values for shape {shape}")
+        obs[key] = flat[offset : offset + value.size].reshape(shape)
+        offset += value.size
+    return obs
 
 
 def _box(shape: tuple[int, ...], low: float, high: float) -> spaces.Box:
@@ -305,50 +318,37 @@ class GraspTaskEnv(MujocoSceneEnv):
     def _get_obs(self) -> dict[str, np.ndarray]:
         scene, cfg = self.scene, self.config
         data, idx = scene.views, scene.idx
-        gq = data.qpos[idx.gripper_qpos]
+        gq = data.qpos[idx.gripper_qpos]  # (4,) x, y, z, yaw
         valid = self._prior_kg is not None
         log_mass = (
             min(max(math.log(self._prior_kg), -LOG_MASS_BOUND), LOG_MASS_BOUND) if valid else 0.0
         )
-        parts = [
-            gq,
-            data.qvel[idx.gripper_dof][:3],
-            data.ctrl[idx.gripper_actuators],
-            (
-                2.0 * FINGER_OPEN_HALF_WIDTH_M - sum(data.qpos[idx.finger_qpos].tolist()),
+        parts = {
+            "gripper_pos_m": gq[:3],
+            "gripper_yaw_rad": gq[3:],
+            "gripper_vel_m_s": data.qvel[idx.gripper_dof][:3],
+            "gripper_target": data.ctrl[idx.gripper_actuators],
+            "finger_width_m": 2.0 * FINGER_OPEN_HALF_WIDTH_M - data.qpos[idx.finger_qpos].sum(),
+            "finger_force_n": (
                 data.actuator_force[idx.grip_actuator],
                 self._measurement.squeeze_force_n,
-                log_mass,
-                float(valid),
             ),
-        ]
-        if cfg.privileged:
-            q, v = idx.object_qpos, idx.object_dof
-            parts += [data.qpos[q : q + 7], data.qvel[v : v + 6], data.xipos[idx.object_body]]
-        # One fresh float32 buffer per call; the entries are non-overlapping slices of it.
-        flat = np.concatenate(parts, dtype=np.float32)
-        table_z = np.float32(idx.table_z_m)
-        obs = {
-            "gripper_pos_m": flat[0:3],
-            "gripper_vel_m_s": flat[4:7],
-            "gripper_yaw_rad": flat[3:4],
-            "gripper_target": flat[7:11],
-            "finger_width_m": flat[11:12],
-            "finger_force_n": flat[12:14],
-            "mass_prior": flat[14:15],
-            "mass_prior_valid": flat[15:16],
+            "mass_prior": log_mass,
+            "mass_prior_valid": float(valid),
         }
         if cfg.privileged:
-            flat[18] -= table_z
-            flat[31] -= table_z
-            obs |= {
-                "object_pos_m": flat[16:19],
-                "object_quat": flat[19:23],
-                "object_vel_m_s": flat[23:26],
-                "object_angvel_rad_s": flat[26:29],
-                "object_com_m": flat[29:32],
-                "object_dims_m": np.array(scene.asset.dims_m, dtype=np.float32),
+            q, v = idx.object_qpos, idx.object_dof
+            pos = data.qpos[q : q + 3] - (0.0, 0.0, idx.table_z_m)
+            com = data.xipos[idx.object_body] - (0.0, 0.0, idx.table_z_m)
+            parts |= {
+                "object_pos_m": pos,
+                "object_quat": data.qpos[q + 3 : q + 7],
+                "object_vel_m_s": data.qvel[v : v + 3],
+                "object_angvel_rad_s": data.qvel[v + 3 : v + 6],
+                "object_com_m": com,
+                "object_dims_m": scene.asset.dims_m,
             }
+        obs = _split_like(self.observation_space, parts)
         obs |= self._task_obs()
         if cfg.obs_mode == "rgbd":
             frame = self.render_camera("kinect_obs")

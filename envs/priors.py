@@ -196,6 +196,8 @@ class EstimatorPrior(ViewPrior):
         # Tests and callers may inject any object with the MassEstimator.predict signature.
         self._estimator = estimator
         if estimator is None:
+            from masslift.estimator.runs import resolve_checkpoint
+
             self.checkpoint = resolve_checkpoint(self.checkpoint)
 
     @property
@@ -320,22 +322,6 @@ class CsvPrior(MassPrior):
 
     def spec(self) -> str:
         return f"csv:{self.path}"
-
-
-CHECKPOINT_NAMES = ("final.pt", "checkpoint.pt")  # what ``masslift train`` leaves in a run folder
-
-
-def resolve_checkpoint(path: str | Path) -> Path:
-    """A checkpoint file, or a ``masslift train`` run folder's final (else latest) checkpoint."""
-    path = Path(path)
-    if path.is_file():
-        return path
-    if path.is_dir():
-        for name in CHECKPOINT_NAMES:
-            if (path / name).is_file():
-                return path / name
-        raise FileNotFoundError(f"{path}: run folder has no {' or '.join(CHECKPOINT_NAMES)}")
-    raise FileNotFoundError(f"{path}: estimator checkpoint or run folder not found")
 
 
 PRIOR_SPECS = (

@@ -10,6 +10,7 @@ import statistics
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -101,15 +102,12 @@ def random_cache(
     )
 
 
-def bench_train(variants: list[str], preset_name: str, steps: int, views: int) -> Iterator[str]:
-    """Samples/s of full training steps (batch assembly + augmentation + forward/backward/Adam),
-    as Markdown table lines, each yielded as soon as its variant is measured."""
-    yield from [
-        f"bench train: {preset_name} preset, {torch.get_num_threads()} threads, "
-        f"projection for {views} training views",
-        "| variant | image px | points | batch | samples/s | min/epoch | steps | min of steps |",
-        "|---|---|---|---|---|---|---|---|",
-    ]
+def bench_train(
+    variants: list[str], preset_name: str, steps: int, views: int
+) -> Iterator[dict[str, Any]]:
+    """Samples/s of full training steps (batch assembly + augmentation + forward/backward/Adam)
+    per variant, one record each, yielded as soon as that variant is measured; ``views`` sizes
+    the projected epoch and training time. ``train_table`` prints them."""
     for variant in variants:
         config = preset(preset_name, variant)
         p = config.preprocess
@@ -143,9 +141,33 @@ def bench_train(variants: list[str], preset_name: str, steps: int, views: int) -
         budget = config.epochs * max(1, views // config.batch_size)
         if config.max_steps:
             budget = min(budget, config.max_steps)
-        epoch_min = views / rate / 60
-        yield (
-            f"| {variant} | {p.image_size} | {p.n_points if model.points is not None else '-'} | "
-            f"{config.batch_size} | {rate:.1f} | {epoch_min:.2f} | {budget} | "
-            f"{budget * config.batch_size / rate / 60:.1f} |"
-        )
+        yield {
+            "variant": variant,
+            "preset": preset_name,
+            "image_px": p.image_size,
+            "points": p.n_points if model.points is not None else None,
+            "batch": config.batch_size,
+            "samples_per_s": rate,
+            "min_per_epoch": views / rate / 60,
+            "steps": budget,
+            "min_of_steps": budget * config.batch_size / rate / 60,
+        }
+
+
+def train_table(preset_name: str, views: int) -> Iterator[str]:
+    """The header lines of ``bench_train``'s Markdown table; ``train_row`` gives each row."""
+    yield (
+        f"bench train: {preset_name} preset, {torch.get_num_threads()} threads, "
+        f"projection for {views} training views"
+    )
+    yield "| variant | image px | points | batch | samples/s | min/epoch | steps | min of steps |"
+    yield "|---|---|---|---|---|---|---|---|"
+
+
+def train_row(r: dict[str, Any]) -> str:
+    points = "-" if r["points"] is None else r["points"]
+    return (
+        f"| {r['variant']} | {r['image_px']} | {points} | {r['batch']} | "
+        f"{r['samples_per_s']:.1f} | {r['min_per_epoch']:.2f} | {r['steps']} | "
+        f"{r['min_of_steps']:.1f} |"
+    )

@@ -233,28 +233,15 @@ def _source_name(i: int) -> str:
     return "data" if i == 0 else f"data{i + 1}"  # "data" alone: skipped.json as before
 
 
-def _checkpoint_path(run: str, name: str | None):
-    from pathlib import Path
-
-    run_path = Path(run)
-    if run_path.is_file():
-        return run_path
-    for candidate in [name] if name else ["final.pt", "checkpoint.pt"]:
-        if (run_path / candidate).is_file():
-            return run_path / candidate
-    raise FileNotFoundError(
-        f"{run_path}: no {name or 'final.pt or checkpoint.pt'} in this run folder"
-    )
-
-
 def run_eval(args: argparse.Namespace) -> int:
     from masslift.estimator.checkpoint import load_checkpoint, model_from_checkpoint
     from masslift.estimator.data import build_cache
     from masslift.estimator.evaluate import predict_cache, write_report
     from masslift.estimator.metrics import format_table
+    from masslift.estimator.runs import resolve_checkpoint
 
     _set_threads(None)
-    path = _checkpoint_path(args.run, args.checkpoint)
+    path = resolve_checkpoint(args.run, args.checkpoint)
     state = load_checkpoint(path)
     config = state["config"]
     cache = build_cache(
@@ -313,17 +300,19 @@ def run_fit_density(args: argparse.Namespace) -> int:
 
 def run_bench_infer(args: argparse.Namespace) -> int:
     from masslift.estimator.bench import bench_infer
+    from masslift.estimator.runs import resolve_checkpoint
 
     _set_threads(args.threads)
-    path = None if args.run is None else _checkpoint_path(args.run, None)
+    path = None if args.run is None else resolve_checkpoint(args.run)
     print(bench_infer(path, args.model, args.preset, args.repeats))
     return 0
 
 
 def run_bench_train(args: argparse.Namespace) -> int:
-    from masslift.estimator.bench import bench_train
+    from masslift.estimator.bench import bench_train, train_row, train_table
 
     _set_threads(args.threads)
-    for line in bench_train(args.models, args.preset, args.steps, args.views):
-        print(line, flush=True)
+    print("\n".join(train_table(args.preset, args.views)), flush=True)
+    for record in bench_train(args.models, args.preset, args.steps, args.views):
+        print(train_row(record), flush=True)
     return 0

@@ -1,18 +1,21 @@
-"""`bench speed` plumbing: table parsing, failing probes recorded, report written."""
+"""`bench speed` plumbing: probe records, failing probes recorded, report written."""
 
 import json
 
 import pytest
 
 import masslift.benchmarks.speed as speed
-from masslift.benchmarks.speed import SpeedBenchConfig, parse_markdown_table, run_speed_bench
+from masslift.benchmarks.speed import SpeedBenchConfig, run_speed_bench
 
 
-def test_parse_markdown_table():
-    text = "title\n| a | b c |\n|---|---|\n| 1 | x |\n| 2 | y |\n\nmore text"
-    assert parse_markdown_table(text) == [{"a": "1", "b c": "x"}, {"a": "2", "b c": "y"}]
-    with pytest.raises(ValueError, match="no Markdown table"):
-        parse_markdown_table("nothing here")
+def test_train_probe_reads_the_records(monkeypatch):
+    import masslift.estimator.bench as estimator_bench
+
+    record = {"variant": "densenet", "image_px": 64, "batch": 16, "samples_per_s": 41.5}
+    monkeypatch.setattr(estimator_bench, "bench_train", lambda *a: iter([record]))
+    (row,) = speed.probe_train(SpeedBenchConfig(out=None, progress=False))
+    assert row["value"] == 41.5 and row["metric"] == "training samples/s (densenet, cpu preset)"
+    assert row["note"] == "64 px, batch 16"
 
 
 def test_failing_probe_is_recorded_and_others_reported(tmp_path, monkeypatch):
