@@ -11,7 +11,6 @@ from xml.etree import ElementTree as ET
 
 import mujoco
 
-from masslift.assets.obj_msh import obj_to_msh
 from masslift.assets.object_asset import ObjectAsset
 from masslift.assets.visual_spec import spec_from_tree
 
@@ -26,9 +25,8 @@ def load_object_spec(asset: ObjectAsset, *, visual_only: bool = False) -> mujoco
     compiling the hulls was more than half of a render scene's compile time. They are cut from
     the parsed tree (:func:`visual_tree`), because ``MjSpec.delete`` costs more than compiling
     them; the spec is built from the tree (:func:`spec_from_tree`), or by MuJoCo's parser if
-    the file is not the writer's subset. Its OBJ meshes come as MSH bytes in ``spec.assets``
-    where :func:`obj_to_msh` reads them (MuJoCo's OBJ reader was ~40% of the compile); a scene
-    the spec is attached to needs those assets too.
+    the file is not the writer's subset. Mesh and texture files are MuJoCo's to read, at the
+    absolute paths set here.
     """
     if visual_only:
         root = visual_tree(asset.mjcf_path)
@@ -40,31 +38,12 @@ def load_object_spec(asset: ObjectAsset, *, visual_only: bool = False) -> mujoco
     # resolve(): MuJoCo reads a relative file name against the spec's own folder, so a library
     # given as a relative path (``--objects objects/``) would have it prefixed twice.
     folder = asset.folder.resolve()
-    assets = {}
     for mesh in spec.meshes:
-        path = folder / mesh.file
-        mesh.file = str(path)
-        msh = _msh_of(path) if visual_only else None
-        if msh is not None:
-            mesh.file = f"{mesh.name}.msh"  # a name in the spec's virtual file system
-            assets[mesh.file] = msh
-    if assets:
-        spec.assets = assets
+        mesh.file = str(folder / mesh.file)
     for tex in spec.textures:
         if tex.file:
             tex.file = str(folder / tex.file)
     return spec
-
-
-def _msh_of(path: Path) -> bytes | None:
-    """The MSH bytes of OBJ file ``path``, or None (MuJoCo then reads the file and reports
-    what is wrong with it)."""
-    if path.suffix.lower() != ".obj":
-        return None
-    try:
-        return obj_to_msh(path.read_bytes())
-    except OSError:
-        return None
 
 
 def visual_tree(mjcf_path: Path) -> ET.Element:

@@ -23,6 +23,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from masslift.datagen.encode import PNG_COMPRESS_LEVEL
 from masslift.datagen.generate import DatagenConfig
 from masslift.datagen.run import RASTERISER_THREADS, RunOptions, generate_dataset
 from masslift.fileio import read_json
@@ -133,7 +134,8 @@ def run_benchmark(
             "LP_NUM_THREADS": os.environ.get("LP_NUM_THREADS", RASTERISER_THREADS),
         },
         "objects": {"kind": kind, "count": one["objects"], "build_s": build_s},
-        "image": "640x480, RGB PNG + uint16 depth PNG + 1-bit mask PNG + float depth, ISA-L level 0",
+        "image": "640x480, RGB PNG + uint16 depth PNG + 1-bit mask PNG + float depth, "
+        f"Pillow zlib level {PNG_COMPRESS_LEVEL}",
         "runs": runs,
         "speedup_wall": (runs[-1]["views_per_s_wall"] / one["views_per_s_wall"]),
         # Excludes process start-up: N busy workers render N x their per-process rate.

@@ -20,7 +20,6 @@ image by 1/8 pixel against K.
 
 from __future__ import annotations
 
-import functools
 import math
 import time
 from dataclasses import dataclass
@@ -28,7 +27,6 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from masslift.datagen import kernels
 from masslift.datagen.poses import (
     backproject,
     check_pose,
@@ -185,25 +183,43 @@ def _box_slices(r0: int, r1: int, c0: int, c1: int) -> tuple[slice, slice]:
     return (slice(r0, r1), slice(c0, c1)) if r0 < r1 else _EMPTY_BOX
 
 
-def _bounding_box(
-    hit: np.ndarray,
-    within: tuple[slice, slice] | None = None,
-    *,
-    bottom_up: bool = False,
-    channels: int = 1,
-) -> tuple[slice, slice]:
-    """(rows, cols) slices of the smallest box holding every nonzero pixel of (H, W) ``hit``
-    (stored bottom-up, as OpenGL reads back, if ``bottom_up``); rows count from the top.
+def bounding_box(hit: np.ndarray, within: tuple[slice, slice] | None = None) -> tuple[slice, slice]:
+    """(rows, cols) slices of the smallest box holding every nonzero pixel of (H, W) ``hit``,
+    or the empty box. ``within``: a box known to hold all of them (only it is scanned)."""
+    r0, c0 = (0, 0) if within is None else (within[0].start, within[1].start)
+    nonzero = (hit if within is None else hit[within]) != 0  # (h, w) bool
+    rows, cols = np.flatnonzero(nonzero.any(axis=1)), np.flatnonzero(nonzero.any(axis=0))
+    if rows.size == 0:
+        return _EMPTY_BOX
+    return (slice(r0 + int(rows[0]), r0 + int(rows[-1]) + 1),
+            slice(c0 + int(cols[0]), c0 + int(cols[-1]) + 1))  # fmt: skip
 
-    ``within``: a box known to hold all of them (only it is scanned). ``channels``: ``hit`` is
-    (H, channels * W) interleaved rows whose channels are equal, scanned as contiguous bytes
-    (a strided view of one channel took ~3x longer).
+
+def _image_rows(gl_buffer: np.ndarray) -> np.ndarray:
+    """A view of an OpenGL read-back in image row order: GL returns the bottom row first."""
+    return gl_buffer[::-1]
+
+
+def _crop_pixels(
+    z: np.ndarray, colour: np.ndarray, cover: np.ndarray | None, a: np.float32, b: np.float32
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """RGB on white (h, w, 3) uint8, planar depth (h, w) float32 and the mask (h, w) bool of
+    pixels showing a geom, from read-back pixels in image row order.
+
+    z (h, w) float32 is reversed-Z (0 at the far plane, where nothing is drawn): depth =
+    1 / (z a + b), in float32, with ``a = 1/near - 1/far`` and ``b = 1/far`` (finite at z = 0).
+    colour (h, w, 3) uint8 is the colour pass over black. cover (h, w) uint8, or None when
+    nothing transparent is drawn, is 255 (1 - T) with T the transmittance of transparent geoms
+    (which write no depth): adding 255 T puts them over white, and they are in the mask, with
+    depth 0 (a Kinect sees through glass).
     """
-    h, w = hit.shape[0], hit.shape[1] // channels
-    r0, r1, c0, c1 = (0, h, 0, w) if within is None else (
-        within[0].start, within[0].stop, within[1].start, within[1].stop)  # fmt: skip
-    t0, t1, b0, b1 = kernels.nonzero_box(hit, r0, r1, channels * c0, channels * c1, bottom_up)
-    return _box_slices(t0, t1, b0 // channels, -(-b1 // channels))
+    hit = z > 0
+    depth_m = np.reciprocal(z * a + b) * hit
+    if cover is None:
+        return np.where(hit[..., None], colour, np.uint8(255)), depth_m, hit
+    white = np.where(hit, 0, 255 - cover.astype(np.uint16))  # 255 T where nothing opaque
+    rgb = np.minimum(colour + white[..., None], 255).astype(np.uint8)
+    return rgb, depth_m, hit | (cover > 0)
 
 
 def _geom_boxes(
@@ -214,38 +230,51 @@ def _geom_boxes(
     field, tendons, flexes or skins)."""
     if model.ntendon or model.nflex or model.nskin:
         return None  # drawn too, but not geoms: no box bounds them here
-    ids = np.flatnonzero(_group_lookup(groups)[model.geom_group])
-    if _UNBOUNDED_GEOMS.intersection(model.geom_type[ids].tolist()):  # a set: np.isin took 40 us
+    ids = np.flatnonzero(np.isin(model.geom_group, groups))
+    if np.isin(model.geom_type[ids], _UNBOUNDED_GEOMS).any():
         return None
     return ids, model.geom_aabb[ids].copy()
 
 
-_UNBOUNDED_GEOMS = frozenset((int(mujoco.mjtGeom.mjGEOM_PLANE), int(mujoco.mjtGeom.mjGEOM_HFIELD)))
+_UNBOUNDED_GEOMS = (int(mujoco.mjtGeom.mjGEOM_PLANE), int(mujoco.mjtGeom.mjGEOM_HFIELD))
 
 
-@functools.lru_cache(maxsize=8)
-def _group_lookup(groups: tuple[int, ...]) -> np.ndarray:
-    """(mjNGROUP,) bool, True for the geom groups drawn (a lookup: np.isin on the model's
-    groups took ~0.15 ms a model)."""
-    shown = np.zeros(mujoco.mjNGROUP, bool)
-    shown[list(groups)] = True
-    shown.flags.writeable = False
-    return shown
+# The 8 corners of a unit box, (8, 3) signs.
+_CORNER_SIGNS = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
 
 
 def _projected_box(
     geom_boxes, geom_poses, T_world_cam: np.ndarray, K: np.ndarray, shape_hw
 ) -> tuple[slice, slice] | None:
-    """A pixel box holding the image of every geom box, or None (unbounded, or a geom reaches
-    behind the image plane, where the pinhole projection does not bound it). ``geom_poses``:
-    data's ``geom_xpos`` (ngeom, 3) and ``geom_xmat`` (ngeom, 9)."""
+    """A pixel box holding the image of every geom box, or None (unbounded, or a corner lies
+    on or behind the image plane, where the pinhole projection bounds nothing).
+
+    ``geom_boxes``: ids (G,) and boxes (G, 6) as :func:`_geom_boxes` gives them;
+    ``geom_poses``: data's ``geom_xpos`` (ngeom, 3) and ``geom_xmat`` (ngeom, 9);
+    ``T_world_cam`` (4, 4) OpenCV axes, K (3, 3). One pixel of margin on each side absorbs
+    rounding in the rasteriser.
+    """
     if geom_boxes is None:
         return None
-    r0, r1, c0, c1 = kernels.projected_box(*geom_poses, *geom_boxes, T_world_cam, K, *shape_hw)
-    return None if r0 < 0 else _box_slices(r0, r1, c0, c1)
+    ids, aabb = geom_boxes
+    if len(ids) == 0:
+        return _EMPTY_BOX
+    xpos, xmat = geom_poses[0][ids], geom_poses[1][ids].reshape(-1, 3, 3)
+    local = aabb[:, None, :3] + _CORNER_SIGNS * aabb[:, None, 3:]  # (G, 8, 3)
+    world = local @ xmat.transpose(0, 2, 1) + xpos[:, None]  # (G, 8, 3)
+    R, t = T_world_cam[:3, :3], T_world_cam[:3, 3]
+    cam = (world.reshape(-1, 3) - t) @ R  # (8 G, 3): R^T (world - t)
+    if not (cam[:, 2] > 1e-6).all():
+        return None
+    u = K[0, 0] * cam[:, 0] / cam[:, 2] + K[0, 2]
+    v = K[1, 1] * cam[:, 1] / cam[:, 2] + K[1, 2]
+    h, w = shape_hw
+    r0, r1 = max(0, math.floor(v.min()) - 1), min(h, math.floor(v.max()) + 2)
+    c0, c1 = max(0, math.floor(u.min()) - 1), min(w, math.floor(u.max()) + 2)
+    return _box_slices(r0, r1, c0, c1) if c0 < c1 else _EMPTY_BOX
 
 
-def _union(a: tuple[slice, slice], b: tuple[slice, slice]) -> tuple[slice, slice]:
+def union_box(a: tuple[slice, slice], b: tuple[slice, slice]) -> tuple[slice, slice]:
     if a[0].start == a[0].stop:
         return b
     if b[0].start == b[0].stop:
@@ -289,11 +318,9 @@ class RGBDRenderer:
         self._rect = mujoco.MjrRect(0, 0, self.camera.width_px, self.camera.height_px)
         h, w = self.camera.height_px, self.camera.width_px
         self._rgb_gl = np.empty((h, w, 3), dtype=np.uint8)  # bottom-up, as GL returns it
-        self._rgb_gl_rows = self._rgb_gl.reshape(h, 3 * w)  # the same memory, (H, 3 W)
         # The segmentation and transparency passes have their own buffer: reading them into
         # _rgb_gl would replace the colour image (the mask_geoms path returned near-black RGB).
         self._seg_gl = np.empty((h, w, 3), dtype=np.uint8)
-        self._seg_gl_rows = self._seg_gl.reshape(h, 3 * w)
         self._depth_gl = np.empty((h, w), dtype=np.float32)
         # Read-back of one box of the frame (any size up to the frame): flat, sliced per view.
         self._rgb_box = np.empty(3 * h * w, dtype=np.uint8)
@@ -324,8 +351,8 @@ class RGBDRenderer:
         model.vis.map.znear = cam.znear_m / extent
         model.vis.map.zfar = cam.zfar_m / extent
         model.vis.quality.offsamples = 0
-        # Shadows are off (see below): without this MjrContext allocates a 4096^2 shadow map,
-        # which took 65 of the 77 ms that switching to a new object cost on llvmpipe.
+        # Shadows are off (see _upload): without this MjrContext allocates an unused 4096^2
+        # shadow map for every model.
         model.vis.quality.shadowsize = 0
         model.vis.headlight.active = int(self.headlight)
         self._geom_boxes = _geom_boxes(model, self.geom_groups)
@@ -337,8 +364,7 @@ class RGBDRenderer:
         """Upload the model's meshes and textures and make its scene buffers (MuJoCo's calls).
 
         Done at the first render after :meth:`set_model`, once that call's poses and camera
-        are checked: code run right after the upload runs from cold caches (the checks took
-        ~0.2 ms more an object after it).
+        are checked.
         """
         model = self.model
         t0 = time.perf_counter()
@@ -394,9 +420,7 @@ class RGBDRenderer:
         mask_geoms: np.ndarray | None = None,
     ) -> list[RGBDCrop]:
         """:meth:`render_crop` at each of ``poses`` (``T_world_cam`` (4, 4), or None for the
-        camera's pose in ``data``). Every pose is checked before the first render, and what
-        happens between two renders is kept short: code run right after the rasteriser runs
-        from cold caches (this saved ~0.1 ms a view against one render_crop per view)."""
+        camera's pose in ``data``). Every pose is checked before the first render."""
         cam_id, K = self._camera(camera)
         saved = (data.cam_xpos[cam_id].copy(), data.cam_xmat[cam_id].copy())
         # Every given pose checked at once; None is the camera's own pose in data.
@@ -407,8 +431,8 @@ class RGBDRenderer:
         # Each crop's pose a row of T_all: new in this call and kept by nothing else.
         targets = list(zip(T_all, zip(xpos_all, xmat_all, strict=True), strict=True))
         seg_ids = None if mask_geoms is None else np.asarray(mask_geoms, int)
-        alpha_below_1 = self._alpha_below_1()  # before the upload, which leaves caches cold
-        # data's arrays fetched once: each attribute read makes a new numpy view (~1 us).
+        alpha_below_1 = self._alpha_below_1()
+        # data's arrays fetched once: each attribute read makes a new numpy view.
         cam_xpos, cam_xmat = data.cam_xpos, data.cam_xmat
         geom_poses = (data.geom_xpos, data.geom_xmat)
         self._vcam.fixedcamid = cam_id
@@ -473,12 +497,16 @@ class RGBDRenderer:
         if h == 0:  # nothing in view (an empty box is _EMPTY_BOX)
             empty = np.zeros((0, 0), np.float32)
             return np.zeros((0, 0, 3), np.uint8), empty, empty.astype(bool), _EMPTY_BOX
-        # The box alone: reading back the whole frame cost ~0.75 ms more per view.
+        # The box alone: it holds everything drawn, and the rest of the frame is background.
         depth_box = self._depth_box[: h * w].reshape(h, w)  # bottom-up, like the frame
-        rgb_box = self._rgb_box[: 3 * h * w].reshape(h, 3 * w)
+        rgb_box = self._rgb_box[: 3 * h * w].reshape(h, w, 3)
         self._read(mujoco.MjrRect(c0, H - r1, w, h), rgb_box, depth_box)
-        rgb, depth, mask, t0, t1, l0, l1 = kernels.crop_tight(depth_box, rgb_box, *ab)
-        return rgb, depth, mask, _box_slices(r0 + t0, r0 + t1, c0 + l0, c0 + l1)
+        z, colour = _image_rows(depth_box), _image_rows(rgb_box)
+        tight = bounding_box(z)  # in the box's coordinates
+        rgb, depth, mask = _crop_pixels(z[tight], colour[tight], None, *ab)
+        rows, cols = tight
+        return rgb, depth, mask, _box_slices(r0 + rows.start, r0 + rows.stop,
+                                             c0 + cols.start, c0 + cols.stop)  # fmt: skip
 
     def _extract(self, geom_poses, pose, K, seg_ids, transparent: bool, ab) -> tuple:
         """(rgb, depth, mask, roi) of the view just drawn and read back whole, with the extra
@@ -486,15 +514,15 @@ class RGBDRenderer:
         # Everything drawn lies in the projection of the geoms' boxes: only that part of the
         # frame needs scanning for the tight box.
         bound = _projected_box(self._geom_boxes, geom_poses, pose, K, self._depth_gl.shape)
-        roi = _bounding_box(self._depth_gl, bound, bottom_up=True)
+        roi = bounding_box(_image_rows(self._depth_gl), bound)
         # The segmentation first: both passes read back into _seg_gl.
         seg = None if seg_ids is None else self._segment(seg_ids)
         if seg is not None:
-            roi = _union(roi, _bounding_box(seg, bound))
+            roi = union_box(roi, bounding_box(seg, bound))
         if transparent:
             self._transparent_coverage()
-            coverage = _bounding_box(self._seg_gl_rows, bound, bottom_up=True, channels=3)
-            roi = _union(roi, coverage)
+            coverage = bounding_box(_image_rows(self._seg_gl)[..., 0], bound)
+            roi = union_box(roi, coverage)
         return (*self._crop(roi, transparent, seg, ab), roi)
 
     def _camera(self, camera: str | int) -> tuple[int, np.ndarray]:
@@ -504,9 +532,7 @@ class RGBDRenderer:
             return known
         cam_id = camera if isinstance(camera, int) else self.model.camera(camera).id
         K = model_camera_K(self.model, cam_id, self.camera.width_px, self.camera.height_px)
-        # On Python floats: np.allclose cost ~0.15 ms of every object here. NaN fails the
-        # comparison, so it is refused too.
-        if not all(abs(x - y) <= 1e-3 for x, y in zip(K.flat, self.camera.K.flat, strict=True)):
+        if not np.allclose(K, self.camera.K, rtol=0.0, atol=1e-3):  # NaN is refused too
             raise ValueError(
                 f"model camera {camera!r} renders with K {K.round(3).tolist()}, not the "
                 f"configured {self.camera.K.tolist()} (add it with KinectCamera.add_to_spec)"
@@ -519,18 +545,15 @@ class RGBDRenderer:
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """RGB on white, linear depth and mask inside ``roi``, from the read-back buffers
         (and the coverage pass in ``_seg_gl`` if ``transparent``)."""
-        a, b = ab
-        (r0, r1), (c0, c1) = (roi[0].start, roi[0].stop), (roi[1].start, roi[1].stop)
-        cover = self._seg_gl_rows if transparent else None
-        rgb, depth, mask = kernels.crop_view(
-            self._depth_gl, self._rgb_gl_rows, cover, r0, c0, r1 - r0, c1 - c0, a, b
-        )
+        z, colour = _image_rows(self._depth_gl)[roi], _image_rows(self._rgb_gl)[roi]
+        cover = _image_rows(self._seg_gl)[roi][..., 0] if transparent else None  # equal channels
+        rgb, depth, mask = _crop_pixels(z, colour, cover, *ab)
         if seg is not None:
             mask = seg[roi].copy()
         return rgb, depth, mask
 
     def _depth_coefficients(self) -> tuple[np.float32, np.float32]:
-        """``a, b`` of the reversed-Z buffer: depth = 1 / (z * a + b) (see kernels.crop_view)."""
+        """``a, b`` of the reversed-Z buffer: depth = 1 / (z * a + b) (see :func:`_crop_pixels`)."""
         # The frustum MuJoCo actually used: robust to how it derives near/far from the model.
         glcam = self._scene.camera[0]
         near, far = float(glcam.frustum_near), float(glcam.frustum_far)
@@ -548,7 +571,7 @@ class RGBDRenderer:
 
     def _any_transparent(self, alpha_below_1: bool) -> bool:
         """Whether the scene just updated holds a transparent geom."""
-        # The loop over the scene's geoms costs ~15 us: only when the model has such alphas.
+        # Only a model with such alphas can draw one: the others skip the loop over geoms.
         if not alpha_below_1:
             return False
         geoms = self._scene.geoms

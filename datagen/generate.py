@@ -2,13 +2,15 @@
 
 Folder layout (``DATA/objects/<id>/``)::
 
-    rgb_<view>.png      # (H, W, 3) uint8, white background
-    depth_<view>.png    # (H, W) uint16 planar depth in millimetres, 0 = no measurement
-    mask_<view>.png     # (H, W) 1-bit, 1 on object pixels
+    rgb_<view>.png      # (h, w, 3) uint8: the view's crop of the (H, W) frame, which is
+                        # white outside it
+    depth_<view>.png    # (h, w) uint16 planar depth in millimetres, 0 = no measurement
+    mask_<view>.png     # (h, w) 1-bit, 1 on object pixels
     depth_m.npy         # (N,) float32 planar depth in metres at full precision: for each
                         # view, the depth PNG's nonzero pixels in row-major order
-    cameras.json        # K, image size and per-view T_obj_cam (OpenCV axes), angles and
-                        # depth_values: the [start, stop) of that view's run in depth_m.npy
+    cameras.json        # K, image size (H, W) and per view: T_obj_cam (OpenCV axes), angles,
+                        # crop_top_left_px (where the crop lies in the frame) and
+                        # depth_values (the [start, stop) of the view's run in depth_m.npy)
     surface_points.npy  # (N, 3) float32 points uniform on the object's surface, object frame
     object.json         # the ObjectAsset record the views were rendered from
     meta.json           # format version, fingerprint of options + object and every file's
@@ -25,23 +27,22 @@ import functools
 import json
 import os
 import time
+import zlib
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import mujoco
 import numpy as np
-import orjson
-from isal import isal_zlib
 
 from masslift.assets.object_asset import ObjectAsset
-from masslift.datagen import kernels
-from masslift.datagen.camera import KinectCamera, RGBDCrop, RGBDRenderer
-from masslift.datagen.encode import (
-    encode_npy,
-    encode_view,
-    npy_pieces,
-    prepare_constant_rows,
+from masslift.datagen.camera import (
+    KinectCamera,
+    RGBDCrop,
+    RGBDRenderer,
+    bounding_box,
+    union_box,
 )
+from masslift.datagen.encode import encode_npy, encode_view
 from masslift.datagen.noise import NOISE_MODELS, KinectNoiseConfig, apply_kinect_v1_noise
 from masslift.datagen.poses import invert_pose
 from masslift.datagen.scene import (
@@ -75,7 +76,8 @@ from masslift.fileio import (
 #    fewer bytes).
 # 6: cameras.json and meta.json written by orjson (the same values; floats such as 1e-05 now
 #    read 0.00001).
-FORMAT_VERSION = 6
+# 7: PNGs written by Pillow, JSON by the json module; the PNGs hold the view's crop.
+FORMAT_VERSION = 7
 META_JSON = "meta.json"
 CAMERAS_JSON = "cameras.json"
 DEPTH_NPY = "depth_m.npy"
@@ -138,7 +140,7 @@ class DatagenConfig:
     def from_json_dict(cls, d: dict) -> DatagenConfig:
         d = dict(d)
         d.pop("format_version", None)
-        # Datasets made before PNG deflate was fixed to ISA-L level 0 stored its level here.
+        # The dataset.json of old datasets records a PNG level, no longer an option.
         d.pop("png_level", None)
         d["noise_config"] = KinectNoiseConfig(**d.get("noise_config", {}))
         d["camera"] = KinectCamera(**d.get("camera", {}))
@@ -171,20 +173,46 @@ def sample_surface(scene: ObjectScene, n: int, rng: np.random.Generator) -> np.n
     not_mesh = geoms[model.geom_type[geoms] != int(mujoco.mjtGeom.mjGEOM_MESH)]
     if len(not_mesh):
         raise ValueError(f"{model.geom(int(not_mesh[0])).name}: visual geom is not a mesh")
-    meshes = model.geom_dataid[geoms]
     # The geoms' poses in the object frame: T_obj_world @ T_world_geom.
     T_obj_world = invert_pose(scene.T_world_obj)
     R, t = T_obj_world[:3, :3], T_obj_world[:3, 3]
-    xmat = (R @ data.geom_xmat[geoms].reshape(-1, 3, 3)).reshape(-1, 9)  # (G, 9)
-    xpos = data.geom_xpos[geoms] @ R.T + t  # (G, 3)
-    u, r1, r2 = rng.random((3, n))  # one call, the same numbers as three in turn
-    points, area_m2 = kernels.surface_points(
-        model.mesh_vert, model.mesh_face, model.mesh_vertadr[meshes], model.mesh_faceadr[meshes],
-        model.mesh_facenum[meshes], xmat, xpos, u, r1, r2,
-    )  # fmt: skip
+    triangles = []
+    for geom in geoms:
+        mesh = model.geom_dataid[geom]
+        face0, n_faces = model.mesh_faceadr[mesh], model.mesh_facenum[mesh]
+        faces = model.mesh_face[face0 : face0 + n_faces] + model.mesh_vertadr[mesh]  # (F, 3)
+        corners = model.mesh_vert[faces].astype(np.float64)  # (F, 3, 3), the geom's frame
+        rotation = R @ data.geom_xmat[geom].reshape(3, 3)
+        triangles.append(corners @ rotation.T + (R @ data.geom_xpos[geom] + t))
+    points, area_m2 = sample_triangles(np.concatenate(triangles), n, rng)
     if not area_m2 > 0:
         raise ValueError("the object's visual meshes have no surface area")
     return points
+
+
+def sample_triangles(
+    triangles: np.ndarray, n: int, rng: np.random.Generator
+) -> tuple[np.ndarray, float]:
+    """(n, 3) float32 points uniform over the area of (F, 3, 3) ``triangles`` (F triangles of
+    3 corners), and that area (zeros and 0 when there is none).
+
+    A face is picked with probability proportional to its area (a face without area is never
+    picked), then a point in it (Osada et al. 2002: s = sqrt(r1),
+    p = (1 - s) a + s (1 - r2) b + s r2 c), from one ``rng.random((3, n))`` draw.
+    """
+    a, b, c = triangles[:, 0], triangles[:, 1], triangles[:, 2]  # (F, 3) each
+    double_area = np.linalg.norm(np.cross(b - a, c - a), axis=1)  # (F,)
+    cdf = np.cumsum(double_area)
+    total = float(cdf[-1]) if len(cdf) else 0.0
+    if not total > 0:
+        return np.zeros((n, 3), np.float32), 0.0
+    u, r1, r2 = rng.random((3, n))
+    # side="right": the first face whose cumulative area exceeds u * total, never one without
+    # area; the clip catches u * total rounding up to the last entry.
+    face = np.minimum(np.searchsorted(cdf, u * total, side="right"), len(cdf) - 1)
+    s, r2 = np.sqrt(r1)[:, None], r2[:, None]
+    points = (1 - s) * a[face] + s * (1 - r2) * b[face] + s * r2 * c[face]
+    return points.astype(np.float32), 0.5 * total
 
 
 def asset_digest(asset: ObjectAsset) -> str:
@@ -217,18 +245,13 @@ def object_fingerprint(
     }
 
 
-def file_check(data: bytes | tuple) -> str:
-    """What meta.json records of a file to tell that it is whole: its CRC-32 (of the pieces'
-    concatenation when ``data`` is a tuple of buffers).
+def file_check(data: bytes) -> str:
+    """What meta.json records of a file to tell that it is whole: its CRC-32.
 
     A check against truncation and damage (a power cut before the page cache reached the
-    disk), not against tampering: ISA-L's CRC-32 runs at ~11 GB/s, SHA-256 at ~1.4 here, and
-    hashing an object's ~1.8 MB with SHA-256 took 1.3 ms of every object's 100.
+    disk), not against tampering.
     """
-    crc = 0
-    for piece in data if isinstance(data, tuple) else (data,):
-        crc = isal_zlib.crc32(piece, crc)
-    return f"crc32:{crc:08x}"
+    return f"crc32:{zlib.crc32(data):08x}"
 
 
 def is_complete(folder: Path, expected: dict) -> bool:
@@ -253,34 +276,15 @@ def is_complete(folder: Path, expected: dict) -> bool:
 
 
 def _json_bytes(obj) -> bytes:
-    # orjson: the standard json module took ~0.25 ms for an object's cameras.json here, most
-    # of it in float repr (~1 us a float). Shortest round-trip floats, sorted keys, compact.
-    return orjson.dumps(obj, option=orjson.OPT_SORT_KEYS | orjson.OPT_APPEND_NEWLINE)
+    """Sorted keys and shortest round-trip floats: the same object gives the same bytes."""
+    return (json.dumps(obj, sort_keys=True) + "\n").encode()
 
 
-def _write_plain(folder_fd: int, name: str, data: bytes | tuple) -> None:
-    """Write a new file ``name`` in the folder open as ``folder_fd``: ``data``, or the
-    concatenation of a tuple of buffers (one ``writev``)."""
-    # Inside the scratch directory: the folder rename publishes the files atomically and
-    # meta.json's checks catch anything a crash corrupted, so no fsync per file (~1 ms each).
-    # A raw descriptor relative to the folder's: half the cost of a buffered file object,
-    # and half again of opening by full path (~18 us per file instead of ~36 here).
-    fd = os.open(name, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666, dir_fd=folder_fd)
-    try:
-        if not isinstance(data, tuple):
-            written = os.write(fd, data)
-            if written == len(data):  # the usual case: one call
-                return
-            data = (memoryview(data)[written:],)
-        views = [memoryview(p).cast("B") for p in data]
-        while views:  # writev may stop short (a signal, a full disk): resume where it did
-            written = os.writev(fd, views)
-            while views and written >= len(views[0]):
-                written -= len(views.pop(0))
-            if views:
-                views[0] = views[0][written:]
-    finally:
-        os.close(fd)
+def _write_file(path: Path, data: bytes) -> None:
+    """Write a new file. Inside the scratch folder no fsync is needed: the folder's rename
+    publishes the files, and meta.json's checks catch anything a crash damaged."""
+    with open(path, "xb") as f:
+        f.write(data)
 
 
 class _Stopwatch:
@@ -355,15 +359,11 @@ def render_object(
         "files": {name: file_check(data) for name, data in sorted(files.items())},
     }
     with atomic_directory(out_folder) as tmp:
-        folder_fd = os.open(tmp, os.O_RDONLY | os.O_DIRECTORY)
-        try:
-            for name, data in files.items():
-                _write_plain(folder_fd, name, data)
-            # Last. Not fsynced (that was ~5 ms per object): is_complete checks every file on
-            # resume, so an object that a power cut left damaged or empty is rendered again.
-            _write_plain(folder_fd, META_JSON, _json_bytes(meta))
-        finally:
-            os.close(folder_fd)
+        for name, data in files.items():
+            _write_file(tmp / name, data)
+        # Last, and not fsynced: is_complete checks every file on resume, so an object that a
+        # power cut left damaged or empty is rendered again.
+        _write_file(tmp / META_JSON, _json_bytes(meta))
     clock.switch(None)
     return ObjectResult(
         object_id=asset.id,
@@ -389,9 +389,7 @@ def _render_views(
     files: dict[str, bytes] = {}
     values, n_values = [], 0
     camera_views = {}
-    # All views are rendered before any is encoded: alternating the rasteriser and the
-    # encoders evicted each other's code and tables from the caches (encoding took 0.83 ms
-    # a view that way, 0.69 like this).
+    # All views are rendered in one call, then encoded.
     clock.switch("postprocess")  # what render_crops() does besides MuJoCo's calls
     before = renderer.render_time_s
     crops = renderer.render_crops(
@@ -421,29 +419,28 @@ def _render_views(
             "elevation_deg": view.elevation_deg,
             "distance_m": view.distance_m,
             "depth_values": [n_values, n_values + len(view_values)],
+            "crop_top_left_px": list(crop.top_left),
         }
         n_values += len(view_values)
-    files[DEPTH_NPY] = npy_pieces(values)  # written piece by piece, never joined
+    files[DEPTH_NPY] = encode_npy(np.concatenate(values))
     return files, camera_views
 
 
 def _add_noise(crop: RGBDCrop, config: DatagenConfig, seed: int) -> RGBDCrop:
-    """The Kinect noise model on the full frame (it may move depth off the object's box)."""
+    """The Kinect noise model on the full frame; the crop grows to hold any depth it moved."""
     frame = crop.to_frame()
     depth = apply_kinect_v1_noise(frame.depth_m, frame.K, np.random.default_rng(seed),
                                   config.noise_config)  # fmt: skip
     if config.scene == "object":
         depth = np.where(frame.mask, depth, np.float32(0))  # contract: 0 off-object
-    full = (slice(0, crop.shape_hw[0]), slice(0, crop.shape_hw[1]))
-    return RGBDCrop(frame.rgb, depth, frame.mask, full, crop.shape_hw, frame.K, frame.T_world_cam)
+    roi = union_box(crop.roi, bounding_box(depth > 0))
+    return RGBDCrop(frame.rgb[roi], depth[roi], frame.mask[roi], roi, crop.shape_hw, frame.K,
+                    frame.T_world_cam)  # fmt: skip
 
 
 def _encode_view(crop: RGBDCrop, name: str, files: dict[str, bytes]) -> np.ndarray:
-    """Add the view's three PNGs to ``files``; returns its float depth values (N,)."""
-    rgb, depth, mask, values = encode_view(
-        crop.rgb, crop.depth_m, crop.mask, at=crop.top_left, size=crop.shape_hw,
-        what=f"view {name!r}",
-    )  # fmt: skip
+    """Add the view's three PNGs (its crop) to ``files``; returns its float depth values (N,)."""
+    rgb, depth, mask, values = encode_view(crop.rgb, crop.depth_m, crop.mask, what=f"view {name!r}")
     files[view_png("rgb", name)] = rgb
     files[view_png("depth", name)] = depth
     files[view_png("mask", name)] = mask
@@ -462,7 +459,6 @@ def warm_up(pool: RendererPool, config: DatagenConfig) -> None:
         scene.data, CAMERA_NAME, [view.T_ref_cam], mask_geoms=_mask_geoms(scene, config)
     )
     _encode_view(crop, view.name, {})
-    prepare_constant_rows(*crop.shape_hw)
 
 
 def _scene_views(table_top_z_m: float | None, dims_m, config: DatagenConfig) -> tuple[View, ...]:

@@ -12,8 +12,6 @@ import math
 import mujoco
 import numpy as np
 
-from masslift.datagen import kernels
-
 # MuJoCo camera frame (x right, y up, looking along -z) -> OpenCV (x right, y down, z forward).
 _CV_FROM_MJ = np.diag([1.0, -1.0, -1.0])
 _CV_FROM_MJ_DIAG = np.diag(_CV_FROM_MJ)  # R @ _CV_FROM_MJ == R * this, per column
@@ -32,13 +30,6 @@ def backproject(depth_m: np.ndarray, K: np.ndarray, mask: np.ndarray | None = No
     return np.stack([x, y, d], axis=1)
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    # np.cross on 3-vectors costs ~25 us of argument handling; this is the same arithmetic.
-    return np.array(
-        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-    )
-
-
 def look_at(eye_m, target_m, up=(0.0, 0.0, 1.0)) -> np.ndarray:
     """(4, 4) camera-to-world pose, OpenCV axes, at ``eye_m`` looking at ``target_m``.
 
@@ -52,11 +43,11 @@ def look_at(eye_m, target_m, up=(0.0, 0.0, 1.0)) -> np.ndarray:
         raise ValueError(f"look_at: eye {eye.tolist()} coincides with the target")
     forward /= norm
     for candidate in (up, (0.0, 1.0, 0.0), (1.0, 0.0, 0.0)):
-        right = _cross(forward, np.asarray(candidate, dtype=float))
+        right = np.cross(forward, np.asarray(candidate, dtype=float))
         if math.sqrt(float(right @ right)) > 1e-6:
             break
     right /= math.sqrt(float(right @ right))
-    down = _cross(forward, right)
+    down = np.cross(forward, right)
     T = np.eye(4)
     T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = right, down, forward, eye
     return T
@@ -95,8 +86,7 @@ def mujoco_to_pose(pos: np.ndarray, xmat: np.ndarray) -> np.ndarray:
 
 
 def invert_pose(T: np.ndarray) -> np.ndarray:
-    """The inverse (4, 4) of a rigid pose ``T`` (4, 4): ``[R^T, -R^T t]`` (np.linalg.inv took
-    ~0.1 ms of every object, mostly argument handling)."""
+    """The inverse (4, 4) of a rigid pose ``T`` (4, 4): ``[R^T, -R^T t]``."""
     R_inv = T[:3, :3].T
     inv = np.eye(4)
     inv[:3, :3] = R_inv
@@ -111,12 +101,7 @@ def check_pose(T: np.ndarray, what: str) -> np.ndarray:
 
 def check_poses(Ts, what: str) -> np.ndarray:
     """The poses ``Ts`` (each (4, 4)) as one new (N, 4, 4) float64 array, refused unless all are
-    finite with proper rotations (orthonormal to 1e-6, determinant > 0).
-
-    One compiled pass over all of them: the renderer checks every view's pose before the
-    first render, and 14 poses one at a time took ~0.18 ms of every object (~0.07 as numpy
-    array operations, whose per-call cost dominates at this size).
-    """
+    finite with proper rotations (orthonormal to 1e-6, determinant > 0)."""
     if len(Ts) == 0:
         return np.zeros((0, 4, 4))
     try:
@@ -126,10 +111,11 @@ def check_poses(Ts, what: str) -> np.ndarray:
     if T is None or T.shape[1:] != (4, 4):
         bad = next((np.shape(P) for P in Ts if np.shape(P) != (4, 4)), np.shape(T))
         raise ValueError(f"{what} must be a finite 4x4 matrix, got shape {bad}")
-    finite, worst, det = kernels.pose_errors(T)
-    if not finite:
+    if not np.isfinite(T).all():
         raise ValueError(f"{what} must be a finite 4x4 matrix, got non-finite entries")
-    if not (worst <= 1e-6 and det > 0):
+    R = T[:, :3, :3]  # (N, 3, 3)
+    off_identity = np.abs(R @ R.transpose(0, 2, 1) - np.eye(3)).max()
+    if not (off_identity <= 1e-6 and np.linalg.det(R).min() > 0):
         raise ValueError(f"{what} rotation is not a proper rotation matrix")
     return T
 

@@ -12,9 +12,9 @@ import numpy as np
 from PIL import Image, ImageDraw
 
 from masslift.datagen.encode import encode_png
-from masslift.datagen.generate import META_JSON, OBJECT_JSON, view_png
+from masslift.datagen.generate import CAMERAS_JSON, META_JSON, OBJECT_JSON
 from masslift.datagen.index import OBJECTS_DIR
-from masslift.datagen.reader import read_float_depth, read_png
+from masslift.datagen.reader import read_float_depth, read_view_png
 from masslift.fileio import atomic_write_bytes
 
 COLUMNS = 2  # view pairs per row
@@ -52,10 +52,11 @@ def contact_sheet(dataset_root: str | Path, object_id: str | None = None) -> np.
         raise FileNotFoundError(f"{folder}: no finished object {object_id!r} to preview")
     views = json.loads(meta_path.read_text())["views"]
     info = json.loads((folder / OBJECT_JSON).read_text())
+    cameras = json.loads((folder / CAMERAS_JSON).read_text())
     tiles = []
     for view in views:
-        rgb = read_png(folder / view_png("rgb", view))
-        depth = depth_colormap(read_float_depth(folder, view))
+        rgb = read_view_png(folder, "rgb", view, cameras)
+        depth = depth_colormap(read_float_depth(folder, view, cameras))
         pair = Image.fromarray(np.concatenate([rgb, depth], axis=1))
         w, h = int(pair.width * SCALE), int(pair.height * SCALE)
         tile = Image.new("RGB", (w, h + LABEL_PX), "white")

@@ -85,19 +85,46 @@ def read_png(path: Path) -> np.ndarray:
         raise ValueError(f"{path}: unreadable PNG ({e})") from None
 
 
-def read_float_depth(object_folder: Path, view: str, cameras: dict | None = None) -> np.ndarray:
-    """(H, W) float32 depth of ``view``: its run of depth_m.npy on the depth PNG's pixels."""
-    cameras = cameras if cameras is not None else read_json(object_folder / CAMERAS_JSON)
+# What a full frame holds outside a view's crop: white, no depth, not the object.
+_OUTSIDE = {"rgb": 255, "depth": 0, "mask": False}
+
+
+def read_view_png(object_folder: Path, kind: str, view: str, cameras: dict) -> np.ndarray:
+    """The full (H, W[, 3]) frame of a view's ``kind`` ("rgb", "depth", "mask") PNG: datagen
+    stores the view's crop, placed at its ``crop_top_left_px`` (see generate.py)."""
+    path = object_folder / view_png(kind, view)
+    crop = read_png(path)
+    record = _view_record(object_folder, view, cameras)
+    top, left = record["crop_top_left_px"]
+    h, w = cameras["height_px"], cameras["width_px"]
+    if not (0 <= top and top + crop.shape[0] <= h and 0 <= left and left + crop.shape[1] <= w):
+        raise ValueError(
+            f"{path}: crop {crop.shape[:2]} at ({top}, {left}) lies outside the {h}x{w} frame"
+        )
+    frame = np.full((h, w, *crop.shape[2:]), _OUTSIDE[kind], dtype=crop.dtype)
+    frame[top : top + crop.shape[0], left : left + crop.shape[1]] = crop
+    return frame
+
+
+def _view_record(object_folder: Path, view: str, cameras: dict) -> dict:
     where = object_folder / CAMERAS_JSON
     record = cameras.get("views", {}).get(view)
     if record is None:
         raise ValueError(f"{where}: no view {view!r}")
-    if "depth_values" not in record:
+    missing = [k for k in ("depth_values", "crop_top_left_px") if k not in record]
+    if missing:
         raise ValueError(
-            f"{where}: view {view!r} has no depth_values (a dataset of format 2 or older, "
-            "with depth_m.npz: generate it again with this version)"
+            f"{where}: view {view!r} has no {' or '.join(missing)} (a dataset of an older "
+            f"format: generate it again with this version)"
         )
-    start, stop = record["depth_values"]
+    return record
+
+
+def read_float_depth(object_folder: Path, view: str, cameras: dict | None = None) -> np.ndarray:
+    """(H, W) float32 depth of ``view``: its run of depth_m.npy on the depth PNG's pixels."""
+    cameras = cameras if cameras is not None else read_json(object_folder / CAMERAS_JSON)
+    where = object_folder / CAMERAS_JSON
+    start, stop = _view_record(object_folder, view, cameras)["depth_values"]
     path = object_folder / DEPTH_NPY
     try:
         values = np.load(path, mmap_mode="r", allow_pickle=False)  # reads only this view's run
@@ -105,7 +132,7 @@ def read_float_depth(object_folder: Path, view: str, cameras: dict | None = None
         raise FileNotFoundError(f"{path}: file not found") from None
     if not 0 <= start <= stop <= len(values):
         raise ValueError(f"{where}: depth_values {[start, stop]} of view {view!r} outside {path}")
-    depth_mm = read_png(object_folder / view_png("depth", view))
+    depth_mm = read_view_png(object_folder, "depth", view, cameras)
     return scatter_depth(depth_mm, values[start:stop], f"{path} (view {view!r})")
 
 
@@ -181,13 +208,14 @@ class RGBDDataset(Dataset):
         if self.depth_source == "float":
             depth = read_float_depth(folder, view, cams)
         else:
-            depth = read_png(self.root / row["depth_path"]).astype(np.float32) / DEPTH_PNG_SCALE
+            depth_mm = read_view_png(folder, "depth", view, cams)
+            depth = depth_mm.astype(np.float32) / DEPTH_PNG_SCALE
         dims = np.array([row["dim_x_m"], row["dim_y_m"], row["dim_z_m"]], dtype=np.float64)
         K = np.asarray(cams["K"], dtype=np.float64)
         item = {
-            "rgb": read_png(self.root / row["rgb_path"]),
+            "rgb": read_view_png(folder, "rgb", view, cams),
             "depth_m": depth,
-            "mask": read_png(self.root / row["mask_path"]) > 0,
+            "mask": read_view_png(folder, "mask", view, cams),
             "K": K,
             "T_obj_cam": np.asarray(cams["views"][view]["T_obj_cam"], dtype=np.float64),
             "surface_points_m": self._surface_points(oid),

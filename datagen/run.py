@@ -30,7 +30,6 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 from masslift.assets.object_asset import ASSET_JSON, ObjectAsset
-from masslift.datagen import kernels
 from masslift.datagen.generate import (
     DatagenConfig,
     ObjectResult,
@@ -99,9 +98,8 @@ def _init_worker(config_json: dict) -> None:
 
 
 def _warm_up(config_json: dict) -> None:
-    """Before the first object: the kernels (compiled, or loaded from numba's cache), the GL
-    context and the shaders, so that start-up is not counted in that object's time."""
-    kernels.warm_up()
+    """Before the first object: the GL context and the shaders, so that start-up is not
+    counted in that object's time."""
     # Best effort: if rendering cannot work here, every object records why (a broken
     # initializer would instead look like dead workers).
     try:

@@ -117,8 +117,6 @@ def build_scene(
         frame.attach_body(child.body("object"), OBJECT_PREFIX, "")
     except ValueError as e:
         raise ValueError(f"{where}: scene does not compile: {e}") from None
-    if child.assets:  # the object's meshes as MSH bytes (see load_object_spec)
-        spec.assets = {**spec.assets, **child.assets}
     return _compiled(spec, origin, top_z, where)
 
 

@@ -58,17 +58,3 @@ def library_factory():
 @pytest.fixture
 def textured_factory():
     return make_textured
-
-
-def crop_boxes(rng: np.random.Generator, height: int, width: int, n_random: int = 20) -> list:
-    """(top, left, h, w) crops of a height x width image: the whole image, empty crops, the
-    bottom-right pixel, crops on each edge, then random ones (all clipped to the image)."""
-    fixed = [(0, 0, height, width), (0, 0, 0, 0), (3, 4, 0, 5), (height - 1, width - 1, 1, 1),
-             (0, 3, 5, 6), (height - 5, 0, 5, width), (7, 2, 5, 9)]  # fmt: skip
-    rand = [tuple(int(x) for x in rng.integers(0, 9, 4)) for _ in range(n_random)]
-    return [(t, c, min(h, height - t), min(w, width - c)) for t, c, h, w in fixed + rand]
-
-
-@pytest.fixture
-def boxes_of():
-    return crop_boxes

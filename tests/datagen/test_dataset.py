@@ -10,7 +10,7 @@ from masslift.assets.object_asset import ObjectAsset
 from masslift.assets.primitives import write_primitive
 from masslift.datagen.camera import backproject
 from masslift.datagen.generate import DatagenConfig
-from masslift.datagen.reader import RGBDDataset, read_float_depth, read_png
+from masslift.datagen.reader import RGBDDataset, read_float_depth, read_png, read_view_png
 from masslift.datagen.run import RunOptions, generate_dataset
 
 SERIAL = RunOptions(workers=1, progress=False)
@@ -74,8 +74,13 @@ def test_dataset_contract_geometry_and_split(library, tmp_path):
             axis = np.abs(surface / half).argmax(axis=1)
             sign = np.sign(surface[np.arange(len(surface)), axis])
             assert len(set(zip(axis.tolist(), sign.tolist(), strict=True))) == 6
-        png_depth = read_png(out / ds.views.iloc[i]["depth_path"]) / 1000.0
-        assert np.abs(png_depth - depth).max() <= 0.0005 + 1e-6
+        # The PNG holds the crop; read_view_png places it in the frame.
+        row = ds.views.iloc[i]
+        crop = read_png(out / row["depth_path"])
+        assert crop.shape[0] * crop.shape[1] < depth.size and crop.dtype == np.uint16
+        cameras = json.loads((out / "objects" / row["object_id"] / "cameras.json").read_text())
+        frame = read_view_png(out / "objects" / row["object_id"], "depth", row["view"], cameras)
+        assert np.abs(frame / 1000.0 - depth).max() <= 0.0005 + 1e-6
     split = json.loads((out / "split.json").read_text())
     assert not set(split["train"]) & set(split["test"])
     assert sorted(split["train"] + split["test"]) == ["box_a", "cyl_a", "sph_a"]
@@ -94,7 +99,7 @@ def test_dataset_contract_geometry_and_split(library, tmp_path):
     assert sum(b - a for a, b in runs) == len(np.load(folder / "depth_m.npy"))
     view = sorted(cams["views"])[0]
     del cams["views"][view]["depth_values"]
-    with pytest.raises(ValueError, match="format 2 or older"):
+    with pytest.raises(ValueError, match="no depth_values .a dataset of an older format"):
         read_float_depth(folder, view, cams)
     np.save(folder / "depth_m.npy", np.load(folder / "depth_m.npy")[:-1])
     with pytest.raises(ValueError, match="depth_values .* outside|pixels with depth but"):
@@ -153,21 +158,21 @@ def test_full_or_read_only_disk_stops_cleanly_and_rerun_finishes(
     library, tmp_path, monkeypatch, code
 ):
     out = tmp_path / "data"
-    real_write = generate._write_plain
+    real_write = generate._write_file
     calls = {"n": 0}
 
-    def failing_write(folder_fd, name, data):
+    def failing_write(path, data):
         calls["n"] += 1
         if calls["n"] > 60:  # the first object (~50 files) is written, the second is not
-            raise OSError(code, "simulated disk failure", name)
-        real_write(folder_fd, name, data)
+            raise OSError(code, "simulated disk failure", str(path))
+        real_write(path, data)
 
-    monkeypatch.setattr(generate, "_write_plain", failing_write)
+    monkeypatch.setattr(generate, "_write_file", failing_write)
     with pytest.raises(RuntimeError, match=r"simulated disk failure.*rerun the same command"):
         generate_dataset(library, out, DatagenConfig(), SERIAL)
     visible = [p.name for p in (out / "objects").iterdir() if not p.name.startswith(".")]
     assert visible == ["box_a"] and not list((out / "objects").glob(".*"))
-    monkeypatch.setattr(generate, "_write_plain", real_write)
+    monkeypatch.setattr(generate, "_write_file", real_write)
     report = generate_dataset(library, out, DatagenConfig(), SERIAL)
     assert (report["objects_skipped"], report["objects_done"]) == (1, 2)
     clean = tmp_path / "clean"
@@ -251,29 +256,6 @@ def test_renderer_warm_up_changes_no_byte_and_keeps_its_gl_context(library, tmp_
         cold.close()
         warm.close()
     assert tree_bytes(tmp_path / "cold") == tree_bytes(tmp_path / "warm")
-
-
-def test_files_written_as_pieces_are_their_concatenation_even_when_writev_stops_short(
-    tmp_path, monkeypatch
-):
-    import os
-    import zlib
-
-    from masslift.datagen.generate import _write_plain, file_check
-
-    pieces = (b"head", np.arange(1000, dtype=np.float32), b"", np.ones(3, np.uint8), b"tail")
-    whole = b"".join(bytes(memoryview(p).cast("B")) for p in pieces)
-    assert file_check(pieces) == file_check(whole) == f"crc32:{zlib.crc32(whole):08x}"
-    writev, write = os.writev, os.write
-    monkeypatch.setattr(os, "writev", lambda fd, bufs: writev(fd, [bytes(bufs[0][:7])]))
-    monkeypatch.setattr(os, "write", lambda fd, buf: write(fd, bytes(memoryview(buf)[:7])))
-    fd = os.open(tmp_path, os.O_RDONLY | os.O_DIRECTORY)
-    try:
-        _write_plain(fd, "a.bin", pieces)
-        _write_plain(fd, "b.bin", whole)
-    finally:
-        os.close(fd)
-    assert (tmp_path / "a.bin").read_bytes() == whole == (tmp_path / "b.bin").read_bytes()
 
 
 def test_a_worker_reuses_the_config_of_identical_options_only():
