@@ -55,11 +55,9 @@ def probe_datagen(cfg: SpeedBenchConfig) -> list[dict[str, Any]]:
     one, last = r["runs"][0], r["runs"][-1]
     return [
         _row("datagen", "RGB-D views/s per process (640x480, 1 worker)",
-             one["views_per_s_per_process"], "views/s", f"{one['views']} views, {r['objects']['kind']} objects"),
+             one["views_per_s_per_process"], "views/s", f"{one['views']} views, {one['objects']} objects"),
         _row("datagen", f"RGB-D views/s wall ({last['workers']} workers)", last["views_per_s_wall"],
-             "views/s", f"speedup {r['speedup_wall']:.2f}x"),
-        _row("datagen", "overhead outside MuJoCo's render calls (1 worker)",
-             100.0 * one["overhead_fraction"], "%", "target < 25%"),
+             "views/s", "identical outputs" if r["identical_across_workers"] else "outputs differ"),
     ]  # fmt: skip
 
 

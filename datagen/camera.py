@@ -21,7 +21,6 @@ image by 1/8 pixel against K.
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass
 
 import mujoco
@@ -290,8 +289,6 @@ class RGBDRenderer:
 
     Owns a GL context (reused across models with :meth:`set_model`) and the MuJoCo render
     context of the current model. Use as a context manager or call :meth:`close`.
-    ``render_time_s`` accumulates the time spent inside MuJoCo's scene update, render and
-    read-back calls, so callers can report the overhead of everything else.
     """
 
     def __init__(
@@ -309,11 +306,8 @@ class RGBDRenderer:
         # Read back only the projection of the geoms' boxes when it bounds everything drawn;
         # False reads whole frames (the same images, slower: the reference for tests).
         self.box_readback = box_readback
-        self.render_time_s = 0.0
-        t0 = time.perf_counter()
         self._gl = mujoco.GLContext(self.camera.width_px, self.camera.height_px)
         self._gl.make_current()
-        self.render_time_s += time.perf_counter() - t0
         self._con: mujoco.MjrContext | None = None
         self._rect = mujoco.MjrRect(0, 0, self.camera.width_px, self.camera.height_px)
         h, w = self.camera.height_px, self.camera.width_px
@@ -367,14 +361,12 @@ class RGBDRenderer:
         are checked.
         """
         model = self.model
-        t0 = time.perf_counter()
         self._gl.make_current()
         if self._con is not None:
             self._con.free()
         self._con = mujoco.MjrContext(model, int(mujoco.mjtFontScale.mjFONTSCALE_100))
         mujoco.mjr_setBuffer(int(mujoco.mjtFramebuffer.mjFB_OFFSCREEN), self._con)
         self._scene = mujoco.MjvScene(model, maxgeom=max(100, 2 * model.ngeom))
-        self.render_time_s += time.perf_counter() - t0
         # Reversed-Z float depth: 0 at the far plane, full float precision near the camera.
         self._con.readDepthMap = int(mujoco.mjtDepthMap.mjDEPTH_ZEROFAR)
         for flag in ("mjRND_SHADOW", "mjRND_REFLECTION", "mjRND_SKYBOX", "mjRND_FOG"):
@@ -464,26 +456,20 @@ class RGBDRenderer:
         ]
 
     def _draw(self, data: mujoco.MjData) -> None:
-        """Render the posed camera (MuJoCo's calls only; read back with :meth:`_read`)."""
-        t0 = time.perf_counter()
+        """Render the posed camera (read back with :meth:`_read`)."""
         mujoco.mjv_updateScene(
             self.model, data, self.option, self._pert, self._vcam, _CATMASK, self._scene
         )
         mujoco.mjr_render(self._rect, self._scene, self._con)
-        self.render_time_s += time.perf_counter() - t0
 
     def _read(self, rect: mujoco.MjrRect, rgb: np.ndarray, depth: np.ndarray | None) -> None:
-        t0 = time.perf_counter()
         mujoco.mjr_readPixels(rgb, depth, rect, self._con)
-        self.render_time_s += time.perf_counter() - t0
 
     def _extra_pass(self) -> None:
         """Render the scene as it stands (no update) into the spare buffer ``_seg_gl``:
         ``_rgb_gl`` still holds the colour pass."""
-        t0 = time.perf_counter()
         mujoco.mjr_render(self._rect, self._scene, self._con)
         mujoco.mjr_readPixels(self._seg_gl, None, self._rect, self._con)
-        self.render_time_s += time.perf_counter() - t0
 
     def _read_box(self, geom_poses, pose, K, ab) -> tuple | None:
         """(rgb, depth, mask, roi) read back from the projection of the geoms' boxes only,

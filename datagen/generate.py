@@ -156,9 +156,7 @@ class ObjectResult:
     n_views: int = 0
     error: str | None = None
     errno: int | None = None  # set for OS errors (disk full, read-only), which stop a run
-    total_s: float = 0.0
-    render_s: float = 0.0  # inside MuJoCo's calls: context setup, scene update, render, read
-    stages_s: dict[str, float] = field(default_factory=dict)  # where total_s went
+    total_s: float = 0.0  # the worker's time on this object (views/s per process)
 
 
 def sample_surface(scene: ObjectScene, n: int, rng: np.random.Generator) -> np.ndarray:
@@ -287,24 +285,6 @@ def _write_file(path: Path, data: bytes) -> None:
         f.write(data)
 
 
-class _Stopwatch:
-    """Seconds spent per stage, for the benchmark's account of where time goes."""
-
-    def __init__(self) -> None:
-        self.seconds: dict[str, float] = {}
-        self._stage, self._t = None, 0.0
-
-    def switch(self, stage: str | None) -> None:
-        now = time.perf_counter()
-        if self._stage is not None:
-            self.seconds[self._stage] = self.seconds.get(self._stage, 0.0) + now - self._t
-        self._stage, self._t = stage, now
-
-    def move(self, seconds: float, from_stage: str, to_stage: str) -> None:
-        self.seconds[from_stage] = self.seconds.get(from_stage, 0.0) - seconds
-        self.seconds[to_stage] = self.seconds.get(to_stage, 0.0) + seconds
-
-
 def render_object(
     asset: ObjectAsset,
     out_folder: Path,
@@ -316,30 +296,20 @@ def render_object(
 
     ``asset_sha256``: the asset's digest if already known (see :func:`object_fingerprint`).
     """
-    clock = _Stopwatch()
-    clock.switch("scene")
     t0 = time.perf_counter()
     where = f"{asset.folder}"
-    # The views first: right after the compile they ran from cold caches (~0.05 ms more).
     top_z = scene_table_top_z_m(config.scene, config.camera)
     views = _scene_views(top_z, asset.dims_m, config)
     check_clip_range(asset.dims_m, views, config.camera, where)
     scene = build_scene(asset, config.camera, config.scene)
-    # Before the renderer's upload, which leaves the caches cold: the meshes were just
-    # compiled (sampling after the renders took ~0.1 ms more an object).
-    clock.switch("surface")
     rng = np.random.default_rng(derive_seed(config.seed, asset.id, "surface"))
     try:
         surface_npy = encode_npy(sample_surface(scene, config.surface_points, rng))
     except ValueError as e:
         raise ValueError(f"{where}: {e}") from None
-    clock.switch("context")  # the renderer switching to this model: MuJoCo's calls are render
-    before = renderer_pool.render_time_s
     renderer = renderer_pool.get(scene.model, config.camera)
-    clock.move(renderer_pool.render_time_s - before, "context", "render")
-    files, camera_views = _render_views(asset, scene, views, config, renderer, clock)
+    files, camera_views = _render_views(asset, scene, views, config, renderer)
     files[SURFACE_NPY] = surface_npy
-    clock.switch("encode")
     files[CAMERAS_JSON] = _json_bytes(
         {
             "K": config.camera.K.tolist(),
@@ -351,7 +321,6 @@ def render_object(
             "views": camera_views,
         }
     )
-    clock.switch("write")
     files[OBJECT_JSON] = (asset.folder / OBJECT_JSON).read_bytes()
     meta = {
         **object_fingerprint(asset, config, asset_sha256),
@@ -364,14 +333,11 @@ def render_object(
         # Last, and not fsynced: is_complete checks every file on resume, so an object that a
         # power cut left damaged or empty is rendered again.
         _write_file(tmp / META_JSON, _json_bytes(meta))
-    clock.switch(None)
     return ObjectResult(
         object_id=asset.id,
         folder=str(out_folder),
         n_views=len(views),
         total_s=time.perf_counter() - t0,
-        render_s=clock.seconds["render"],
-        stages_s=clock.seconds,
     )
 
 
@@ -381,7 +347,6 @@ def _render_views(
     views: tuple[View, ...],
     config: DatagenConfig,
     renderer: RGBDRenderer,
-    clock: _Stopwatch,
 ) -> tuple[dict[str, bytes], dict[str, dict]]:
     """Render and encode every view: the per-view files, depth_m.npy and camera records."""
     T_obj_world = invert_pose(scene.T_world_obj)
@@ -390,15 +355,12 @@ def _render_views(
     values, n_values = [], 0
     camera_views = {}
     # All views are rendered in one call, then encoded.
-    clock.switch("postprocess")  # what render_crops() does besides MuJoCo's calls
-    before = renderer.render_time_s
     crops = renderer.render_crops(
         scene.data,
         CAMERA_NAME,
         [view.T_ref_cam for view in views],  # object views: world = object frame
         mask_geoms=mask_geoms,
     )
-    clock.move(renderer.render_time_s - before, "postprocess", "render")
     for i, (view, crop) in enumerate(zip(views, crops, strict=True)):
         # Without a segmentation pass the mask is every pixel showing a geom and the crop is
         # their box: something is seen iff the box is not empty (no scan of the mask).
@@ -406,10 +368,8 @@ def _render_views(
         if not (rows.start < rows.stop if mask_geoms is None else crop.mask.any()):
             raise RuntimeError(f"{asset.folder}: the object is not visible in view {view.name!r}")
         if config.noise == "kinect_v1":
-            clock.switch("noise")
             seed = derive_seed(config.seed, asset.id, view.name, "noise")
             crops[i] = _add_noise(crop, config, seed)
-    clock.switch("encode")
     for view, crop in zip(views, crops, strict=True):
         view_values = _encode_view(crop, view.name, files)
         values.append(view_values)
@@ -448,10 +408,9 @@ def _encode_view(crop: RGBDCrop, name: str, files: dict[str, bytes]) -> np.ndarr
 
 
 def warm_up(pool: RendererPool, config: DatagenConfig) -> None:
-    """Make ``pool``'s renderer and encode one view of :func:`probe_scene` before any object:
-    a worker's first object otherwise paid the GL context, the shader compiles and the
-    encoders' first calls (~150 ms, mostly inside render calls, which flattered the
-    benchmark's overhead figure)."""
+    """Make ``pool``'s renderer and encode one view of :func:`probe_scene` before any object,
+    so that a broken GL set-up shows before the first object and the GL context and shader
+    compiles are not counted in that object's time."""
     scene = probe_scene(config.camera, config.scene)
     view = _scene_views(scene.table_top_z_m, PROBE_DIMS_M, config)[0]
     renderer = pool.get(scene.model, config.camera)
@@ -485,13 +444,6 @@ class RendererPool:
 
     def __init__(self) -> None:
         self._renderer: RGBDRenderer | None = None
-        self._closed_render_s = 0.0  # render time of the renderers closed so far
-
-    @property
-    def render_time_s(self) -> float:
-        """Seconds inside MuJoCo's GL calls over every renderer this pool has made."""
-        current = 0.0 if self._renderer is None else self._renderer.render_time_s
-        return self._closed_render_s + current
 
     def get(self, model, camera: KinectCamera) -> RGBDRenderer:
         if self._renderer is None or self._renderer.camera != camera:
@@ -503,6 +455,5 @@ class RendererPool:
 
     def close(self) -> None:
         if self._renderer is not None:
-            self._closed_render_s += self._renderer.render_time_s
             self._renderer.close()
             self._renderer = None

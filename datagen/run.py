@@ -15,7 +15,6 @@ Guarantees (see also generate.py):
 
 from __future__ import annotations
 
-import copy
 import errno
 import fcntl
 import multiprocessing
@@ -108,33 +107,20 @@ def _warm_up(config_json: dict) -> None:
         _POOL.close()
 
 
-_LAST_CONFIG: list = [None, None]  # this worker's last (config_json, DatagenConfig)
-
-
-def _config_of(config_json: dict) -> DatagenConfig:
-    # Every job of a run sends the same options; building and validating the config took
-    # ~0.14 ms of each object. A dict comparison is cheap, and a changed dict is rebuilt.
-    if _LAST_CONFIG[0] != config_json:
-        _LAST_CONFIG[:] = [copy.deepcopy(config_json), DatagenConfig.from_json_dict(config_json)]
-    return _LAST_CONFIG[1]
-
-
 def render_job(
     folder: str, out_root: str, config_json: dict, asset_sha256: str | None = None
 ) -> dict:
     """Render one object; never raises for a bad object (the error is in the result)."""
     t0 = time.perf_counter()
-    config = _config_of(config_json)
+    config = DatagenConfig.from_json_dict(config_json)
     object_id = Path(folder).name
     try:
         asset = ObjectAsset.load(folder)
         object_id = asset.id
         out_folder = Path(out_root) / OBJECTS_DIR / asset.id
-        load_s = time.perf_counter() - t0
         result = render_object(asset, out_folder, config, _POOL, asset_sha256)
         # The worker's whole time on the job: what the benchmark divides by.
-        result = replace(result, total_s=result.total_s + load_s,
-                         stages_s={"load": load_s, **result.stages_s})  # fmt: skip
+        result = replace(result, total_s=time.perf_counter() - t0)
     except Exception as e:  # one bad object is recorded, never stops the run
         _POOL.close()  # start the next object with a fresh GL context, whatever broke
         result = ObjectResult(
@@ -430,11 +416,6 @@ def generate_dataset(
             "wall_s": wall_s,
             "views_per_s": stats["views"] / wall_s if wall_s > 0 else 0.0,
             "worker_s": stats["worker_s"],
-            "render_s": stats["render_s"],
-            "render_fraction": (
-                stats["render_s"] / stats["worker_s"] if stats["worker_s"] > 0 else None
-            ),
-            "stages_s": stats["stages_s"],
             "dataset_objects": index["objects"],
             "dataset_views": index["views"],
             "split": {"train": index["train"], "test": index["test"]},
@@ -459,9 +440,7 @@ def _run_jobs(
     """Run the jobs with the chosen executor, appending failures; stops at a fatal OS error."""
     from tqdm import tqdm
 
-    stats = {"done": 0, "views": 0, "render_s": 0.0, "worker_s": 0.0, "fatal": None}
-    stages: dict[str, float] = {}
-    stats["stages_s"] = stages
+    stats = {"done": 0, "views": 0, "worker_s": 0.0, "fatal": None}
     results = _executor(options)(todo, str(out_dir), config.to_json_dict(), options)
     try:
         with tqdm(total=len(todo), unit="obj", disable=not options.progress, desc="datagen") as bar:
@@ -470,10 +449,7 @@ def _run_jobs(
                 if r["error"] is None:
                     stats["done"] += 1
                     stats["views"] += r["n_views"]
-                    stats["render_s"] += r["render_s"]
                     stats["worker_s"] += r["total_s"]
-                    for stage, seconds in r["stages_s"].items():
-                        stages[stage] = stages.get(stage, 0.0) + seconds
                 else:
                     failures.append({k: r[k] for k in ("object_id", "folder", "error")})
                     if r["errno"] in FATAL_ERRNOS:

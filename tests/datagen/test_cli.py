@@ -27,11 +27,11 @@ def test_datagen_command_with_preview_and_exit_codes(library, tmp_path, capsys):
     assert "object library folder not found" in capsys.readouterr().err
 
 
-def test_bench_reports_views_per_second_and_overhead(library, tmp_path):
-    result = run_benchmark(objects_dir=library, max_workers=1)
-    (run,) = result["runs"]
-    assert run["views"] == 42 and run["views_per_s_per_process"] > 0
-    assert 0 < run["render_fraction"] < 1
-    assert run["overhead_fraction"] == 1 - run["render_fraction"]
-    assert set(run["stages_s"]) >= {"scene", "render", "postprocess", "encode", "write"}
+def test_bench_reports_views_per_second_and_identity(library, tmp_path):
+    result = run_benchmark(objects_dir=library, max_workers=2)
+    one, two = result["runs"]
+    assert one["views"] == two["views"] == 42 and (one["workers"], two["workers"]) == (1, 2)
+    assert one["views_per_s_per_process"] > 0 and two["views_per_s_wall"] > 0
+    assert result["identical_across_workers"] is True
+    assert set(result["targets"]) >= {"met_per_process", "met_wall"}
     json.dumps(result)  # serialisable for --out

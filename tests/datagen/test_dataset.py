@@ -40,7 +40,7 @@ def test_dataset_contract_geometry_and_split(library, tmp_path):
     out = tmp_path / "data"
     report = generate_dataset(library, out, DatagenConfig(), SERIAL)
     assert (report["objects_done"], report["objects_failed"], report["views_written"]) == (3, 0, 42)
-    assert report["views_per_s"] > 0 and 0 < report["render_fraction"] < 1
+    assert report["views_per_s"] > 0 and report["worker_s"] > 0
     ds = RGBDDataset(out, "all", extras=("depth_norm",))
     assert len(ds) == 42
     assets = {a: ObjectAsset.load(library / a) for a in ("box_a", "cyl_a", "sph_a")}
@@ -247,7 +247,7 @@ def test_renderer_warm_up_changes_no_byte_and_keeps_its_gl_context(library, tmp_
     cold, warm = generate.RendererPool(), generate.RendererPool()
     try:
         generate.warm_up(warm, config)
-        assert warm.render_time_s > 0  # the probe was drawn
+        assert warm._renderer is not None  # the probe was drawn
         renderer = warm.get(generate.build_scene(asset, config.camera, scene).model, config.camera)
         generate.render_object(asset, tmp_path / "cold" / "box_a", config, cold)
         generate.render_object(asset, tmp_path / "warm" / "box_a", config, warm)
@@ -256,17 +256,6 @@ def test_renderer_warm_up_changes_no_byte_and_keeps_its_gl_context(library, tmp_
         cold.close()
         warm.close()
     assert tree_bytes(tmp_path / "cold") == tree_bytes(tmp_path / "warm")
-
-
-def test_a_worker_reuses_the_config_of_identical_options_only():
-    from masslift.datagen.run import _config_of
-
-    a = DatagenConfig(seed=3).to_json_dict()
-    first = _config_of(a)
-    assert first == DatagenConfig(seed=3) and _config_of(dict(a)) is first
-    a["seed"] = 4  # the caller's dict changes: the worker must not keep the old options
-    assert _config_of(a) == DatagenConfig(seed=4)
-    assert _config_of(DatagenConfig(noise="kinect_v1").to_json_dict()).noise == "kinect_v1"
 
 
 def test_an_object_outside_every_view_is_recorded_as_failed(tmp_path, library_factory):
