@@ -35,16 +35,8 @@ import mujoco
 import numpy as np
 
 from masslift.assets.object_asset import ObjectAsset
-from masslift.datagen.camera import (
-    KinectCamera,
-    RGBDCrop,
-    RGBDRenderer,
-    bounding_box,
-    union_box,
-)
 from masslift.datagen.encode import encode_npy, encode_view
 from masslift.datagen.noise import NOISE_MODELS, KinectNoiseConfig, apply_kinect_v1_noise
-from masslift.datagen.poses import invert_pose
 from masslift.datagen.scene import (
     CAMERA_NAME,
     PROBE_DIMS_M,
@@ -68,6 +60,14 @@ from masslift.fileio import (
     sha256_bytes,
     sha256_file,
 )
+from masslift.sensor.camera import (
+    KinectCamera,
+    RGBDCrop,
+    RGBDRenderer,
+    bounding_box,
+    union_box,
+)
+from masslift.sensor.geometry import invert_pose
 
 # 2: surface points sampled from the compiled model's meshes (same distribution, other bytes).
 # 3: float depth as one depth_m.npy per object, indexed by the depth PNGs (was depth_m.npz).

@@ -39,11 +39,11 @@ import pandas as pd
 from PIL import Image
 from torch.utils.data import Dataset
 
-from masslift.datagen.camera import backproject
 from masslift.datagen.encode import DEPTH_PNG_SCALE, scatter_depth
 from masslift.datagen.generate import CAMERAS_JSON, DEPTH_NPY, SURFACE_NPY, view_png
 from masslift.datagen.index import MANIFEST, OBJECTS_DIR, SPLIT_JSON
 from masslift.fileio import read_json
+from masslift.sensor.camera import backproject
 
 READER_SPLITS = ("train", "test", "all")
 EXTRAS = ("depth_norm", "points_cam_m")

@@ -18,7 +18,7 @@ import numpy as np
 import masslift.assets
 from masslift.assets.object_asset import ObjectAsset
 from masslift.assets.object_spec import VISUAL_GROUP, load_object_spec
-from masslift.datagen.camera import KinectCamera
+from masslift.sensor.camera import KinectCamera
 
 SCENE_MODES = ("object", "tabletop")
 CAMERA_NAME = "kinect"

@@ -1,4 +1,4 @@
-"""Camera viewpoints of the dataset: the paper's 14 object views and robot-mounted table views.
+"""Camera viewpoints of the dataset: the paper's 14 object views and the robot's table views.
 
 Object views are expressed in the object frame (+Z up, front towards -Y, origin at the
 bounding-box centre; see assets/object_asset.py):
@@ -20,7 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from masslift.datagen.camera import KinectCamera, look_at
+from masslift.sensor.camera import KinectCamera, look_at
+from masslift.sensor.geometry import kinect_rig_pose
 
 VIEW_SETS = ("paper", "turntable", "canonical")
 DISTANCE_MODES = ("bbox_diag", "max_dim")
@@ -135,19 +136,23 @@ def tabletop_views(
     table_top_z_m: float,
     object_height_m: float,
     *,
-    distance_m: float = 0.75,
-    elevation_deg: float = 45.0,
     azimuths_deg: tuple[float, ...] = (-30.0, -15.0, 0.0, 15.0, 30.0),
 ) -> tuple[View, ...]:
-    """Robot-mounted camera poses (world frame) looking at an object standing at the table centre.
-
-    The robot stands on the -Y side of the table; each pose is a head/shoulder camera at
-    ``distance_m`` from the object's centre, ``elevation_deg`` above the table plane.
-    """
+    """The robot's own Kinect (:func:`kinect_rig_pose`, world frame) seeing an object that stands
+    at the table centre turned by each of ``azimuths_deg``: the rig pose rotated by the azimuth
+    about the table's vertical axis through the object. The camera the estimator is trained on
+    is then the camera the robot uses. Distance and elevation are the rig's, to the object's
+    centre ``object_height_m / 2`` above the table top."""
+    rig = kinect_rig_pose()
     target = np.array([0.0, 0.0, table_top_z_m + object_height_m / 2.0])
+    offset = rig[:3, 3] - target
+    distance = float(np.linalg.norm(offset))
+    elevation = math.degrees(math.asin(offset[2] / distance))
     views = []
     for azimuth in azimuths_deg:
-        eye = target + distance_m * _direction(azimuth, elevation_deg)
+        c, s = math.cos(math.radians(azimuth)), math.sin(math.radians(azimuth))
+        turn = np.eye(4)
+        turn[:2, :2] = ((c, -s), (s, c))
         name = f"table_{'m' if azimuth < 0 else 'p'}{abs(azimuth):03.0f}"
-        views.append(View(name, look_at(eye, target), float(azimuth), elevation_deg, distance_m))
+        views.append(View(name, turn @ rig, float(azimuth), elevation, distance))
     return tuple(views)

@@ -18,9 +18,9 @@ import mujoco
 import numpy as np
 
 from masslift.assets.object_asset import ObjectAsset
-from masslift.datagen.camera import KinectCamera, RGBDFrame, RGBDRenderer
 from masslift.envs.config import RENDER_MODES, LiftConfig
 from masslift.envs.scene import Scene, SceneCache, SceneCameras, kinect_at_size, viewer_camera
+from masslift.sensor.camera import KinectCamera, RGBDFrame, RGBDRenderer
 
 # Everything mj_step reads: time, qpos, qvel, act, warm start, ctrl and applied forces.
 STATE_SPEC = int(mujoco.mjtState.mjSTATE_INTEGRATION)

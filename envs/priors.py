@@ -30,7 +30,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from masslift.assets.object_asset import ObjectAsset
-from masslift.datagen.camera import RGBDFrame
+from masslift.sensor.camera import RGBDFrame
 
 
 @dataclass(frozen=True)

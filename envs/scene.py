@@ -21,8 +21,9 @@ import numpy as np
 
 from masslift.assets.object_asset import ObjectAsset
 from masslift.assets.object_spec import COLLISION_GROUP, VISUAL_GROUP, load_object_spec
-from masslift.datagen.camera import KinectCamera, look_at
 from masslift.envs.config import TIMESTEP_S
+from masslift.sensor.camera import KinectCamera, look_at
+from masslift.sensor.geometry import KINECT_MOUNT, T_MOUNT_CV
 
 OBJECT_PREFIX = "obj/"
 # Collision bits, as documented in assets/scene/table.xml.
@@ -42,9 +43,6 @@ FINGER_JOINTS = ("finger_left", "finger_right")
 FINGER_OPEN_HALF_WIDTH_M = 0.13
 # Closing (and opening) speed of each finger, as set by a force-controlled gripper: 15 cm/s.
 FINGER_SPEED_M_S = 0.15
-KINECT_MOUNT = "kinect_mount"
-# OpenCV camera axes in the mount's (MuJoCo camera) frame: see kinect_rig.xml.
-T_MOUNT_CV = np.diag([1.0, -1.0, -1.0, 1.0])
 KINECT_SENSOR = KinectCamera()  # 640 x 480, fx = fy = 588 px
 # Third-person camera of render_mode="rgb_array": in front of the table, to the robot's right.
 VIEWER_EYE_M = (0.9, -0.95, 1.45)

@@ -27,15 +27,13 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from masslift.sensor.geometry import backproject
+
 
 def points_from_depth(depth_m: np.ndarray, K: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    """Back-project object pixels (``mask`` and depth > 0) to ``(M, 3)`` float32 camera-frame metres."""
-    v, u = np.nonzero(mask & (depth_m > 0))  # row index is v (down), column index is u (right)
-    d = depth_m[v, u].astype(np.float64)
-    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
-    x = (u - cx) * d / fx
-    y = (v - cy) * d / fy
-    return np.stack([x, y, d], axis=1).astype(np.float32)  # (M, 3)
+    """Back-project object pixels (``mask`` and depth > 0) to ``(M, 3)`` float32 camera-frame
+    metres (the sensor's back-projection, in the model's float32)."""
+    return backproject(depth_m, K, mask).astype(np.float32)  # (M, 3)
 
 
 def subsample(points: np.ndarray, m: int, rng: np.random.Generator) -> np.ndarray:

@@ -27,9 +27,9 @@ def prim_library(tmp_path_factory) -> Path:
 @pytest.fixture(scope="session")
 def tiny_dataset(prim_library) -> Path:
     """6 canonical views per object at 160 x 120 (the Kinect scaled by 1/4); 3 train, 1 test."""
-    from masslift.datagen.camera import KinectCamera
     from masslift.datagen.generate import DatagenConfig
     from masslift.datagen.run import RunOptions, generate_dataset
+    from masslift.sensor.camera import KinectCamera
 
     out = prim_library.parent / "data"
     camera = KinectCamera(

@@ -8,10 +8,10 @@ import pytest
 import masslift.datagen.generate as generate
 from masslift.assets.object_asset import ObjectAsset
 from masslift.assets.primitives import write_primitive
-from masslift.datagen.camera import backproject
 from masslift.datagen.generate import DatagenConfig
 from masslift.datagen.reader import RGBDDataset, read_float_depth, read_png, read_view_png
 from masslift.datagen.run import RunOptions, generate_dataset
+from masslift.sensor.camera import backproject
 
 SERIAL = RunOptions(workers=1, progress=False)
 CONTRACT = {

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from masslift.datagen.camera import KinectCamera
 from masslift.datagen.noise import KinectNoiseConfig, apply_kinect_v1_noise, incidence_angle_rad
+from masslift.sensor.camera import KinectCamera
 
 K = KinectCamera().K
 

@@ -1,8 +1,9 @@
 import numpy as np
 import pytest
 
-from masslift.datagen.camera import KinectCamera
 from masslift.datagen.views import camera_distance_m, check_clip_range, object_views, tabletop_views
+from masslift.sensor.camera import KinectCamera
+from masslift.sensor.geometry import mujoco_to_pose
 
 DIMS = (0.1, 0.2, 0.3)
 
@@ -69,12 +70,26 @@ def test_clip_range_errors_name_the_object_and_view():
     )
 
 
-def test_tabletop_views_look_at_the_object_from_the_robot_side():
+def test_tabletop_views_are_the_robots_kinect_turned_about_the_object():
+    from masslift.envs.lift import MassLiftEnv
+
     views = tabletop_views(0.75, 0.2)
-    target = np.array([0, 0, 0.85])
-    assert len({v.name for v in views}) == len(views) == 5
+    assert [v.name for v in views] == ["table_m030", "table_m015", "table_p000", "table_p015",
+                                       "table_p030"]  # fmt: skip
+    # The centre view is exactly the camera the env renders its observation with.
+    env = MassLiftEnv(obs_mode="rgbd")
+    try:
+        env.reset(seed=0)
+        cam = env.scene.data.camera("kinect_obs")
+        np.testing.assert_allclose(views[2].T_ref_cam, mujoco_to_pose(cam.xpos, cam.xmat),
+                                   atol=1e-9)  # fmt: skip
+    finally:
+        env.close()
+    target = np.array([0.0, 0.0, 0.85])
     for v in views:
         eye = v.T_ref_cam[:3, 3]
-        assert np.linalg.norm(eye - target) == pytest.approx(0.75)
-        assert eye[1] < 0 and eye[2] > target[2]
-        np.testing.assert_allclose(v.T_ref_cam[:3, 2], (target - eye) / 0.75, atol=1e-12)
+        assert np.linalg.norm(eye - target) == pytest.approx(v.distance_m)
+        assert abs(eye[2] - views[2].T_ref_cam[2, 3]) < 1e-12  # turned about the vertical
+        # The rig looks from -x; azimuth turns it counter-clockwise seen from above.
+        bearing = np.degrees(np.arctan2(eye[1], eye[0])) % 360
+        assert bearing == pytest.approx(180 + v.azimuth_deg)

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from masslift.datagen.poses import (
+from masslift.sensor.geometry import (
     backproject,
     check_pose,
     check_poses,

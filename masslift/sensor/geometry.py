@@ -1,4 +1,5 @@
-"""Camera geometry without rendering: OpenCV poses, MuJoCo conversions, K, back-projection.
+"""Camera geometry without rendering: OpenCV poses, MuJoCo conversions, K, back-projection,
+and the pose of the robot's Kinect (``assets/scene/kinect_rig.xml``).
 
 Poses are 4x4 camera-to-world (or camera-to-parent) matrices with OpenCV camera axes: x right,
 y down, z forward. MuJoCo cameras look down their -z axis with +y up; converting between the
@@ -7,7 +8,9 @@ two is a rotation by 180 degrees about x.
 
 from __future__ import annotations
 
+import functools
 import math
+from importlib import resources
 
 import mujoco
 import numpy as np
@@ -15,6 +18,25 @@ import numpy as np
 # MuJoCo camera frame (x right, y up, looking along -z) -> OpenCV (x right, y down, z forward).
 _CV_FROM_MJ = np.diag([1.0, -1.0, -1.0])
 _CV_FROM_MJ_DIAG = np.diag(_CV_FROM_MJ)  # R @ _CV_FROM_MJ == R * this, per column
+# The OpenCV camera in a MuJoCo camera's (or camera mount's) frame, as a (4, 4) pose.
+T_MOUNT_CV = np.diag([1.0, -1.0, -1.0, 1.0])
+KINECT_MOUNT = "kinect_mount"  # the rig's body, whose frame is a MuJoCo camera frame
+
+
+@functools.cache
+def _rig_pose() -> np.ndarray:
+    path = resources.files("masslift.assets") / "scene" / "kinect_rig.xml"
+    model = mujoco.MjSpec.from_file(str(path)).compile()
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    body = data.body(KINECT_MOUNT)
+    return mujoco_to_pose(body.xpos, body.xmat)
+
+
+def kinect_rig_pose() -> np.ndarray:
+    """(4, 4) camera-to-world pose, OpenCV axes, of the robot's Kinect in the lift scene's world
+    (the rig's body; lift.xml includes the rig at the world level). A fresh array."""
+    return _rig_pose().copy()
 
 
 def backproject(depth_m: np.ndarray, K: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:

@@ -4,7 +4,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from masslift.datagen.camera import (
+from masslift.sensor.camera import (
     KinectCamera,
     RGBDRenderer,
     _geom_boxes,
@@ -13,7 +13,7 @@ from masslift.datagen.camera import (
     mujoco_to_pose,
     pose_to_mujoco,
 )
-from masslift.datagen.poses import invert_pose, pose_to_mujoco_xmat
+from masslift.sensor.geometry import invert_pose, pose_to_mujoco_xmat
 
 CAM = KinectCamera()
 
@@ -288,7 +288,7 @@ def test_transparent_geoms_over_white_and_in_the_mask():
 
 
 def test_check_poses_refuses_any_bad_pose_and_copies_the_good_ones():
-    from masslift.datagen.poses import check_poses
+    from masslift.sensor.geometry import check_poses
 
     good = [look_at([0.3, -0.5, 0.4], [0, 0, 0]), look_at([0, 0, 1], [0, 0, 0])]
     T = check_poses(good, "pose")

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from masslift.datagen.camera import _crop_pixels, _image_rows, _projected_box, bounding_box
+from masslift.sensor.camera import _crop_pixels, _image_rows, _projected_box, bounding_box
 
 
 def _gl_buffers(rng, h=40, w=56):
