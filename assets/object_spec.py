@@ -21,12 +21,10 @@ COLLISION_GROUP = 3  # convex hulls: collide, no mass (the body's <inertial> car
 def load_object_spec(asset: ObjectAsset, *, visual_only: bool = False) -> mujoco.MjSpec:
     """The object's MjSpec with absolute file paths, ready for ``MjSpec.attach`` into a scene.
 
-    ``visual_only`` leaves out the collision geoms and their hull meshes (render scenes):
-    compiling the hulls was more than half of a render scene's compile time. They are cut from
-    the parsed tree (:func:`visual_tree`), because ``MjSpec.delete`` costs more than compiling
-    them; the spec is built from the tree (:func:`spec_from_tree`), or by MuJoCo's parser if
-    the file is not the writer's subset. Mesh and texture files are MuJoCo's to read, at the
-    absolute paths set here.
+    ``visual_only`` leaves out the collision geoms and their hull meshes, which a render scene
+    never uses: they are cut from the parsed tree (:func:`visual_tree`) and the spec is built
+    from it (:func:`spec_from_tree`), or by MuJoCo's parser if the file is not the writer's
+    subset. Mesh and texture files are MuJoCo's to read, at the absolute paths set here.
     """
     if visual_only:
         root = visual_tree(asset.mjcf_path)

@@ -1,12 +1,10 @@
 """``masslift bench datagen``: end-to-end RGB-D views/s, per process and wall, 1 vs N workers.
 
-Each configuration renders the same objects into a fresh dataset through the real pipeline
-(render, depth, PNG encoding, file checks, writing, manifest) in worker processes that
-rasterise in their own thread (Mesa llvmpipe, ``LP_NUM_THREADS=0``), so "per process" is "per
-core". Reported per run: ``views_per_s_per_process`` (views / seconds the workers spent on
-objects) and ``views_per_s_wall`` (views / the whole run's wall time, start-up included).
-``identical_across_workers`` compares every file of the datasets the runs wrote, and
-``machine.load_average_1_5_15min`` tells how busy the machine was.
+Each run renders the same objects into a fresh dataset through the real pipeline, in worker
+processes that rasterise in their own thread, so "per process" is "per core":
+``views_per_s_per_process`` is views / seconds the workers spent on objects,
+``views_per_s_wall`` views / the run's wall time, start-up included.
+``identical_across_workers`` compares every file of the datasets the runs wrote.
 """
 
 from __future__ import annotations
@@ -19,7 +17,7 @@ from pathlib import Path
 from masslift.datagen.encode import PNG_COMPRESS_LEVEL
 from masslift.datagen.generate import DatagenConfig
 from masslift.datagen.run import RASTERISER_THREADS, RunOptions, generate_dataset
-from masslift.fileio import read_json, sha256_file
+from masslift.fileio import read_json
 
 # The user's floor (issue: datagen simplification): far above what training reads.
 TARGET_VIEWS_PER_S_PER_PROCESS = 60.0
@@ -27,12 +25,8 @@ TARGET_VIEWS_PER_S_WALL_2_WORKERS = 100.0
 
 
 def _measure(objects_dir: Path, out_dir: Path, workers: int) -> dict:
-    report = generate_dataset(
-        objects_dir,
-        out_dir,
-        DatagenConfig(),
-        RunOptions(workers=workers, progress=False, in_process=False),
-    )
+    options = RunOptions(workers=workers, progress=False, in_process=False)
+    report = generate_dataset(objects_dir, out_dir, DatagenConfig(), options)
     if report["failures"]:
         raise RuntimeError(f"benchmark objects failed: {report['failures']}")
     views = report["views_written"]
@@ -49,7 +43,7 @@ def _measure(objects_dir: Path, out_dir: Path, workers: int) -> dict:
 
 
 def _files(root: Path) -> dict[str, Path]:
-    """Every file of a dataset but the run's own report, by relative path."""
+    # Every file of a dataset by relative path, but the run's own report and lock.
     return {
         p.relative_to(root).as_posix(): p
         for p in root.rglob("*")
@@ -59,14 +53,11 @@ def _files(root: Path) -> dict[str, Path]:
 
 def _identical(a: Path, b: Path) -> bool:
     fa, fb = _files(a), _files(b)
-    return fa.keys() == fb.keys() and all(sha256_file(fa[k]) == sha256_file(fb[k]) for k in fa)
+    return fa.keys() == fb.keys() and all(fa[k].read_bytes() == fb[k].read_bytes() for k in fa)
 
 
 def run_benchmark(
-    objects_dir: Path | None = None,
-    n_objects: int = 24,
-    max_workers: int = 2,
-    keep: Path | None = None,
+    objects_dir: Path | None = None, n_objects: int = 24, max_workers: int = 2
 ) -> dict:
     """Render with 1 and ``max_workers`` workers; returns the figures (see module docstring)."""
     from masslift.assets.procedural import build_procedural
@@ -74,18 +65,14 @@ def run_benchmark(
     if max_workers < 1:
         raise ValueError(f"max_workers must be >= 1, got {max_workers}")
     with tempfile.TemporaryDirectory(prefix="masslift_bench_datagen_") as tmp:
-        work = Path(keep) if keep else Path(tmp)
         if objects_dir is None:
-            objects_dir = work / "objects"
+            objects_dir = Path(tmp) / "objects"
             for i in range(n_objects):
                 build_procedural(i, 0, objects_dir)
         runs, outs = [], []
         for workers in sorted({1, max_workers}):
-            out = work / f"data_w{workers}"
-            if out.exists():
-                raise ValueError(f"{out}: exists; --keep needs an empty folder")
-            runs.append(_measure(Path(objects_dir), out, workers))
-            outs.append(out)
+            outs.append(Path(tmp) / f"data_w{workers}")
+            runs.append(_measure(Path(objects_dir), outs[-1], workers))
         same = _identical(*outs) if len(outs) == 2 else None
         split = read_json(outs[0] / "split.json")
     one, last = runs[0], runs[-1]

@@ -8,6 +8,9 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+# The DatagenConfig fields the command sets, under their names in argparse's namespace.
+_CONFIG_ARGS = "view_set distance_mode distance_factor scene noise seed test_fraction".split()
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
@@ -22,12 +25,14 @@ def register(subparsers) -> None:
     p.add_argument("--out", type=Path, required=True, help="dataset folder")
     p.add_argument(
         "--views",
+        dest="view_set",
         choices=("paper", "turntable", "canonical"),
         default="paper",
         help="paper: 8 turntable views at 30 deg elevation + 6 canonical views (default)",
     )
     p.add_argument(
         "--distance",
+        dest="distance_mode",
         choices=("bbox_diag", "max_dim"),
         default="bbox_diag",
         help="camera distance = factor x bounding-box diagonal (the paper, default) or x the "
@@ -65,7 +70,6 @@ def register_bench(bench_subparsers) -> None:
     p.add_argument("--n-objects", type=int, default=24, help="objects to build without --objects")
     p.add_argument("--max-workers", type=int, default=2)
     p.add_argument("--out", type=Path, help="write the figures as JSON here")
-    p.add_argument("--keep", type=Path, help="keep the rendered datasets under this folder")
     p.set_defaults(func=_bench)
 
 
@@ -73,15 +77,7 @@ def _datagen(args) -> int:
     from masslift.datagen.generate import DatagenConfig
     from masslift.datagen.run import RunOptions, generate_dataset
 
-    config = DatagenConfig(
-        view_set=args.views,
-        distance_mode=args.distance,
-        distance_factor=args.distance_factor,
-        scene=args.scene,
-        noise=args.noise,
-        seed=args.seed,
-        test_fraction=args.test_fraction,
-    )
+    config = DatagenConfig(**{name: getattr(args, name) for name in _CONFIG_ARGS})
     options = RunOptions(
         workers=args.workers or None,
         executor=args.executor,
@@ -108,12 +104,7 @@ def _datagen(args) -> int:
 def _bench(args) -> int:
     from masslift.datagen.bench import run_benchmark
 
-    result = run_benchmark(
-        objects_dir=args.objects,
-        n_objects=args.n_objects,
-        max_workers=args.max_workers,
-        keep=args.keep,
-    )
+    result = run_benchmark(args.objects, args.n_objects, args.max_workers)
     text = json.dumps(result, indent=2, sort_keys=True)
     if args.out:
         from masslift.fileio import atomic_write_text

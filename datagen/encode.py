@@ -17,15 +17,14 @@ DEPTH_PNG_SCALE = 1000.0  # uint16 millimetres, the Kinect convention
 # zlib level 1: the fastest that still compresses (level 0 stores the rows raw, ~10x bigger).
 PNG_COMPRESS_LEVEL = 1
 # (dtype, channels) of the images a PNG can hold: 1-bit, 8-bit grey, 8-bit RGB, 16-bit grey.
-_PNG_KINDS = {(np.dtype(bool), 1), (np.dtype(np.uint8), 1), (np.dtype(np.uint8), 3),
-              (np.dtype(np.uint16), 1)}  # fmt: skip
+_PNG_KINDS = {("bool", 1), ("uint8", 1), ("uint8", 3), ("uint16", 1)}
 
 
 def encode_png(image: np.ndarray) -> bytes:
     """PNG bytes of a (H, W) bool (1-bit), (H, W) or (H, W, 3) uint8, or (H, W) uint16 image."""
     image = np.ascontiguousarray(image)
     channels = 1 if image.ndim == 2 else image.shape[-1]
-    if image.ndim not in (2, 3) or (image.dtype, channels) not in _PNG_KINDS:
+    if image.ndim not in (2, 3) or (image.dtype.name, channels) not in _PNG_KINDS:
         raise ValueError(f"encode_png: unsupported {image.dtype} image of shape {image.shape}")
     buf = io.BytesIO()
     Image.fromarray(image).save(buf, format="PNG", compress_level=PNG_COMPRESS_LEVEL)

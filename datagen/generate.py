@@ -23,10 +23,7 @@ the seed, so any worker (process, Ray task) writes the same bytes.
 
 from __future__ import annotations
 
-import functools
 import json
-import os
-import time
 import zlib
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -54,29 +51,12 @@ from masslift.datagen.views import (
     object_views,
     tabletop_views,
 )
-from masslift.fileio import (
-    atomic_directory,
-    derive_seed,
-    sha256_bytes,
-    sha256_file,
-)
-from masslift.sensor.camera import (
-    KinectCamera,
-    RGBDCrop,
-    RGBDRenderer,
-    bounding_box,
-    union_box,
-)
+from masslift.fileio import atomic_directory, derive_seed, sha256_bytes, sha256_file
+from masslift.sensor.camera import KinectCamera, RGBDFrame, RGBDRenderer, bounding_box
 from masslift.sensor.geometry import invert_pose
 
-# 2: surface points sampled from the compiled model's meshes (same distribution, other bytes).
-# 3: float depth as one depth_m.npy per object, indexed by the depth PNGs (was depth_m.npz).
-# 4: meta.json checks each file by CRC-32 (was SHA-256; the files are the same).
-# 5: the PNGs' background rows are hand-written fixed-Huffman blocks (same pixels, ~1.5%
-#    fewer bytes).
-# 6: cameras.json and meta.json written by orjson (the same values; floats such as 1e-05 now
-#    read 0.00001).
-# 7: PNGs written by Pillow, JSON by the json module; the PNGs hold the view's crop.
+# Changed whenever the bytes of an object folder change: meta.json records it, so a folder
+# of another format counts as unfinished and is rendered again.
 FORMAT_VERSION = 7
 META_JSON = "meta.json"
 CAMERAS_JSON = "cameras.json"
@@ -127,43 +107,17 @@ class DatagenConfig:
         return {"format_version": FORMAT_VERSION, **asdict(self)}
 
     def fingerprint(self) -> str:
-        return self._fingerprint
-
-    @functools.cached_property  # every object's job asks, and the config is frozen
-    def _fingerprint(self) -> str:
         # test_fraction only affects the split, which is rebuilt at the end of every run.
         d = self.to_json_dict()
         d.pop("test_fraction")
         return sha256_bytes(json.dumps(d, sort_keys=True).encode())
 
-    @classmethod
-    def from_json_dict(cls, d: dict) -> DatagenConfig:
-        d = dict(d)
-        d.pop("format_version", None)
-        # The dataset.json of old datasets records a PNG level, no longer an option.
-        d.pop("png_level", None)
-        d["noise_config"] = KinectNoiseConfig(**d.get("noise_config", {}))
-        d["camera"] = KinectCamera(**d.get("camera", {}))
-        return cls(**d)
-
-
-@dataclass(frozen=True)
-class ObjectResult:
-    """What one object's job did; ``error`` is None on success."""
-
-    object_id: str
-    folder: str
-    n_views: int = 0
-    error: str | None = None
-    errno: int | None = None  # set for OS errors (disk full, read-only), which stop a run
-    total_s: float = 0.0  # the worker's time on this object (views/s per process)
-
 
 def sample_surface(scene: ObjectScene, n: int, rng: np.random.Generator) -> np.ndarray:
     """(n, 3) float32 points uniform over the area of the object's visual meshes, object frame.
 
-    The triangles come from the compiled model (MuJoCo re-centres mesh vertices; the geom
-    poses undo that), which saves parsing the mesh files a second time.
+    The triangles come from the compiled model: MuJoCo re-centres mesh vertices, and the geom
+    poses undo that.
     """
     model, data, geoms = scene.model, scene.data, scene.object_geoms
     if len(geoms) == 0:
@@ -191,13 +145,10 @@ def sample_surface(scene: ObjectScene, n: int, rng: np.random.Generator) -> np.n
 def sample_triangles(
     triangles: np.ndarray, n: int, rng: np.random.Generator
 ) -> tuple[np.ndarray, float]:
-    """(n, 3) float32 points uniform over the area of (F, 3, 3) ``triangles`` (F triangles of
-    3 corners), and that area (zeros and 0 when there is none).
-
-    A face is picked with probability proportional to its area (a face without area is never
-    picked), then a point in it (Osada et al. 2002: s = sqrt(r1),
-    p = (1 - s) a + s (1 - r2) b + s r2 c), from one ``rng.random((3, n))`` draw.
-    """
+    """(n, 3) float32 points uniform over the area of (F, 3, 3) ``triangles``, and that area
+    (zeros and 0 when there is none). A face is picked with probability proportional to its
+    area, then a point in it (Osada et al. 2002: s = sqrt(r1), p = (1 - s) a + s (1 - r2) b +
+    s r2 c), from one ``rng.random((3, n))`` draw."""
     a, b, c = triangles[:, 0], triangles[:, 1], triangles[:, 2]  # (F, 3) each
     double_area = np.linalg.norm(np.cross(b - a, c - a), axis=1)  # (F,)
     cdf = np.cumsum(double_area)
@@ -214,55 +165,40 @@ def sample_triangles(
 
 
 def asset_digest(asset: ObjectAsset) -> str:
-    """SHA-256 over every file of the object's folder: editing a mesh or texture shows too."""
-    root = str(asset.folder)
+    """SHA-256 over every file of the object's folder but hidden ones: editing a mesh or
+    texture shows too."""
+    root = asset.folder
     lines = []
-    for folder, dirs, names in os.walk(root):  # os.walk: a third of rglob's cost here
-        dirs[:] = sorted(d for d in dirs if not d.startswith("."))
-        for name in names:
-            path = os.path.join(folder, name)
-            rel = os.path.relpath(path, root)
-            if not name.startswith(".") and os.path.isfile(path):
-                lines.append(f"{Path(rel).as_posix()} {sha256_file(path)}")
+    for path in root.rglob("*"):
+        rel = path.relative_to(root)
+        if path.is_file() and not any(part.startswith(".") for part in rel.parts):
+            lines.append(f"{rel.as_posix()} {sha256_file(path)}")
     return sha256_bytes("\n".join(sorted(lines)).encode())
 
 
-def object_fingerprint(
-    asset: ObjectAsset, config: DatagenConfig, asset_sha256: str | None = None
-) -> dict:
-    """What a finished object folder must have been made from (stored in its meta.json).
-
-    ``asset_sha256``: the :func:`asset_digest` if the caller has it (the driver computes it to
-    check for a finished folder and hands it to the worker, which need not hash again). Were
-    the asset edited in between, the next run's digest differs and the object is redone.
-    """
+def object_fingerprint(asset: ObjectAsset, config: DatagenConfig) -> dict:
+    """What a finished object folder must have been made from (stored in its meta.json)."""
     return {
         "format_version": FORMAT_VERSION,
         "config_fingerprint": config.fingerprint(),
-        "asset_sha256": asset_sha256 or asset_digest(asset),
+        "asset_sha256": asset_digest(asset),
     }
 
 
 def file_check(data: bytes) -> str:
-    """What meta.json records of a file to tell that it is whole: its CRC-32.
-
-    A check against truncation and damage (a power cut before the page cache reached the
-    disk), not against tampering.
-    """
+    """What meta.json records of a file: its CRC-32, a check against truncation and damage (a
+    power cut before the page cache reached the disk), not against tampering."""
     return f"crc32:{zlib.crc32(data):08x}"
 
 
-def is_complete(folder: Path, expected: dict) -> bool:
-    """True if ``folder`` holds a finished object made with the ``expected`` fingerprint.
-
-    Every file's check recorded in meta.json is verified, so a truncated or edited file makes
-    the object count as unfinished.
-    """
+def is_complete(folder: Path, asset: ObjectAsset, config: DatagenConfig) -> bool:
+    """True if ``folder`` holds a finished object made from ``asset`` with ``config``: every
+    file matches its check in meta.json (a truncated or edited file: unfinished)."""
     try:
         meta = json.loads((folder / META_JSON).read_text())
     except (OSError, ValueError):
         return False
-    if any(meta.get(k) != v for k, v in expected.items()):
+    if any(meta.get(k) != v for k, v in object_fingerprint(asset, config).items()):
         return False
     files = meta.get("files")
     if not isinstance(files, dict) or not files:
@@ -274,42 +210,55 @@ def is_complete(folder: Path, expected: dict) -> bool:
 
 
 def _json_bytes(obj) -> bytes:
-    """Sorted keys and shortest round-trip floats: the same object gives the same bytes."""
+    # Sorted keys and shortest round-trip floats: the same object gives the same bytes.
     return (json.dumps(obj, sort_keys=True) + "\n").encode()
 
 
 def _write_file(path: Path, data: bytes) -> None:
-    """Write a new file. Inside the scratch folder no fsync is needed: the folder's rename
-    publishes the files, and meta.json's checks catch anything a crash damaged."""
+    # No fsync in the scratch folder: its rename publishes the files, and meta.json's checks
+    # catch anything a crash damaged.
     with open(path, "xb") as f:
         f.write(data)
 
 
 def render_object(
-    asset: ObjectAsset,
-    out_folder: Path,
-    config: DatagenConfig,
-    renderer_pool: RendererPool,
-    asset_sha256: str | None = None,
-) -> ObjectResult:
-    """Render all views of ``asset`` and write ``out_folder`` atomically (see module docs).
-
-    ``asset_sha256``: the asset's digest if already known (see :func:`object_fingerprint`).
-    """
-    t0 = time.perf_counter()
-    where = f"{asset.folder}"
-    top_z = scene_table_top_z_m(config.scene, config.camera)
-    views = _scene_views(top_z, asset.dims_m, config)
-    check_clip_range(asset.dims_m, views, config.camera, where)
+    asset: ObjectAsset, out_folder: Path, config: DatagenConfig, renderer_pool: RendererPool
+) -> int:
+    """Render all views of ``asset`` and write ``out_folder`` atomically (see module docs);
+    returns the number of views."""
+    views = _scene_views(scene_table_top_z_m(config.scene, config.camera), asset.dims_m, config)
+    check_clip_range(asset.dims_m, views, config.camera, str(asset.folder))
     scene = build_scene(asset, config.camera, config.scene)
     rng = np.random.default_rng(derive_seed(config.seed, asset.id, "surface"))
     try:
-        surface_npy = encode_npy(sample_surface(scene, config.surface_points, rng))
+        files = {SURFACE_NPY: encode_npy(sample_surface(scene, config.surface_points, rng))}
     except ValueError as e:
-        raise ValueError(f"{where}: {e}") from None
+        raise ValueError(f"{asset.folder}: {e}") from None
     renderer = renderer_pool.get(scene.model, config.camera)
-    files, camera_views = _render_views(asset, scene, views, config, renderer)
-    files[SURFACE_NPY] = surface_npy
+    poses = [view.T_ref_cam for view in views]  # object views: world = object frame
+    frames = renderer.render_views(
+        scene.data, CAMERA_NAME, poses, mask_geoms=_mask_geoms(scene, config)
+    )
+    T_obj_world = invert_pose(scene.T_world_obj)
+    depth_values, n_values, camera_views = [], 0, {}
+    for view, frame in zip(views, frames, strict=True):
+        if not frame.crop_mask.any():
+            raise RuntimeError(f"{asset.folder}: the object is not visible in view {view.name!r}")
+        if config.noise == "kinect_v1":
+            seed = derive_seed(config.seed, asset.id, view.name, "noise")
+            frame = _add_noise(frame, config, seed)
+        values = _encode_view(frame, view.name, files)  # (N,) float32
+        camera_views[view.name] = {
+            "T_obj_cam": (T_obj_world @ frame.T_world_cam).tolist(),
+            "azimuth_deg": view.azimuth_deg,
+            "elevation_deg": view.elevation_deg,
+            "distance_m": view.distance_m,
+            "depth_values": [n_values, n_values + len(values)],
+            "crop_top_left_px": [frame.roi[0].start, frame.roi[1].start],
+        }
+        depth_values.append(values)
+        n_values += len(values)
+    files[DEPTH_NPY] = encode_npy(np.concatenate(depth_values))
     files[CAMERAS_JSON] = _json_bytes(
         {
             "K": config.camera.K.tolist(),
@@ -323,106 +272,58 @@ def render_object(
     )
     files[OBJECT_JSON] = (asset.folder / OBJECT_JSON).read_bytes()
     meta = {
-        **object_fingerprint(asset, config, asset_sha256),
+        **object_fingerprint(asset, config),
         "views": [v.name for v in views],
         "files": {name: file_check(data) for name, data in sorted(files.items())},
     }
     with atomic_directory(out_folder) as tmp:
         for name, data in files.items():
             _write_file(tmp / name, data)
-        # Last, and not fsynced: is_complete checks every file on resume, so an object that a
-        # power cut left damaged or empty is rendered again.
-        _write_file(tmp / META_JSON, _json_bytes(meta))
-    return ObjectResult(
-        object_id=asset.id,
-        folder=str(out_folder),
-        n_views=len(views),
-        total_s=time.perf_counter() - t0,
-    )
+        _write_file(tmp / META_JSON, _json_bytes(meta))  # last: it marks the folder complete
+    return len(views)
 
 
-def _render_views(
-    asset: ObjectAsset,
-    scene: ObjectScene,
-    views: tuple[View, ...],
-    config: DatagenConfig,
-    renderer: RGBDRenderer,
-) -> tuple[dict[str, bytes], dict[str, dict]]:
-    """Render and encode every view: the per-view files, depth_m.npy and camera records."""
-    T_obj_world = invert_pose(scene.T_world_obj)
-    mask_geoms = _mask_geoms(scene, config)
-    files: dict[str, bytes] = {}
-    values, n_values = [], 0
-    camera_views = {}
-    # All views are rendered in one call, then encoded.
-    crops = renderer.render_crops(
-        scene.data,
-        CAMERA_NAME,
-        [view.T_ref_cam for view in views],  # object views: world = object frame
-        mask_geoms=mask_geoms,
-    )
-    for i, (view, crop) in enumerate(zip(views, crops, strict=True)):
-        # Without a segmentation pass the mask is every pixel showing a geom and the crop is
-        # their box: something is seen iff the box is not empty (no scan of the mask).
-        rows = crop.roi[0]
-        if not (rows.start < rows.stop if mask_geoms is None else crop.mask.any()):
-            raise RuntimeError(f"{asset.folder}: the object is not visible in view {view.name!r}")
-        if config.noise == "kinect_v1":
-            seed = derive_seed(config.seed, asset.id, view.name, "noise")
-            crops[i] = _add_noise(crop, config, seed)
-    for view, crop in zip(views, crops, strict=True):
-        view_values = _encode_view(crop, view.name, files)
-        values.append(view_values)
-        camera_views[view.name] = {
-            "T_obj_cam": (T_obj_world @ crop.T_world_cam).tolist(),
-            "azimuth_deg": view.azimuth_deg,
-            "elevation_deg": view.elevation_deg,
-            "distance_m": view.distance_m,
-            "depth_values": [n_values, n_values + len(view_values)],
-            "crop_top_left_px": list(crop.top_left),
-        }
-        n_values += len(view_values)
-    files[DEPTH_NPY] = encode_npy(np.concatenate(values))
-    return files, camera_views
-
-
-def _add_noise(crop: RGBDCrop, config: DatagenConfig, seed: int) -> RGBDCrop:
-    """The Kinect noise model on the full frame; the crop grows to hold any depth it moved."""
-    frame = crop.to_frame()
+def _add_noise(frame: RGBDFrame, config: DatagenConfig, seed: int) -> RGBDFrame:
+    """The Kinect noise model on the frame's depth; its roi grows to hold any depth it moved."""
     depth = apply_kinect_v1_noise(frame.depth_m, frame.K, np.random.default_rng(seed),
                                   config.noise_config)  # fmt: skip
     if config.scene == "object":
         depth = np.where(frame.mask, depth, np.float32(0))  # contract: 0 off-object
-    roi = union_box(crop.roi, bounding_box(depth > 0))
-    return RGBDCrop(frame.rgb[roi], depth[roi], frame.mask[roi], roi, crop.shape_hw, frame.K,
-                    frame.T_world_cam)  # fmt: skip
+    seen = depth > 0
+    seen[frame.roi] = True
+    roi = bounding_box(seen)
+    crop = (frame.rgb[roi], depth[roi], frame.mask[roi])
+    return RGBDFrame(*crop, roi, frame.shape_hw, frame.K, frame.T_world_cam)
 
 
-def _encode_view(crop: RGBDCrop, name: str, files: dict[str, bytes]) -> np.ndarray:
+def _encode_view(frame: RGBDFrame, name: str, files: dict[str, bytes]) -> np.ndarray:
     """Add the view's three PNGs (its crop) to ``files``; returns its float depth values (N,)."""
-    rgb, depth, mask, values = encode_view(crop.rgb, crop.depth_m, crop.mask, what=f"view {name!r}")
-    files[view_png("rgb", name)] = rgb
-    files[view_png("depth", name)] = depth
-    files[view_png("mask", name)] = mask
+    *pngs, values = encode_view(
+        frame.crop_rgb, frame.crop_depth_m, frame.crop_mask, what=f"view {name!r}"
+    )
+    for kind, png in zip(VIEW_KINDS, pngs, strict=True):  # rgb, depth, mask
+        files[view_png(kind, name)] = png
     return values  # row-major, as the reader scatters them back
 
 
 def warm_up(pool: RendererPool, config: DatagenConfig) -> None:
-    """Make ``pool``'s renderer and encode one view of :func:`probe_scene` before any object,
-    so that a broken GL set-up shows before the first object and the GL context and shader
-    compiles are not counted in that object's time."""
-    scene = probe_scene(config.camera, config.scene)
-    view = _scene_views(scene.table_top_z_m, PROBE_DIMS_M, config)[0]
-    renderer = pool.get(scene.model, config.camera)
-    (crop,) = renderer.render_crops(
-        scene.data, CAMERA_NAME, [view.T_ref_cam], mask_geoms=_mask_geoms(scene, config)
-    )
-    _encode_view(crop, view.name, {})
+    """Render and encode one view of :func:`probe_scene` with ``pool``'s renderer, so that GL
+    start-up is not in the first object's time. Best effort: if rendering cannot work here,
+    every object records why (a failing worker initializer would look like dead workers)."""
+    try:
+        scene = probe_scene(config.camera, config.scene)
+        view = _scene_views(scene.table_top_z_m, PROBE_DIMS_M, config)[0]
+        renderer = pool.get(scene.model, config.camera)
+        (frame,) = renderer.render_views(
+            scene.data, CAMERA_NAME, [view.T_ref_cam], mask_geoms=_mask_geoms(scene, config)
+        )
+        _encode_view(frame, view.name, {})
+    except Exception:
+        pool.close()
 
 
 def _scene_views(table_top_z_m: float | None, dims_m, config: DatagenConfig) -> tuple[View, ...]:
-    """The views of ``config`` around an object of ``dims_m`` (on the table at that height in
-    the tabletop scene)."""
+    # The tabletop scene's views look at an object standing on the table at that height.
     if config.scene == "tabletop":
         return tabletop_views(table_top_z_m, dims_m[2])
     return object_views(
@@ -442,15 +343,14 @@ def _mask_geoms(scene: ObjectScene, config: DatagenConfig) -> np.ndarray | None:
 class RendererPool:
     """One renderer (one GL context) per process, re-targeted to each object's model."""
 
-    def __init__(self) -> None:
-        self._renderer: RGBDRenderer | None = None
+    _renderer: RGBDRenderer | None = None
 
     def get(self, model, camera: KinectCamera) -> RGBDRenderer:
         if self._renderer is None or self._renderer.camera != camera:
             self.close()
             self._renderer = RGBDRenderer(model, camera)
         else:
-            self._renderer.set_model(model)  # its meshes and textures go up at its first render
+            self._renderer.set_model(model)  # uploads its meshes and textures
         return self._renderer
 
     def close(self) -> None:

@@ -1,8 +1,7 @@
 """The dataset index: a manifest with one row per view and an object-level train/test split.
 
 Both are rebuilt from the complete object folders at the end of every run, so they depend
-only on which objects are finished, their contents and the seed - never on the order in which
-workers finished them.
+only on the finished objects and the seed, never on the order in which workers finished them.
 """
 
 from __future__ import annotations
@@ -44,95 +43,56 @@ def split_objects(object_ids: list[str], seed: int, test_fraction: float) -> dic
     return {"train": [i for i in ids if i not in test], "test": [i for i in ids if i in test]}
 
 
-def complete_objects(out_dir: Path, config: DatagenConfig) -> list[Path]:
-    """Folders under ``out_dir/objects`` whose meta.json matches ``config`` (sorted by id)."""
-    fingerprint = config.fingerprint()
-    folders = []
-    for meta_path in sorted((out_dir / OBJECTS_DIR).glob(f"*/{META_JSON}")):
-        if meta_path.parent.name.startswith("."):
-            continue
+def build_index(out_dir: Path, config: DatagenConfig) -> dict:
+    """Write manifest.parquet and split.json for the objects whose meta.json matches ``config``;
+    returns counts."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    metas = {}  # object id -> its meta.json, sorted by id
+    for meta_path in sorted((out_dir / OBJECTS_DIR).glob(f"[!.]*/{META_JSON}")):
         try:
             meta = json.loads(meta_path.read_text())
         except (OSError, ValueError):
             continue
-        if meta.get("config_fingerprint") == fingerprint:
-            folders.append(meta_path.parent)
-    return folders
-
-
-def build_index(out_dir: Path, config: DatagenConfig) -> dict:
-    """Write manifest.parquet and split.json for the complete objects; returns counts."""
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
-    folders = complete_objects(out_dir, config)
-    split = split_objects([f.name for f in folders], config.seed, config.test_fraction)
+        if meta.get("config_fingerprint") == config.fingerprint():
+            metas[meta_path.parent.name] = meta
+    split = split_objects(list(metas), config.seed, config.test_fraction)
     side = {i: s for s in SPLITS for i in split[s]}
-    rows: dict[str, list] = {k: [] for k in _COLUMNS}
-    for folder in folders:
+    rows = []
+    for object_id, meta in metas.items():
+        folder = out_dir / OBJECTS_DIR / object_id
         obj = json.loads((folder / OBJECT_JSON).read_text())
         cams = json.loads((folder / CAMERAS_JSON).read_text())
-        meta = json.loads((folder / META_JSON).read_text())
         dims = [float(x) for x in obj["dims_m"]]
         for view in meta["views"]:
             cam = cams["views"][view]
-            values = {
-                "object_id": folder.name,
-                "view": view,
-                "split": side[folder.name],
-                "category": obj["category"],
-                "material": obj["material"],
-                "source": obj["source"],
-                "mass_kg": float(obj["mass_kg"]),
-                "dim_x_m": dims[0],
-                "dim_y_m": dims[1],
-                "dim_z_m": dims[2],
-                "bbox_diag_m": float(np.linalg.norm(dims)),
-                "volume_m3": float(obj["volume_m3"]),
-                "azimuth_deg": float(cam["azimuth_deg"]),
-                "elevation_deg": float(cam["elevation_deg"]),
-                "distance_m": float(cam["distance_m"]),
-                **{
-                    f"{kind}_path": f"{OBJECTS_DIR}/{folder.name}/{view_png(kind, view)}"
-                    for kind in VIEW_KINDS
-                },
-            }
-            for k, v in values.items():
-                rows[k].append(v)
-    table = pa.table({k: pa.array(v, type=_COLUMNS[k]) for k, v in rows.items()})
+            row = {"object_id": object_id, "view": view, "split": side[object_id]}
+            row |= {k: obj[k] for k in ("category", "material", "source")}
+            row |= {k: float(obj[k]) for k in ("mass_kg", "volume_m3")}
+            row |= dict(zip(("dim_x_m", "dim_y_m", "dim_z_m"), dims, strict=True))
+            row["bbox_diag_m"] = float(np.linalg.norm(dims))
+            row |= {k: float(cam[k]) for k in ("azimuth_deg", "elevation_deg", "distance_m")}
+            for kind in VIEW_KINDS:
+                row[f"{kind}_path"] = f"{OBJECTS_DIR}/{object_id}/{view_png(kind, view)}"
+            rows.append(row)
+    table = pa.Table.from_pylist(rows, schema=pa.schema(list(MANIFEST_COLUMNS.items())))
     buf = io.BytesIO()
     pq.write_table(table, buf, compression="zstd")
     atomic_write_bytes(out_dir / MANIFEST, buf.getvalue())
-    atomic_write_json(
-        out_dir / SPLIT_JSON,
-        {"seed": config.seed, "test_fraction": config.test_fraction, **split},
-    )
-    return {
-        "objects": len(folders),
-        "views": len(rows["view"]),
-        "train": len(split["train"]),
-        "test": len(split["test"]),
-    }
+    split_record = {"seed": config.seed, "test_fraction": config.test_fraction, **split}
+    atomic_write_json(out_dir / SPLIT_JSON, split_record)
+    return {"objects": len(metas), "views": len(rows), **{s: len(split[s]) for s in SPLITS}}
 
 
-def _column_types() -> dict:
-    import pyarrow as pa
-
-    s, f = pa.string(), pa.float64()
-    names = ("object_id", "view", "split", "category", "material", "source")
-    floats = (
-        "mass_kg",
-        "dim_x_m",
-        "dim_y_m",
-        "dim_z_m",
-        "bbox_diag_m",
-        "volume_m3",
-        "azimuth_deg",
-        "elevation_deg",
-        "distance_m",
-    )
-    paths = ("rgb_path", "depth_path", "mask_path")
-    return {**dict.fromkeys(names, s), **dict.fromkeys(floats, f), **dict.fromkeys(paths, s)}
-
-
-_COLUMNS = _column_types()
+# The manifest's schema, one row per view: column -> Arrow type. build_index writes it and the
+# reader refuses a manifest without any of these columns.
+_PATH_COLUMNS = tuple(f"{kind}_path" for kind in VIEW_KINDS)  # relative to the dataset root
+MANIFEST_COLUMNS = {
+    **dict.fromkeys(("object_id", "view", "split", "category", "material", "source"), "string"),
+    **dict.fromkeys(("mass_kg", "dim_x_m", "dim_y_m", "dim_z_m", "bbox_diag_m"), "float64"),
+    **dict.fromkeys(("volume_m3", "azimuth_deg", "elevation_deg", "distance_m"), "float64"),
+    **dict.fromkeys(_PATH_COLUMNS, "string"),
+}
+# The columns that differ between the views of one object; the others describe the object.
+VIEW_COLUMNS = ("view", "azimuth_deg", "elevation_deg", "distance_m", *_PATH_COLUMNS)

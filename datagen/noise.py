@@ -66,20 +66,17 @@ class KinectNoiseConfig:
 
 
 def incidence_angle_rad(depth_m: np.ndarray, K: np.ndarray) -> np.ndarray:
-    """(H, W) angle between the surface normal (from depth differences) and the viewing ray.
-
-    Pixels without valid neighbours on both axes get 0 (they are handled as edges).
-    """
+    """(H, W) angle between the surface normal (from depth differences) and the viewing ray;
+    0 where a pixel lacks valid neighbours on both axes (such pixels are handled as edges)."""
     h, w = depth_m.shape
     v, u = np.mgrid[0:h, 0:w]
     d = depth_m.astype(np.float64)
     points = np.stack([(u - K[0, 2]) * d / K[0, 0], (v - K[1, 2]) * d / K[1, 1], d], axis=-1)
     valid = d > 0
-    du = np.zeros_like(points)
-    dv = np.zeros_like(points)
-    du[:, 1:-1] = points[:, 2:] - points[:, :-2]  # (H, W, 3) central differences
+    du, dv = np.zeros_like(points), np.zeros_like(points)  # (H, W, 3) central differences
+    du[:, 1:-1] = points[:, 2:] - points[:, :-2]
     dv[1:-1, :] = points[2:, :] - points[:-2, :]
-    ok = np.zeros_like(valid)
+    ok = np.zeros_like(valid)  # the pixel and its four neighbours have depth
     ok[1:-1, 1:-1] = (
         valid[1:-1, 2:] & valid[1:-1, :-2] & valid[2:, 1:-1] & valid[:-2, 1:-1] & valid[1:-1, 1:-1]
     )
@@ -89,8 +86,7 @@ def incidence_angle_rad(depth_m: np.ndarray, K: np.ndarray) -> np.ndarray:
     ok &= (norm_n > 0) & (norm_p > 0)
     cos = np.zeros((h, w))
     cos[ok] = np.abs(np.einsum("ij,ij->i", normal[ok], points[ok])) / (norm_n[ok] * norm_p[ok])
-    angle = np.where(ok, np.arccos(np.clip(cos, 0.0, 1.0)), 0.0)
-    return angle
+    return np.where(ok, np.arccos(np.clip(cos, 0.0, 1.0)), 0.0)
 
 
 def apply_kinect_v1_noise(
@@ -111,24 +107,17 @@ def apply_kinect_v1_noise(
     m = int(math.ceil(6 * cfg.lateral_px)) + 2
     r0, r1 = max(rows[0] - m, 0), min(rows[-1] + m + 1, full.shape[0])
     c0, c1 = max(cols[0] - m, 0), min(cols[-1] + m + 1, full.shape[1])
-    K_crop = np.array(K, dtype=np.float64)
-    K_crop[0, 2] -= c0
-    K_crop[1, 2] -= r0
-    out[r0:r1, c0:c1] = _noisy(full[r0:r1, c0:c1], K_crop, rng, cfg)
-    return out
-
-
-def _noisy(
-    clean: np.ndarray, K: np.ndarray, rng: np.random.Generator, cfg: KinectNoiseConfig
-) -> np.ndarray:
+    K = np.array(K, dtype=np.float64)  # of the box
+    K[0, 2] -= c0
+    K[1, 2] -= r0
+    clean = full[r0:r1, c0:c1]
     h, w = clean.shape
     angle = incidence_angle_rad(clean, K)
     # 1. Lateral: read a jittered neighbour.
     v, u = np.mgrid[0:h, 0:w]
     dv = np.rint(rng.normal(0.0, cfg.lateral_px, size=(h, w))).astype(np.int64)
     du = np.rint(rng.normal(0.0, cfg.lateral_px, size=(h, w))).astype(np.int64)
-    src_v = np.clip(v + dv, 0, h - 1)
-    src_u = np.clip(u + du, 0, w - 1)
+    src_v, src_u = np.clip(v + dv, 0, h - 1), np.clip(u + du, 0, w - 1)
     z = clean[src_v, src_u].astype(np.float64)
     theta = angle[src_v, src_u]
     valid = z > 0
@@ -154,10 +143,11 @@ def _noisy(
     if cfg.enforce_range:
         drop |= (z < cfg.min_range_m) | (z > cfg.max_range_m)
     drop |= edge & (rng.random(size=(h, w)) < cfg.edge_dropout_prob)
-    start, full = math.radians(cfg.grazing_start_deg), math.radians(cfg.grazing_full_deg)
-    p_grazing = np.clip((theta - start) / (full - start), 0.0, 1.0)
+    start, end = math.radians(cfg.grazing_start_deg), math.radians(cfg.grazing_full_deg)
+    p_grazing = np.clip((theta - start) / (end - start), 0.0, 1.0)
     drop |= rng.random(size=(h, w)) < p_grazing
-    return np.where(drop, 0.0, z).astype(np.float32)
+    out[r0:r1, c0:c1] = np.where(drop, 0.0, z)
+    return out
 
 
 def _edges(depth_m: np.ndarray, jump_m: float) -> np.ndarray:

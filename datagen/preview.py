@@ -5,7 +5,6 @@ It is drawn from the files on disk, so it shows exactly what the dataset holds.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -15,7 +14,7 @@ from masslift.datagen.encode import encode_png
 from masslift.datagen.generate import CAMERAS_JSON, META_JSON, OBJECT_JSON
 from masslift.datagen.index import OBJECTS_DIR
 from masslift.datagen.reader import read_float_depth, read_view_png
-from masslift.fileio import atomic_write_bytes
+from masslift.fileio import atomic_write_bytes, read_json
 
 COLUMNS = 2  # view pairs per row
 SCALE = 0.5  # each image at half resolution
@@ -40,19 +39,16 @@ def contact_sheet(dataset_root: str | Path, object_id: str | None = None) -> np.
     """(H, W, 3) uint8 sheet of every view of ``object_id`` (default: the first object)."""
     objects = Path(dataset_root) / OBJECTS_DIR
     if object_id is None:
-        metas = sorted(
-            p for p in objects.glob(f"*/{META_JSON}") if not p.parent.name.startswith(".")
-        )
+        metas = sorted(objects.glob(f"[!.]*/{META_JSON}"))  # not the scratch folders
         if not metas:
             raise FileNotFoundError(f"{objects}: no finished objects to preview")
         object_id = metas[0].parent.name
     folder = objects / object_id
-    meta_path = folder / META_JSON
-    if not meta_path.exists():
+    if not (folder / META_JSON).exists():
         raise FileNotFoundError(f"{folder}: no finished object {object_id!r} to preview")
-    views = json.loads(meta_path.read_text())["views"]
-    info = json.loads((folder / OBJECT_JSON).read_text())
-    cameras = json.loads((folder / CAMERAS_JSON).read_text())
+    views = read_json(folder / META_JSON)["views"]
+    info = read_json(folder / OBJECT_JSON)
+    cameras = read_json(folder / CAMERAS_JSON)
     tiles = []
     for view in views:
         rgb = read_view_png(folder, "rgb", view, cameras)

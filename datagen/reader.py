@@ -31,7 +31,6 @@ view's back-projected point cloud in the camera frame (variable N: needs a custo
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -39,40 +38,17 @@ import pandas as pd
 from PIL import Image
 from torch.utils.data import Dataset
 
-from masslift.datagen.encode import DEPTH_PNG_SCALE, scatter_depth
+from masslift.datagen.encode import scatter_depth
 from masslift.datagen.generate import CAMERAS_JSON, DEPTH_NPY, SURFACE_NPY, view_png
-from masslift.datagen.index import MANIFEST, OBJECTS_DIR, SPLIT_JSON
+from masslift.datagen.index import MANIFEST, MANIFEST_COLUMNS, OBJECTS_DIR, SPLIT_JSON, VIEW_COLUMNS
 from masslift.fileio import read_json
-from masslift.sensor.camera import backproject
+from masslift.sensor.geometry import backproject
 
 READER_SPLITS = ("train", "test", "all")
 EXTRAS = ("depth_norm", "points_cam_m")
-DEPTH_SOURCES = ("float", "png")
-_OBJECT_COLUMNS = [
-    "object_id",
-    "category",
-    "material",
-    "source",
-    "mass_kg",
-    "dim_x_m",
-    "dim_y_m",
-    "dim_z_m",
-    "bbox_diag_m",
-    "volume_m3",
-    "split",
-]
-
-
-def normalize_depth(depth_m: np.ndarray, bbox_diag_m: float) -> np.ndarray:
-    """Depth divided by the bounding-box diagonal (0 stays 0): the depth estimator's target."""
-    if not bbox_diag_m > 0:
-        raise ValueError(f"bbox_diag_m must be positive, got {bbox_diag_m}")
-    return (np.asarray(depth_m, dtype=np.float32) / np.float32(bbox_diag_m)).astype(np.float32)
-
-
-def denormalize_depth(depth_norm: np.ndarray, bbox_diag_m: float) -> np.ndarray:
-    """Inverse of :func:`normalize_depth`."""
-    return (np.asarray(depth_norm, dtype=np.float32) * np.float32(bbox_diag_m)).astype(np.float32)
+_OBJECT_COLUMNS = [c for c in MANIFEST_COLUMNS if c not in VIEW_COLUMNS]
+# What a full frame holds outside a view's crop: white, no depth, not the object.
+_OUTSIDE = {"rgb": 255, "depth": 0, "mask": False}
 
 
 def read_png(path: Path) -> np.ndarray:
@@ -85,17 +61,12 @@ def read_png(path: Path) -> np.ndarray:
         raise ValueError(f"{path}: unreadable PNG ({e})") from None
 
 
-# What a full frame holds outside a view's crop: white, no depth, not the object.
-_OUTSIDE = {"rgb": 255, "depth": 0, "mask": False}
-
-
 def read_view_png(object_folder: Path, kind: str, view: str, cameras: dict) -> np.ndarray:
     """The full (H, W[, 3]) frame of a view's ``kind`` ("rgb", "depth", "mask") PNG: datagen
     stores the view's crop, placed at its ``crop_top_left_px`` (see generate.py)."""
     path = object_folder / view_png(kind, view)
     crop = read_png(path)
-    record = _view_record(object_folder, view, cameras)
-    top, left = record["crop_top_left_px"]
+    top, left = _view_record(object_folder, view, cameras)["crop_top_left_px"]
     h, w = cameras["height_px"], cameras["width_px"]
     if not (0 <= top and top + crop.shape[0] <= h and 0 <= left and left + crop.shape[1] <= w):
         raise ValueError(
@@ -123,15 +94,14 @@ def _view_record(object_folder: Path, view: str, cameras: dict) -> dict:
 def read_float_depth(object_folder: Path, view: str, cameras: dict | None = None) -> np.ndarray:
     """(H, W) float32 depth of ``view``: its run of depth_m.npy on the depth PNG's pixels."""
     cameras = cameras if cameras is not None else read_json(object_folder / CAMERAS_JSON)
-    where = object_folder / CAMERAS_JSON
     start, stop = _view_record(object_folder, view, cameras)["depth_values"]
     path = object_folder / DEPTH_NPY
-    try:
-        values = np.load(path, mmap_mode="r", allow_pickle=False)  # reads only this view's run
-    except FileNotFoundError:
-        raise FileNotFoundError(f"{path}: file not found") from None
+    values = np.load(path, mmap_mode="r", allow_pickle=False)  # reads only this view's run
     if not 0 <= start <= stop <= len(values):
-        raise ValueError(f"{where}: depth_values {[start, stop]} of view {view!r} outside {path}")
+        raise ValueError(
+            f"{object_folder / CAMERAS_JSON}: depth_values {[start, stop]} of view {view!r} "
+            f"outside {path}"
+        )
     depth_mm = read_view_png(object_folder, "depth", view, cameras)
     return scatter_depth(depth_mm, values[start:stop], f"{path} (view {view!r})")
 
@@ -145,7 +115,6 @@ class RGBDDataset(Dataset):
         split: str = "train",
         *,
         extras: tuple[str, ...] = (),
-        depth_source: str = "float",
     ) -> None:
         self.root = Path(root)
         if split not in READER_SPLITS:
@@ -153,18 +122,19 @@ class RGBDDataset(Dataset):
         unknown = sorted(set(extras) - set(EXTRAS))
         if unknown:
             raise ValueError(f"unknown extras {unknown}; choose from {EXTRAS}")
-        if depth_source not in DEPTH_SOURCES:
-            raise ValueError(f"depth_source {depth_source!r} not in {DEPTH_SOURCES}")
-        self.split, self.extras, self.depth_source = split, tuple(extras), depth_source
+        self.split, self.extras = split, tuple(extras)
         manifest_path = self.root / MANIFEST
         if not manifest_path.exists():
             raise FileNotFoundError(
                 f"{manifest_path}: not found (is {self.root} a dataset made by masslift datagen?)"
             )
         views = pd.read_parquet(manifest_path)
+        missing = [c for c in MANIFEST_COLUMNS if c not in views.columns]
+        if missing:
+            raise ValueError(f"{manifest_path}: missing columns {missing} (see MANIFEST_COLUMNS)")
         split_path = self.root / SPLIT_JSON
         if split_path.exists():
-            sides = json.loads(split_path.read_text())
+            sides = read_json(split_path)
             overlap = set(sides["train"]) & set(sides["test"])
             if overlap:
                 raise ValueError(f"{split_path}: objects in both train and test: {sorted(overlap)}")
@@ -174,43 +144,23 @@ class RGBDDataset(Dataset):
         self.objects = (
             self.views[_OBJECT_COLUMNS].drop_duplicates("object_id").reset_index(drop=True)
         )
-        self._cameras: dict[str, dict] = {}
-        self._surface: dict[str, np.ndarray] = {}
+        self._cameras: dict[str, dict] = {}  # object id -> its cameras.json
+        self._surface: dict[str, np.ndarray] = {}  # object id -> (2048, 3) float32
 
     def __len__(self) -> int:
         return len(self.views)
-
-    def _object_folder(self, object_id: str) -> Path:
-        return self.root / OBJECTS_DIR / object_id
-
-    def _camera(self, object_id: str) -> dict:
-        if object_id not in self._cameras:
-            path = self._object_folder(object_id) / CAMERAS_JSON
-            try:
-                self._cameras[object_id] = json.loads(path.read_text())
-            except FileNotFoundError:
-                raise FileNotFoundError(f"{path}: file not found") from None
-        return self._cameras[object_id]
-
-    def _surface_points(self, object_id: str) -> np.ndarray:
-        if object_id not in self._surface:
-            path = self._object_folder(object_id) / SURFACE_NPY
-            self._surface[object_id] = np.load(path, allow_pickle=False)
-        return self._surface[object_id].copy()
 
     def __getitem__(self, i: int) -> dict:
         if not -len(self) <= i < len(self):
             raise IndexError(f"index {i} out of range for {len(self)} views")
         row = self.views.iloc[i]
         oid, view = str(row["object_id"]), str(row["view"])
-        folder = self._object_folder(oid)
-        cams = self._camera(oid)
-        if self.depth_source == "float":
-            depth = read_float_depth(folder, view, cams)
-        else:
-            depth_mm = read_view_png(folder, "depth", view, cams)
-            depth = depth_mm.astype(np.float32) / DEPTH_PNG_SCALE
-        dims = np.array([row["dim_x_m"], row["dim_y_m"], row["dim_z_m"]], dtype=np.float64)
+        folder = self.root / OBJECTS_DIR / oid
+        if oid not in self._cameras:
+            self._cameras[oid] = read_json(folder / CAMERAS_JSON)
+            self._surface[oid] = np.load(folder / SURFACE_NPY, allow_pickle=False)
+        cams = self._cameras[oid]
+        depth = read_float_depth(folder, view, cams)
         K = np.asarray(cams["K"], dtype=np.float64)
         item = {
             "rgb": read_view_png(folder, "rgb", view, cams),
@@ -218,9 +168,9 @@ class RGBDDataset(Dataset):
             "mask": read_view_png(folder, "mask", view, cams),
             "K": K,
             "T_obj_cam": np.asarray(cams["views"][view]["T_obj_cam"], dtype=np.float64),
-            "surface_points_m": self._surface_points(oid),
+            "surface_points_m": self._surface[oid].copy(),
             "mass_kg": float(row["mass_kg"]),
-            "dims_m": dims,
+            "dims_m": row[["dim_x_m", "dim_y_m", "dim_z_m"]].to_numpy(dtype=np.float64),
             "bbox_diag_m": float(row["bbox_diag_m"]),
             "volume_m3": float(row["volume_m3"]),
             "category": str(row["category"]),
@@ -229,7 +179,7 @@ class RGBDDataset(Dataset):
             "view": view,
         }
         if "depth_norm" in self.extras:
-            item["depth_norm"] = normalize_depth(depth, item["bbox_diag_m"])
+            item["depth_norm"] = depth / np.float32(item["bbox_diag_m"])  # (H, W) float32
         if "points_cam_m" in self.extras:
             item["points_cam_m"] = backproject(depth, K, item["mask"]).astype(np.float32)
         return item

@@ -1,7 +1,7 @@
 """Render a whole object library into a dataset: in process, in local worker processes, or on Ray.
 
 Guarantees (see also generate.py):
-- resumable: objects whose folder is complete (matching fingerprint and file hashes) are
+- resumable: objects whose folder is complete (matching fingerprint and file checks) are
   skipped; anything else is rendered again from scratch;
 - an object that fails (broken MJCF, missing texture, too large for the clip range) is
   recorded with its reason in ``report.json`` and the run goes on;
@@ -22,19 +22,19 @@ import os
 import shutil
 import sys
 import time
+from collections import Counter
 from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import asdict, dataclass, replace
+from contextlib import closing, contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 
 from masslift.assets.object_asset import ASSET_JSON, ObjectAsset
 from masslift.datagen.generate import (
     DatagenConfig,
-    ObjectResult,
     RendererPool,
     is_complete,
-    object_fingerprint,
     render_object,
     warm_up,
 )
@@ -47,6 +47,9 @@ REPORT_JSON = "report.json"
 LOCK_FILE = ".lock"
 # Errors that will hit every later object too: stop instead of failing them one by one.
 FATAL_ERRNOS = {errno.ENOSPC, errno.EROFS, errno.EDQUOT, errno.EACCES, errno.EPERM}
+RASTERISER_THREADS = "0"  # workers' LP_NUM_THREADS unless the environment sets it
+LOCAL_RAY_STARTS = 3
+WORKER_DIED = "the worker process died while rendering it (killed, or crashed e.g. out of memory)"
 
 
 @dataclass(frozen=True)
@@ -75,274 +78,208 @@ class RunOptions:
 
 
 @dataclass(frozen=True)
-class _Job:
+class ObjectResult:
+    """What one object's job did; ``error`` is None on success."""
+
     object_id: str
-    folder: str  # the object's source folder
-    asset_sha256: str | None = None  # its digest, once the driver has checked for a finished one
+    folder: str
+    n_views: int = 0
+    error: str | None = None
+    errno: int | None = None  # set for OS errors (disk full, read-only), which stop a run
+    total_s: float = 0.0  # the worker's time on this object (views/s per process)
 
 
 # ---- the worker side -------------------------------------------------------------------------
 
-_POOL = RendererPool()
-RASTERISER_THREADS = "0"  # workers' LP_NUM_THREADS unless the environment sets it (see below)
+_POOL = RendererPool()  # this process's renderer, kept from one object to the next
 
 
-def _init_worker(config_json: dict) -> None:
+def _init_worker(config: DatagenConfig) -> None:
     # Mesa's software rasteriser starts one thread per core in every process; with one worker
-    # per core that oversubscribes the CPU. 0 rasterises in the worker's own thread: one
-    # worker rendered 15% faster than with one rasteriser thread (no hand-off between
-    # threads per draw), and two workers on two cores as fast.
+    # per core that oversubscribes the CPU, so workers rasterise in their own thread.
     os.environ.setdefault("LP_NUM_THREADS", RASTERISER_THREADS)
-    _warm_up(config_json)
+    warm_up(_POOL, config)
 
 
-def _warm_up(config_json: dict) -> None:
-    """Before the first object: the GL context and the shaders, so that start-up is not
-    counted in that object's time."""
-    # Best effort: if rendering cannot work here, every object records why (a broken
-    # initializer would instead look like dead workers).
-    try:
-        warm_up(_POOL, DatagenConfig.from_json_dict(config_json))
-    except Exception:
-        _POOL.close()
-
-
-def render_job(
-    folder: str, out_root: str, config_json: dict, asset_sha256: str | None = None
-) -> dict:
+def render_job(asset: ObjectAsset, out_root: str, config: DatagenConfig) -> ObjectResult:
     """Render one object; never raises for a bad object (the error is in the result)."""
     t0 = time.perf_counter()
-    config = DatagenConfig.from_json_dict(config_json)
-    object_id = Path(folder).name
     try:
-        asset = ObjectAsset.load(folder)
-        object_id = asset.id
-        out_folder = Path(out_root) / OBJECTS_DIR / asset.id
-        result = render_object(asset, out_folder, config, _POOL, asset_sha256)
-        # The worker's whole time on the job: what the benchmark divides by.
-        result = replace(result, total_s=time.perf_counter() - t0)
+        n_views = render_object(asset, Path(out_root) / OBJECTS_DIR / asset.id, config, _POOL)
     except Exception as e:  # one bad object is recorded, never stops the run
         _POOL.close()  # start the next object with a fresh GL context, whatever broke
-        result = ObjectResult(
-            object_id=object_id,
-            folder=folder,
-            error=f"{type(e).__name__}: {e}",
-            errno=e.errno if isinstance(e, OSError) else None,
+        code = e.errno if isinstance(e, OSError) else None
+        return ObjectResult(
+            asset.id, str(asset.folder), error=f"{type(e).__name__}: {e}", errno=code
         )
-    return asdict(result)
+    return ObjectResult(asset.id, str(asset.folder), n_views, total_s=time.perf_counter() - t0)
 
 
-def render_chunk(
-    jobs: list[tuple[str, str | None]], out_root: str, config_json: dict
-) -> list[dict]:
-    """Several objects (folder, asset digest) in one task (Ray), sharing one GL context."""
-    _init_worker(config_json)
-    return [render_job(folder, out_root, config_json, digest) for folder, digest in jobs]
+def render_chunk(assets: list[ObjectAsset], out_root: str, config: DatagenConfig) -> list:
+    """Several objects in one Ray task, sharing one GL context."""
+    _init_worker(config)
+    return [render_job(asset, out_root, config) for asset in assets]
 
 
 # ---- the driver side -------------------------------------------------------------------------
 
 
-def discover_objects(objects_dir: Path) -> tuple[list[_Job], list[dict]]:
-    """Jobs for every ``<id>/object.json`` under ``objects_dir``, and unreadable ones."""
+def discover_objects(objects_dir: Path) -> tuple[list[ObjectAsset], list[dict]]:
+    """The objects ``<id>/object.json`` under ``objects_dir``, and failures for unreadable ones."""
     if not objects_dir.is_dir():
         raise FileNotFoundError(f"{objects_dir}: object library folder not found")
-    jobs, failures, seen = [], [], {}
-    for path in sorted(objects_dir.glob(f"*/{ASSET_JSON}")):
+    assets, failures, seen = [], [], {}
+    # Hidden folders are left out: scratch directories of unfinished writes.
+    for path in sorted(objects_dir.glob(f"[!.]*/{ASSET_JSON}")):
         folder = path.parent
-        if folder.name.startswith("."):
-            continue  # a scratch directory of an unfinished write
         try:
             asset = ObjectAsset.load(folder)
         except (OSError, ValueError) as e:
             failures.append({"object_id": folder.name, "folder": str(folder), "error": str(e)})
             continue
         if asset.id in seen:
-            failures.append(
-                {
-                    "object_id": asset.id,
-                    "folder": str(folder),
-                    "error": f"duplicate object id {asset.id!r} (also in {seen[asset.id]})",
-                }
-            )
+            error = f"duplicate object id {asset.id!r} (also in {seen[asset.id]})"
+            failures.append({"object_id": asset.id, "folder": str(folder), "error": error})
             continue
         seen[asset.id] = folder
-        jobs.append(_Job(asset.id, str(folder)))
-    if not jobs and not failures:
+        assets.append(asset)
+    if not assets and not failures:
         raise FileNotFoundError(f"{objects_dir}: no objects (expected <id>/{ASSET_JSON})")
-    return jobs, failures
+    return assets, failures
 
 
-def prepare_output(out_dir: Path, config: DatagenConfig):
-    """Create and lock ``out_dir``, check it is writable, refuse to mix options in one dataset.
-
-    Returns the open lock file: closing it (or the process ending) releases the lock.
-    """
+@contextmanager
+def locked_output(out_dir: Path, config: DatagenConfig) -> Iterator[None]:
+    """Hold the lock on ``out_dir`` (created if need be) and record the options in its
+    dataset.json, refusing a dataset that was made with other options."""
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
-        probe = out_dir / f".write_probe.{os.getpid()}"
-        probe.write_bytes(b"ok")
-        probe.unlink()
-        lock = open(out_dir / LOCK_FILE, "a+b")  # held for the whole run
+        lock = open(out_dir / LOCK_FILE, "a+b")
     except OSError as e:
         raise RuntimeError(f"{out_dir}: cannot write the dataset here ({e.strerror})") from None
-    try:
+    with lock:  # closing the file releases the lock
         try:
             fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
             raise RuntimeError(f"{out_dir}: another masslift datagen run is writing here") from None
         remove_scratch(out_dir)
-        _check_same_options(out_dir / DATASET_JSON, config)
-    except BaseException:
-        lock.close()
-        raise
-    return lock
-
-
-def _check_same_options(dataset_json: Path, config: DatagenConfig) -> None:
-    wanted = config.to_json_dict()
-    if dataset_json.exists():
-        existing = read_json(dataset_json)
-        diff = sorted(
-            k
-            for k in set(existing) | set(wanted)
-            if k != "test_fraction" and existing.get(k) != wanted.get(k)
-        )
-        if diff:
-            raise ValueError(
-                f"{dataset_json}: this dataset was made with other options ({', '.join(diff)}); "
-                "use another --out folder or the same options"
-            )
-    try:
-        atomic_write_json(dataset_json, wanted)
-    except OSError as e:
-        raise RuntimeError(f"{dataset_json}: cannot write ({e.strerror})") from None
+        dataset_json, wanted = out_dir / DATASET_JSON, config.to_json_dict()
+        if dataset_json.exists():
+            existing = read_json(dataset_json)
+            # test_fraction only changes the split, which every run rebuilds.
+            existing["test_fraction"] = wanted["test_fraction"]
+            diff = sorted(k for k in existing | wanted if existing.get(k) != wanted.get(k))
+            if diff:
+                raise ValueError(
+                    f"{dataset_json}: this dataset was made with other options "
+                    f"({', '.join(diff)}); use another --out folder or the same options"
+                )
+        try:
+            atomic_write_json(dataset_json, wanted)
+        except OSError as e:
+            raise RuntimeError(f"{dataset_json}: cannot write ({e.strerror})") from None
+        yield
 
 
 def remove_scratch(out_dir: Path) -> None:
-    """Drop scratch folders of objects a killed run or worker was writing (never published).
-
-    Only called while this run holds the lock and no worker of it is alive.
-    """
+    """Drop the scratch folders of objects a killed run or worker was writing (never published);
+    only while this run holds the lock and no worker of it is alive."""
     for stale in (out_dir / OBJECTS_DIR).glob(".*.tmp"):
         shutil.rmtree(stale, ignore_errors=True)
 
 
-def _serial(jobs: list[_Job], out: str, cfg: dict, _options: RunOptions) -> Iterator[dict]:
+def _serial(
+    assets: list[ObjectAsset], out_root: str, config: DatagenConfig, _options: RunOptions
+) -> Iterator[ObjectResult]:
     try:
-        _warm_up(cfg)
-        for job in jobs:
-            yield render_job(job.folder, out, cfg, job.asset_sha256)
+        warm_up(_POOL, config)
+        for asset in assets:
+            yield render_job(asset, out_root, config)
     finally:
         _POOL.close()
 
 
-def _local_pool(jobs: list[_Job], out: str, cfg: dict, options: RunOptions) -> Iterator[dict]:
+def _local_pool(
+    assets: list[ObjectAsset], out_root: str, config: DatagenConfig, options: RunOptions
+) -> Iterator[ObjectResult]:
     """Worker processes (spawned: a forked GL or thread state is unsafe) with crash recovery.
 
     When a worker dies, every job in flight fails with the pool and any of them may be the
     culprit. They become suspects and are rerun one at a time, so that an object that kills
     its worker again takes only itself down; it is recorded as failed after ``crash_retries``.
     """
-    pending = list(jobs)
-    suspects: list[_Job] = []
-    crashes: dict[str, int] = {}
+    pending, suspects, crashes = list(assets), [], Counter()
     ctx = multiprocessing.get_context("spawn")
     while pending or suspects:
         pool = ProcessPoolExecutor(
-            options.n_workers, ctx, initializer=_init_worker, initargs=(cfg,)
+            options.n_workers, ctx, initializer=_init_worker, initargs=(config,)
         )
-        in_flight = {}
-        broken = False
+        in_flight, broken = {}, False
         try:
             while (pending or suspects or in_flight) and not broken:
-                # A short queue: few jobs are lost with a dead worker, none wait idle.
+                # Few jobs in flight, since all of them become suspects when a worker dies.
                 queue, limit = (suspects, 1) if suspects else (pending, 2 * options.n_workers)
                 while queue and len(in_flight) < limit:
-                    job = queue.pop(0)
-                    in_flight[pool.submit(render_job, job.folder, out, cfg, job.asset_sha256)] = job
+                    asset = queue.pop(0)
+                    in_flight[pool.submit(render_job, asset, out_root, config)] = asset
                 done, _ = wait(in_flight, return_when=FIRST_COMPLETED)
                 for future in done:
-                    try:
-                        result = future.result()
-                    except BrokenProcessPool:
+                    if isinstance(future.exception(), BrokenProcessPool):
                         broken = True  # the job stays in flight; handled below
                         continue
                     del in_flight[future]
-                    yield result
+                    yield future.result()
         finally:
             pool.shutdown(wait=True, cancel_futures=True)
         if broken:
-            print(
-                "masslift datagen: a worker process died; restarting the workers", file=sys.stderr
-            )
-            for job in in_flight.values():
-                crashes[job.object_id] = crashes.get(job.object_id, 0) + 1
-                if crashes[job.object_id] > options.crash_retries:
-                    yield asdict(
-                        ObjectResult(
-                            job.object_id,
-                            job.folder,
-                            error="the worker process died while rendering it "
-                            "(killed, or crashed e.g. out of memory)",
-                        )
-                    )
+            print("masslift datagen: a worker process died; restarting them", file=sys.stderr)
+            for asset in in_flight.values():
+                crashes[asset.id] += 1
+                if crashes[asset.id] <= options.crash_retries:
+                    suspects.append(asset)
                 else:
-                    suspects.append(job)
+                    yield ObjectResult(asset.id, str(asset.folder), error=WORKER_DIED)
 
 
-def _ray(jobs: list[_Job], out: str, cfg: dict, options: RunOptions) -> Iterator[dict]:
+def _ray(
+    assets: list[ObjectAsset], out_root: str, config: DatagenConfig, options: RunOptions
+) -> Iterator[ObjectResult]:
     """Ray tasks of a few objects each (one GL context per task); on a cluster every node needs
     masslift installed and the object and output folders at the same paths (shared storage)."""
-    if not jobs:
-        return
+    if not assets:
+        return  # no Ray start for a run with nothing left to render
     try:
         import ray
     except ImportError:
         raise RuntimeError("--executor ray needs Ray: pip install 'masslift[ray]'") from None
     started = not ray.is_initialized()
-    if started:
-        if options.ray_address:
-            ray.init(address=options.ray_address, log_to_driver=False)
-        else:
-            _start_local_ray(ray, options.n_workers)
+    if started and options.ray_address:
+        ray.init(address=options.ray_address, log_to_driver=False)
+    elif started:
+        _start_local_ray(ray, options.n_workers)
     try:
-        cpus = options.n_workers if started and not options.ray_address else None
-        if cpus is None:
-            cpus = int(ray.cluster_resources().get("CPU", 1))
-        n_tasks = max(1, min(len(jobs), 4 * cpus))
-        chunks = [jobs[i::n_tasks] for i in range(n_tasks)]  # n_tasks <= len(jobs): none empty
+        # A few tasks per CPU, so that objects of uneven cost still keep every CPU busy.
+        n_tasks = max(1, min(len(assets), 4 * int(ray.cluster_resources().get("CPU", 1))))
+        chunks = [assets[i::n_tasks] for i in range(n_tasks)]
         task = ray.remote(num_cpus=1, max_retries=options.crash_retries)(render_chunk)
-        by_ref = {
-            task.remote([(j.folder, j.asset_sha256) for j in chunk], out, cfg): chunk
-            for chunk in chunks
-        }
+        by_ref = {task.remote(chunk, out_root, config): chunk for chunk in chunks}
         refs = list(by_ref)
         while refs:
             ready, refs = ray.wait(refs, num_returns=1)
             try:
                 yield from ray.get(ready[0])
             except ray.exceptions.RayError as e:
-                reason = str(e).strip().splitlines()[0][:300]
-                for job in by_ref[ready[0]]:
-                    yield asdict(
-                        ObjectResult(job.object_id, job.folder, error=f"Ray task failed: {reason}")
-                    )
+                error = f"Ray task failed: {str(e).strip().splitlines()[0][:300]}"
+                for asset in by_ref[ready[0]]:
+                    yield ObjectResult(asset.id, str(asset.folder), error=error)
     finally:
         if started:
             ray.shutdown()
 
 
-LOCAL_RAY_STARTS = 3
-
-
 def _start_local_ray(ray, num_cpus: int) -> None:
-    """Start a local Ray node, trying again after a failed start.
-
-    On a loaded machine a fresh node's processes can miss Ray's start-up deadlines (the raylet's
-    registration, a node-info RPC to the GCS); a second start then usually succeeds. Nothing has
-    been rendered yet, so a retry repeats no work.
-    """
+    """Start a local Ray node, trying again after a failed start: on a loaded machine a fresh
+    node can miss Ray's start-up deadlines. Nothing has been rendered yet, so no work is lost."""
     for attempt in range(1, LOCAL_RAY_STARTS + 1):
         try:
             ray.init(num_cpus=num_cpus, include_dashboard=False, log_to_driver=False)
@@ -356,7 +293,7 @@ def _start_local_ray(ray, num_cpus: int) -> None:
             print(f"Ray failed to start ({e}); trying again", file=sys.stderr)
 
 
-def _executor(options: RunOptions) -> Callable[..., Iterator[dict]]:
+def _executor(options: RunOptions) -> Callable[..., Iterator[ObjectResult]]:
     if options.executor == "ray":
         return _ray
     in_process = options.in_process if options.in_process is not None else options.n_workers == 1
@@ -370,29 +307,38 @@ def generate_dataset(
     options: RunOptions | None = None,
 ) -> dict:
     """Render every object of ``objects_dir`` into ``out_dir``; returns (and writes) the report."""
+    from tqdm import tqdm
+
     config = config or DatagenConfig()
     options = options or RunOptions()
     objects_dir, out_dir = Path(objects_dir), Path(out_dir)
     t0 = time.perf_counter()
-    jobs, failures = discover_objects(objects_dir)
-    n_unreadable = len(failures)
-    lock = prepare_output(out_dir, config)
-    try:
-        todo, skipped = [], 0
-        for job in jobs:
-            expected = object_fingerprint(ObjectAsset.load(job.folder), config)
-            if is_complete(out_dir / OBJECTS_DIR / job.object_id, expected):
-                skipped += 1
-            else:
-                todo.append(replace(job, asset_sha256=expected["asset_sha256"]))
-        stats = _run_jobs(todo, out_dir, config, options, failures, t0)
+    assets, failures = discover_objects(objects_dir)
+    n_total = len(assets) + len(failures)
+    with locked_output(out_dir, config):
+        todo = [a for a in assets if not is_complete(out_dir / OBJECTS_DIR / a.id, a, config)]
+        done, fatal = [], None
+        results = _executor(options)(todo, str(out_dir), config, options)
+        bar = tqdm(total=len(todo), unit="obj", disable=not options.progress, desc="datagen")
+        with closing(results), bar:  # closing the results stops the workers
+            for result in results:
+                bar.update(1)
+                if result.error is None:
+                    done.append(result)
+                    continue
+                failures.append(
+                    {"object_id": result.object_id, "folder": result.folder, "error": result.error}
+                )
+                bar.set_postfix(failed=len(failures))
+                if result.errno in FATAL_ERRNOS:
+                    fatal = result
+                    break
         remove_scratch(out_dir)  # a worker killed mid-object leaves its scratch folder
-        if stats["fatal"] is not None:
-            fatal = stats["fatal"]
+        n_finished = len(assets) - len(todo) + len(done)
+        if fatal is not None:
             raise RuntimeError(
-                f"{out_dir}: {fatal['error']} (while writing {fatal['object_id']}); the "
-                f"{skipped + stats['done']} finished objects are kept; fix the disk and rerun "
-                "the same command to resume"
+                f"{out_dir}: {fatal.error} (while writing {fatal.object_id}); the {n_finished} "
+                "finished objects are kept; fix the disk and rerun the same command to resume"
             )
         try:
             index = build_index(out_dir, config)
@@ -402,20 +348,21 @@ def generate_dataset(
                 "objects are kept; fix the disk and rerun the same command"
             ) from None
         wall_s = time.perf_counter() - t0
+        views = sum(r.n_views for r in done)
         report = {
             "objects_dir": str(objects_dir),
             "out_dir": str(out_dir),
             "executor": options.executor,
             "workers": options.n_workers,
-            "objects_total": len(jobs) + n_unreadable,
-            "objects_done": stats["done"],
-            "objects_skipped": skipped,
+            "objects_total": n_total,
+            "objects_done": len(done),
+            "objects_skipped": len(assets) - len(todo),
             "objects_failed": len(failures),
             "failures": sorted(failures, key=lambda f: f["object_id"]),
-            "views_written": stats["views"],
+            "views_written": views,
             "wall_s": wall_s,
-            "views_per_s": stats["views"] / wall_s if wall_s > 0 else 0.0,
-            "worker_s": stats["worker_s"],
+            "views_per_s": views / wall_s if wall_s > 0 else 0.0,
+            "worker_s": sum(r.total_s for r in done),
             "dataset_objects": index["objects"],
             "dataset_views": index["views"],
             "split": {"train": index["train"], "test": index["test"]},
@@ -425,38 +372,3 @@ def generate_dataset(
         except OSError as e:  # the dataset itself is complete; only the run report is lost
             print(f"masslift datagen: cannot write {out_dir / REPORT_JSON} ({e})", file=sys.stderr)
         return report
-    finally:
-        lock.close()
-
-
-def _run_jobs(
-    todo: list[_Job],
-    out_dir: Path,
-    config: DatagenConfig,
-    options: RunOptions,
-    failures: list[dict],
-    t0: float,
-) -> dict:
-    """Run the jobs with the chosen executor, appending failures; stops at a fatal OS error."""
-    from tqdm import tqdm
-
-    stats = {"done": 0, "views": 0, "worker_s": 0.0, "fatal": None}
-    results = _executor(options)(todo, str(out_dir), config.to_json_dict(), options)
-    try:
-        with tqdm(total=len(todo), unit="obj", disable=not options.progress, desc="datagen") as bar:
-            for r in results:
-                bar.update(1)
-                if r["error"] is None:
-                    stats["done"] += 1
-                    stats["views"] += r["n_views"]
-                    stats["worker_s"] += r["total_s"]
-                else:
-                    failures.append({k: r[k] for k in ("object_id", "folder", "error")})
-                    if r["errno"] in FATAL_ERRNOS:
-                        stats["fatal"] = r
-                        break
-                elapsed = max(time.perf_counter() - t0, 1e-9)
-                bar.set_postfix(views_per_s=f"{stats['views'] / elapsed:.1f}", failed=len(failures))
-    finally:
-        results.close()  # stops the workers (the finished objects stay)
-    return stats

@@ -28,10 +28,7 @@ TABLE_XML = Path(masslift.assets.__file__).parent / "scene" / "table.xml"
 # (direction the light travels, diffuse, specular): a key light from the front above and a
 # weaker fill from behind below, so that the bottom view is not black; low specular as in
 # the paper's renderer.
-_LIGHTS = (
-    ((0.35, 0.55, -0.76), 0.8, 0.1),
-    ((-0.4, -0.45, 0.8), 0.4, 0.05),
-)
+_LIGHTS = (((0.35, 0.55, -0.76), 0.8, 0.1), ((-0.4, -0.45, 0.8), 0.4, 0.05))
 _AMBIENT = 0.3
 
 
@@ -61,29 +58,23 @@ def _add_lights(spec: mujoco.MjSpec) -> None:
         )
 
 
-def table_top_z_m(table: mujoco.MjSpec) -> float:
-    """Height of the table top from the site ``table_surface`` (not hard-coded)."""
-    model = table.compile()
-    data = mujoco.MjData(model)
-    mujoco.mj_kinematics(model, data)
-    return float(data.site("table_surface").xpos[2])
-
-
 @functools.lru_cache(maxsize=8)
 def _base_scene(mode: str, camera: KinectCamera) -> tuple[mujoco.MjSpec, float | None]:
-    """The ``mode`` scene without the object (lights, camera, the table), and the table top's
-    height; copied for every object, never edited."""
+    """The ``mode`` scene without the object (lights, camera, the table), and the height of the
+    table top (its site ``table_surface``); copied for every object, never edited."""
+    if mode not in SCENE_MODES:
+        raise ValueError(f"scene mode {mode!r} not in {SCENE_MODES}")
+    spec, top_z = mujoco.MjSpec(), None
     if mode == "tabletop":
         if not TABLE_XML.exists():
             raise FileNotFoundError(f"{TABLE_XML}: table scene not found")
         spec = mujoco.MjSpec.from_file(str(TABLE_XML))
-        top_z = table_top_z_m(spec)  # compiling leaves the spec as it was
-    else:
-        spec, top_z = mujoco.MjSpec(), None
+        model = spec.compile()  # leaves the spec as it was
+        data = mujoco.MjData(model)
+        mujoco.mj_kinematics(model, data)
+        top_z = float(data.site("table_surface").xpos[2])
     spec.modelname = f"datagen_{mode}"
-    # One thread: MuJoCo's threaded mesh processing made these small models compile slower
-    # (2.6 ms against 2.2 an object here), and a worker is meant to use one core.
-    spec.compiler.usethread = False
+    spec.compiler.usethread = False  # a worker is meant to use one core
     _add_lights(spec)
     camera.add_to_spec(spec, CAMERA_NAME)
     return spec, top_z
@@ -92,8 +83,6 @@ def _base_scene(mode: str, camera: KinectCamera) -> tuple[mujoco.MjSpec, float |
 def scene_table_top_z_m(mode: str, camera: KinectCamera | None = None) -> float | None:
     """The table top's height in the ``mode`` scene (None without a table), before any object
     is added: what the scene's :attr:`ObjectScene.table_top_z_m` will be."""
-    if mode not in SCENE_MODES:
-        raise ValueError(f"scene mode {mode!r} not in {SCENE_MODES}")
     return _base_scene(mode, camera or KinectCamera())[1]
 
 
@@ -101,28 +90,19 @@ def build_scene(
     asset: ObjectAsset, camera: KinectCamera | None = None, mode: str = "object"
 ) -> ObjectScene:
     """Compile the ``mode`` scene for ``asset`` (visual geoms only); errors name its folder."""
-    if mode not in SCENE_MODES:
-        raise ValueError(f"scene mode {mode!r} not in {SCENE_MODES}")
-    camera = camera or KinectCamera()
-    where = f"{asset.folder}"
+    base, top_z = _base_scene(mode, camera or KinectCamera())
     try:
         child = load_object_spec(asset, visual_only=True)  # nothing collides in a render scene
     except ValueError as e:
-        raise ValueError(f"{where}: cannot read {asset.mjcf}: {e}") from None
-    base, top_z = _base_scene(mode, camera)
-    spec = base.copy()  # ~10 us; building it took ~0.2 ms an object (the table: a compile)
-    origin = _object_origin(top_z, asset.dims_m[2])
+        raise ValueError(f"{asset.folder}: cannot read {asset.mjcf}: {e}") from None
+    spec = base.copy()
+    origin = np.array([0.0, 0.0, 0.0 if top_z is None else top_z + asset.dims_m[2] / 2.0])
     frame = spec.worldbody.add_frame(pos=origin.tolist())
     try:
         frame.attach_body(child.body("object"), OBJECT_PREFIX, "")
     except ValueError as e:
-        raise ValueError(f"{where}: scene does not compile: {e}") from None
-    return _compiled(spec, origin, top_z, where)
-
-
-def _object_origin(top_z: float | None, height_m: float) -> np.ndarray:
-    """(3,) where the object's origin goes: the world origin, or standing on the table."""
-    return np.array([0.0, 0.0, 0.0 if top_z is None else top_z + height_m / 2.0])
+        raise ValueError(f"{asset.folder}: scene does not compile: {e}") from None
+    return _compiled(spec, origin, top_z, str(asset.folder))
 
 
 def _compiled(spec: mujoco.MjSpec, origin: np.ndarray, top_z: float | None, where: str):
@@ -134,22 +114,16 @@ def _compiled(spec: mujoco.MjSpec, origin: np.ndarray, top_z: float | None, wher
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
     body_id = model.body(f"{OBJECT_PREFIX}object").id
-    geoms = np.flatnonzero(
-        (model.geom_bodyid == body_id) & (model.geom_group == VISUAL_GROUP)
-    ).astype(np.int64)
+    on_object = (model.geom_bodyid == body_id) & (model.geom_group == VISUAL_GROUP)
     T = np.eye(4)
     T[:3, 3] = origin
-    return ObjectScene(model, data, T, geoms, top_z)
+    return ObjectScene(model, data, T, np.flatnonzero(on_object), top_z)
 
 
 def probe_scene(camera: KinectCamera | None = None, mode: str = "object") -> ObjectScene:
-    """The ``mode`` scene with a textured box and a plain sphere as "the object".
-
-    A worker renders it once before its first object, so that creating the GL context and
-    compiling the rasteriser's shaders (~130 ms) are not counted in that object's time.
-    """
-    camera = camera or KinectCamera()
-    base, top_z = _base_scene(mode, camera)
+    """The ``mode`` scene with a textured box and a plain sphere as "the object", which a worker
+    renders before its first object so that GL start-up is not counted in that object's time."""
+    base, top_z = _base_scene(mode, camera or KinectCamera())
     spec = base.copy()
     spec.add_texture(
         name="probe", type=mujoco.mjtTexture.mjTEXTURE_2D, width=32, height=32,
@@ -157,7 +131,7 @@ def probe_scene(camera: KinectCamera | None = None, mode: str = "object") -> Obj
     )  # fmt: skip
     material = spec.add_material(name="probe", specular=0.1)
     material.textures[int(mujoco.mjtTextureRole.mjTEXROLE_RGB)] = "probe"
-    origin = _object_origin(top_z, PROBE_DIMS_M[2])
+    origin = np.array([0.0, 0.0, 0.0 if top_z is None else top_z + PROBE_DIMS_M[2] / 2.0])
     body = spec.worldbody.add_body(name=f"{OBJECT_PREFIX}object", pos=origin.tolist())
     body.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.05, 0.04, 0.05], material="probe",
                   group=VISUAL_GROUP)  # fmt: skip

@@ -14,18 +14,18 @@ used is recorded with every view.
 
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from masslift.sensor.camera import KinectCamera, look_at
-from masslift.sensor.geometry import kinect_rig_pose
+from masslift.sensor.camera import KinectCamera
+from masslift.sensor.geometry import kinect_rig_pose, look_at
 
 VIEW_SETS = ("paper", "turntable", "canonical")
 DISTANCE_MODES = ("bbox_diag", "max_dim")
 TURNTABLE_ELEVATION_DEG = 30.0
+TABLE_AZIMUTHS_DEG = (-30.0, -15.0, 0.0, 15.0, 30.0)  # the object's turn in the tabletop views
 NEAR_MARGIN_M = 0.02  # clearance between the near clip plane and a tiny object's bounding sphere
 # Canonical directions from the object to the camera, and the world direction shown as "up".
 _CANONICAL = {
@@ -82,47 +82,33 @@ def object_views(
     if znear_m > 0:
         radius = 0.5 * float(np.linalg.norm(dims_m))
         distance = max(distance, znear_m + radius + NEAR_MARGIN_M)
-    return tuple(
-        View(name, _at_distance(T_unit, distance), azimuth, elevation, distance)
-        for name, T_unit, azimuth, elevation in _unit_views(view_set)
-    )
-
-
-def _at_distance(T_unit: np.ndarray, distance_m: float) -> np.ndarray:
-    T = T_unit.copy()  # the cached pose stays untouched
-    T[:3, 3] *= distance_m
-    return T
-
-
-@functools.cache
-def _unit_views(view_set: str) -> tuple[tuple[str, np.ndarray, float, float], ...]:
-    """(name, pose (4, 4) at unit distance, azimuth, elevation) of each view of ``view_set``.
-
-    The orientations do not depend on the object, only the distance does: computed once per
-    process (14 look_at calls were ~0.6 ms of every object)."""
     views = []
     if view_set in ("paper", "turntable"):
+        elevation = TURNTABLE_ELEVATION_DEG
         for azimuth in range(0, 360, 45):
-            eye = _direction(azimuth, TURNTABLE_ELEVATION_DEG)
-            views.append((f"turntable_{azimuth:03d}", look_at(eye, (0.0, 0.0, 0.0)),
-                          float(azimuth), TURNTABLE_ELEVATION_DEG))  # fmt: skip
+            T = _pose_at(_direction(azimuth, elevation), (0.0, 0.0, 1.0), distance)
+            views.append(View(f"turntable_{azimuth:03d}", T, float(azimuth), elevation, distance))
     if view_set in ("paper", "canonical"):
         for name, (direction, up) in _CANONICAL.items():
             d = np.asarray(direction)
             elevation = math.degrees(math.asin(d[2]))
             azimuth = math.degrees(math.atan2(d[0], -d[1])) % 360 if abs(d[2]) < 1 else 0.0
-            views.append((name, look_at(d, (0.0, 0.0, 0.0), up), azimuth, elevation))
-    for _, T, _, _ in views:
-        T.flags.writeable = False
+            views.append(View(name, _pose_at(d, up, distance), azimuth, elevation, distance))
     return tuple(views)
+
+
+def _pose_at(direction: np.ndarray, up, distance_m: float) -> np.ndarray:
+    """(4, 4) pose of a camera at ``distance_m`` along unit ``direction``, facing the origin."""
+    T = look_at(direction, (0.0, 0.0, 0.0), up)
+    T[:3, 3] *= distance_m  # scaled after: every object's views share the exact orientations
+    return T
 
 
 def check_clip_range(dims_m, views: tuple[View, ...], camera: KinectCamera, what: str) -> None:
     """Raise ValueError if part of the object's bounding sphere could leave the clip range."""
     radius = 0.5 * float(np.linalg.norm(dims_m))
     for view in views:
-        near = view.distance_m - radius
-        far = view.distance_m + radius
+        near, far = view.distance_m - radius, view.distance_m + radius
         if near < camera.znear_m or far > camera.zfar_m:
             raise ValueError(
                 f"{what}: view {view.name!r} at {view.distance_m:.3f} m sees the object between "
@@ -132,24 +118,18 @@ def check_clip_range(dims_m, views: tuple[View, ...], camera: KinectCamera, what
             )
 
 
-def tabletop_views(
-    table_top_z_m: float,
-    object_height_m: float,
-    *,
-    azimuths_deg: tuple[float, ...] = (-30.0, -15.0, 0.0, 15.0, 30.0),
-) -> tuple[View, ...]:
+def tabletop_views(table_top_z_m: float, object_height_m: float) -> tuple[View, ...]:
     """The robot's own Kinect (:func:`kinect_rig_pose`, world frame) seeing an object that stands
-    at the table centre turned by each of ``azimuths_deg``: the rig pose rotated by the azimuth
-    about the table's vertical axis through the object. The camera the estimator is trained on
-    is then the camera the robot uses. Distance and elevation are the rig's, to the object's
-    centre ``object_height_m / 2`` above the table top."""
+    at the table centre turned by each of ``TABLE_AZIMUTHS_DEG``: the rig pose rotated about the
+    table's vertical axis through the object, so that the estimator is trained on the camera the
+    robot uses. Distance and elevation are the rig's, to the object's centre."""
     rig = kinect_rig_pose()
     target = np.array([0.0, 0.0, table_top_z_m + object_height_m / 2.0])
     offset = rig[:3, 3] - target
     distance = float(np.linalg.norm(offset))
     elevation = math.degrees(math.asin(offset[2] / distance))
     views = []
-    for azimuth in azimuths_deg:
+    for azimuth in TABLE_AZIMUTHS_DEG:
         c, s = math.cos(math.radians(azimuth)), math.sin(math.radians(azimuth))
         turn = np.eye(4)
         turn[:2, :2] = ((c, -s), (s, c))

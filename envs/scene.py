@@ -22,8 +22,8 @@ import numpy as np
 from masslift.assets.object_asset import ObjectAsset
 from masslift.assets.object_spec import COLLISION_GROUP, VISUAL_GROUP, load_object_spec
 from masslift.envs.config import TIMESTEP_S
-from masslift.sensor.camera import KinectCamera, look_at
-from masslift.sensor.geometry import KINECT_MOUNT, T_MOUNT_CV
+from masslift.sensor.camera import KinectCamera
+from masslift.sensor.geometry import KINECT_MOUNT, T_MOUNT_CV, look_at
 
 OBJECT_PREFIX = "obj/"
 # Collision bits, as documented in assets/scene/table.xml.

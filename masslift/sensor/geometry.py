@@ -3,7 +3,7 @@ and the pose of the robot's Kinect (``assets/scene/kinect_rig.xml``).
 
 Poses are 4x4 camera-to-world (or camera-to-parent) matrices with OpenCV camera axes: x right,
 y down, z forward. MuJoCo cameras look down their -z axis with +y up; converting between the
-two is a rotation by 180 degrees about x.
+two is a rotation by 180 degrees about x, which negates the rotation's y and z columns.
 """
 
 from __future__ import annotations
@@ -15,28 +15,24 @@ from importlib import resources
 import mujoco
 import numpy as np
 
-# MuJoCo camera frame (x right, y up, looking along -z) -> OpenCV (x right, y down, z forward).
-_CV_FROM_MJ = np.diag([1.0, -1.0, -1.0])
-_CV_FROM_MJ_DIAG = np.diag(_CV_FROM_MJ)  # R @ _CV_FROM_MJ == R * this, per column
+_FLIP_YZ = np.array([1.0, -1.0, -1.0])  # R_mujoco = R_opencv * _FLIP_YZ, and back
 # The OpenCV camera in a MuJoCo camera's (or camera mount's) frame, as a (4, 4) pose.
 T_MOUNT_CV = np.diag([1.0, -1.0, -1.0, 1.0])
 KINECT_MOUNT = "kinect_mount"  # the rig's body, whose frame is a MuJoCo camera frame
 
 
 @functools.cache
-def _rig_pose() -> np.ndarray:
+def kinect_rig_pose() -> np.ndarray:
+    """(4, 4) camera-to-world pose, OpenCV axes, of the robot's Kinect in the lift scene's world
+    (the rig's body; lift.xml includes the rig at the world level). Read-only: it is cached."""
     path = resources.files("masslift.assets") / "scene" / "kinect_rig.xml"
     model = mujoco.MjSpec.from_file(str(path)).compile()
     data = mujoco.MjData(model)
     mujoco.mj_kinematics(model, data)
     body = data.body(KINECT_MOUNT)
-    return mujoco_to_pose(body.xpos, body.xmat)
-
-
-def kinect_rig_pose() -> np.ndarray:
-    """(4, 4) camera-to-world pose, OpenCV axes, of the robot's Kinect in the lift scene's world
-    (the rig's body; lift.xml includes the rig at the world level). A fresh array."""
-    return _rig_pose().copy()
+    T = mujoco_to_pose(body.xpos, body.xmat)
+    T.flags.writeable = False
+    return T
 
 
 def backproject(depth_m: np.ndarray, K: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
@@ -84,25 +80,15 @@ def pose_to_mujoco(T_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def pose_to_mujoco_xmat(T_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """OpenCV camera pose (4, 4) -> MuJoCo ``cam_xpos`` (3,) and ``cam_xmat`` (9,).
-
-    The renderer's per-view path: no quaternion round trip, so :func:`mujoco_to_pose` gives
-    back exactly ``T_cam`` (the axis flip only changes signs).
-    """
-    pos, xmat = poses_to_mujoco_xmat(check_pose(T_cam, "camera pose")[None])
-    return pos[0], xmat[0]
-
-
-def poses_to_mujoco_xmat(T_cams: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(N, 4, 4) OpenCV camera poses, already checked -> ``cam_xpos`` (N, 3), ``cam_xmat`` (N, 9)
-    (new arrays)."""
-    return T_cams[:, :3, 3].copy(), (T_cams[:, :3, :3] * _CV_FROM_MJ_DIAG).reshape(-1, 9)
+    """OpenCV camera pose (4, 4) -> MuJoCo ``cam_xpos`` (3,) and ``cam_xmat`` (9,), new arrays.
+    Signs only, so :func:`mujoco_to_pose` gives back exactly ``T_cam``."""
+    return T_cam[:3, 3].copy(), (T_cam[:3, :3] * _FLIP_YZ).reshape(9)
 
 
 def mujoco_to_pose(pos: np.ndarray, xmat: np.ndarray) -> np.ndarray:
     """MuJoCo camera position (3,) and rotation matrix (9,) or (3, 3) -> OpenCV pose (4, 4)."""
     T = np.eye(4)
-    T[:3, :3] = np.asarray(xmat, dtype=float).reshape(3, 3) @ _CV_FROM_MJ
+    T[:3, :3] = np.asarray(xmat, dtype=float).reshape(3, 3) * _FLIP_YZ
     T[:3, 3] = pos
     return T
 
@@ -116,28 +102,18 @@ def invert_pose(T: np.ndarray) -> np.ndarray:
     return inv
 
 
-def check_pose(T: np.ndarray, what: str) -> np.ndarray:
-    """``T`` as a (4, 4) float64 array, refused unless finite with a proper rotation."""
-    return check_poses([T], what)[0]
-
-
 def check_poses(Ts, what: str) -> np.ndarray:
     """The poses ``Ts`` (each (4, 4)) as one new (N, 4, 4) float64 array, refused unless all are
     finite with proper rotations (orthonormal to 1e-6, determinant > 0)."""
-    if len(Ts) == 0:
-        return np.zeros((0, 4, 4))
-    try:
-        T = np.array(Ts, dtype=float)
-    except ValueError:  # poses of different shapes
-        T = None
-    if T is None or T.shape[1:] != (4, 4):
-        bad = next((np.shape(P) for P in Ts if np.shape(P) != (4, 4)), np.shape(T))
-        raise ValueError(f"{what} must be a finite 4x4 matrix, got shape {bad}")
+    shapes = {np.shape(P) for P in Ts} - {(4, 4)}
+    if shapes:
+        raise ValueError(f"{what} must be a finite 4x4 matrix, got shape {min(shapes)}")
+    T = np.array(Ts, dtype=float).reshape(-1, 4, 4)
     if not np.isfinite(T).all():
         raise ValueError(f"{what} must be a finite 4x4 matrix, got non-finite entries")
     R = T[:, :3, :3]  # (N, 3, 3)
-    off_identity = np.abs(R @ R.transpose(0, 2, 1) - np.eye(3)).max()
-    if not (off_identity <= 1e-6 and np.linalg.det(R).min() > 0):
+    off_identity = np.abs(R @ R.transpose(0, 2, 1) - np.eye(3)).max(initial=0.0)
+    if not (off_identity <= 1e-6 and np.linalg.det(R).min(initial=1.0) > 0):
         raise ValueError(f"{what} rotation is not a proper rotation matrix")
     return T
 

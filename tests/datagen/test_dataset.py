@@ -11,7 +11,7 @@ from masslift.assets.primitives import write_primitive
 from masslift.datagen.generate import DatagenConfig
 from masslift.datagen.reader import RGBDDataset, read_float_depth, read_png, read_view_png
 from masslift.datagen.run import RunOptions, generate_dataset
-from masslift.sensor.camera import backproject
+from masslift.sensor.geometry import backproject
 
 SERIAL = RunOptions(workers=1, progress=False)
 CONTRACT = {
@@ -105,6 +105,19 @@ def test_dataset_contract_geometry_and_split(library, tmp_path):
     with pytest.raises(ValueError, match="depth_values .* outside|pixels with depth but"):
         last = max(cams["views"], key=lambda v: cams["views"][v].get("depth_values", [0, 0]))
         read_float_depth(folder, last)
+
+
+def test_a_manifest_without_a_column_is_refused_by_name(tmp_path):
+    import pandas as pd
+
+    from masslift.datagen.index import MANIFEST_COLUMNS
+
+    columns = {c: ["x"] for c in MANIFEST_COLUMNS if c not in ("mass_kg", "rgb_path")}
+    pd.DataFrame(columns).to_parquet(tmp_path / "manifest.parquet")
+    with pytest.raises(
+        ValueError, match=r"manifest.parquet: missing columns \['mass_kg', 'rgb_path'\]"
+    ):
+        RGBDDataset(tmp_path, "all")
 
 
 def test_resume_skips_finished_and_redoes_damaged_objects(library, tmp_path):

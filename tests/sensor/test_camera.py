@@ -4,16 +4,16 @@ import mujoco
 import numpy as np
 import pytest
 
-from masslift.sensor.camera import (
-    KinectCamera,
-    RGBDRenderer,
-    _geom_boxes,
+from masslift.sensor.camera import KinectCamera, RGBDRenderer, _geom_boxes
+from masslift.sensor.geometry import (
     backproject,
+    check_poses,
+    invert_pose,
     look_at,
     mujoco_to_pose,
     pose_to_mujoco,
+    pose_to_mujoco_xmat,
 )
-from masslift.sensor.geometry import invert_pose, pose_to_mujoco_xmat
 
 CAM = KinectCamera()
 
@@ -153,12 +153,12 @@ def test_roi_is_the_tight_box_from_near_far_and_partial_views():
     # vertical edges, so every row and column of the box's projection holds pixels.
     for dx, dz in rng.uniform(-0.003, 0.003, (12, 2)):
         poses.append(look_at([0.5 + dx, -0.6, 0.3 + dz], [0.5 + dx, 0.0, 0.3 + dz]))
-    with RGBDRenderer(model, CAM) as boxed, RGBDRenderer(model, CAM, box_readback=False) as full:
+    with RGBDRenderer(model, CAM) as boxed, RGBDRenderer(model, CAM) as full:
+        full._geom_boxes = None  # as if something drawn were unbounded: reads whole frames
         for i, T in enumerate(poses):
             frame = boxed.render(data, "kinect", T_world_cam=T)  # reads back the box only
             reference = full.render(data, "kinect", T_world_cam=T)
-            # Against the whole read-back depth buffer, not the frame built from the crop.
-            assert frame.roi == _full_frame_box(full._depth_gl[::-1] > 0), (i, T)
+            assert frame.roi == _full_frame_box(reference.depth_m > 0), (i, T)
             for name in ("rgb", "depth_m", "mask"):
                 np.testing.assert_array_equal(getattr(frame, name), getattr(reference, name))
 
@@ -166,17 +166,17 @@ def test_roi_is_the_tight_box_from_near_far_and_partial_views():
 def test_no_box_bound_when_something_drawn_is_not_a_bounded_geom():
     spec = mujoco.MjSpec()
     spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_PLANE, size=[1, 1, 0.1])
-    assert _geom_boxes(spec.compile(), (0, 1, 2)) is None
+    assert _geom_boxes(spec.compile()) is None
     spec = mujoco.MjSpec()
     a, b = (spec.worldbody.add_site(name=n, pos=[x, 0, 0]) for n, x in (("a", 0), ("b", 0.1)))
     spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.01])
     tendon = spec.add_tendon(name="t")
     tendon.wrap_site("a")
     tendon.wrap_site("b")
-    assert _geom_boxes(spec.compile(), (0, 1, 2)) is None
+    assert _geom_boxes(spec.compile()) is None
     spec = mujoco.MjSpec()
     spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.01])
-    ids, boxes = _geom_boxes(spec.compile(), (0, 1, 2))
+    ids, boxes = _geom_boxes(spec.compile())
     assert ids.tolist() == [0] and boxes.shape == (1, 6)
 
 
@@ -206,7 +206,7 @@ def test_invert_pose_is_the_rigid_inverse():
     np.testing.assert_array_equal(T, T_before)  # the input is not edited
 
 
-def test_render_crops_refuses_bad_poses_before_rendering():
+def test_render_views_refuses_bad_poses_before_rendering():
     spec = mujoco.MjSpec()
     spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.05])
     CAM.add_to_spec(spec, "kinect")
@@ -223,11 +223,11 @@ def test_render_crops_refuses_bad_poses_before_rendering():
                              (flipped, "not a proper rotation"), (stretched, "not a proper rotation"),
                              (nan, "non-finite")]:  # fmt: skip
             with pytest.raises(ValueError, match=message):
-                renderer.render_crops(data, "kinect", [good, bad])
-        crops = renderer.render_crops(data, "kinect", [good, None])
-    np.testing.assert_array_equal(crops[0].T_world_cam, good)
+                renderer.render_views(data, "kinect", [good, bad])
+        frames = renderer.render_views(data, "kinect", [good, None])
+    np.testing.assert_array_equal(frames[0].T_world_cam, good)
     # None: the camera's own pose in data (at the origin, inside the sphere: nothing seen).
-    assert crops[0].mask.any() and not crops[1].mask.any()
+    assert frames[0].mask.any() and not frames[1].mask.any()
 
 
 def test_a_model_camera_with_other_intrinsics_is_refused():
@@ -240,8 +240,8 @@ def test_a_model_camera_with_other_intrinsics_is_refused():
     mujoco.mj_forward(model, data)
     with RGBDRenderer(model, CAM) as renderer:
         with pytest.raises(ValueError, match="'other' renders with K"):
-            renderer.render_crops(data, "other", [None])
-        assert len(renderer.render_crops(data, "kinect", [None])) == 1
+            renderer.render_views(data, "other", [None])
+        assert len(renderer.render_views(data, "kinect", [None])) == 1
 
 
 def test_bad_configuration_is_named():
@@ -288,8 +288,6 @@ def test_transparent_geoms_over_white_and_in_the_mask():
 
 
 def test_check_poses_refuses_any_bad_pose_and_copies_the_good_ones():
-    from masslift.sensor.geometry import check_poses
-
     good = [look_at([0.3, -0.5, 0.4], [0, 0, 0]), look_at([0, 0, 1], [0, 0, 0])]
     T = check_poses(good, "pose")
     assert T.shape == (2, 4, 4) and not np.shares_memory(T, good[0])

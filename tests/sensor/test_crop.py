@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from masslift.sensor.camera import _crop_pixels, _image_rows, _projected_box, bounding_box
+from masslift.sensor.camera import _crop_pixels, _projected_box, bounding_box
 
 
 def _gl_buffers(rng, h=40, w=56):
@@ -19,9 +19,8 @@ def test_crop_is_linear_depth_colour_on_white_and_the_drawn_pixels():
     depth_gl, rgb_gl = _gl_buffers(rng)
     a, b = np.float32(9.9), np.float32(0.1)  # near 0.1 m, far 10 m
     box = (slice(3, 33), slice(4, 45))
-    rgb, depth, mask = _crop_pixels(_image_rows(depth_gl)[box], _image_rows(rgb_gl)[box],
-                                    None, a, b)  # fmt: skip
     z = depth_gl[::-1][box]  # GL's first row is the image's last
+    rgb, depth, mask = _crop_pixels(z, rgb_gl[::-1][box], None, a, b)
     hit = z > 0
     np.testing.assert_array_equal(mask, hit)
     assert depth.dtype == np.float32 and rgb.dtype == np.uint8
@@ -51,26 +50,22 @@ def test_crop_puts_transparent_geoms_over_white():
     np.testing.assert_array_equal(depth, np.float32(1) / (z * a + b) * hit)  # glass: depth 0
 
 
-def test_bounding_box_is_the_tight_box_inside_the_given_one():
+def test_bounding_box_is_the_tight_box():
     rng = np.random.default_rng(1)
     for _ in range(200):
         h, w = (int(x) for x in rng.integers(1, 40, 2))
         image = (rng.random((h, w)) < rng.random() * 0.2).astype(np.float32)
-        r0, r1 = sorted(int(x) for x in rng.integers(0, h + 1, 2))
-        c0, c1 = sorted(int(x) for x in rng.integers(0, w + 1, 2))
-        inside = image[r0:r1, c0:c1] != 0
-        rows, cols = np.flatnonzero(inside.any(1)), np.flatnonzero(inside.any(0))
+        rows, cols = np.flatnonzero(image.any(1)), np.flatnonzero(image.any(0))
         want = (slice(0, 0), slice(0, 0))
-        if inside.any():
-            want = (slice(r0 + rows[0], r0 + rows[-1] + 1), slice(c0 + cols[0], c0 + cols[-1] + 1))
-        within = (slice(r0, r1), slice(c0, c1))
-        assert bounding_box(image, within) == want
-        assert bounding_box(_image_rows(image[::-1].copy()), within) == want  # a GL read-back
-        assert bounding_box((image * 200).astype(np.uint8), within) == want
+        if image.any():
+            want = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))
+        assert bounding_box(image) == want
+        assert bounding_box(image[::-1].copy()[::-1]) == want  # a GL read-back, rows reversed
+        assert bounding_box((image * 200).astype(np.uint8)) == want
     hit = np.zeros((10, 10), bool)
     hit[2, 2] = hit[8, 8] = True
     assert bounding_box(hit) == (slice(2, 9), slice(2, 9))
-    assert bounding_box(hit, (slice(0, 5), slice(0, 5))) == (slice(2, 3), slice(2, 3))
+    assert bounding_box(hit[:5, :5]) == (slice(2, 3), slice(2, 3))
 
 
 def test_projected_box_holds_every_corner():
@@ -99,6 +94,7 @@ def test_projected_box_holds_every_corner():
     empty = (slice(0, 0), slice(0, 0))
     assert _projected_box((ids, aabb[ids]), (pos, xmat), T, K, (480, 640)) == empty
     assert _projected_box((ids[:0], aabb[:0]), (pos, xmat), T, K, (480, 640)) == empty
-    T[:3, 3] = 0.0  # the geoms straddle the image plane: no bound
-    assert _projected_box((ids, aabb[ids]), (pos, xmat), T, K, (480, 640)) is None
-    assert _projected_box(None, (pos, xmat), T, K, (480, 640)) is None
+    T[:3, 3] = 0.0  # the geoms straddle the image plane: no bound but the frame
+    frame = (slice(0, 480), slice(0, 640))
+    assert _projected_box((ids, aabb[ids]), (pos, xmat), T, K, (480, 640)) == frame
+    assert _projected_box(None, (pos, xmat), T, K, (480, 640)) == frame
