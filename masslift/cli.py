@@ -19,6 +19,7 @@ _COMMAND_MODULES = (
     "masslift.datagen.cli",
     "masslift.estimator.cli",
     "masslift.envs.cli",
+    "masslift.rl.cli",
     "masslift.benchmarks.cli",
 )
 

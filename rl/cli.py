@@ -1,0 +1,77 @@
+"""``masslift rl train`` and ``masslift rl eval``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+PRIOR_HELP = "oracle | none | noisy:SIGMA | constant[:KG] | estimator:RUN (as the env's prior=)"
+
+
+def register(subparsers) -> None:
+    rl = subparsers.add_parser("rl", help="RL policies that consume mass priors (SB3)")
+    sub = rl.add_subparsers(dest="rl_command", metavar="COMMAND", required=True)
+    t = sub.add_parser("train", help="train (or resume) a policy on a library's training objects")
+    t.add_argument("--objects", type=Path, required=True, help="object library folder")
+    t.add_argument("--out", type=Path, required=True, help="run folder (rerun to resume)")
+    t.add_argument("--env", default="MassLiftGrip-v0", help="env id (default MassLiftGrip-v0)")
+    t.add_argument("--prior", default="oracle", help=PRIOR_HELP)
+    t.add_argument("--algo", choices=("ppo", "sac"), default="ppo")
+    t.add_argument("--timesteps", type=int, help="env steps (default: the hyperparameter file)")
+    t.add_argument("--n-envs", type=int, help="parallel envs (default: the hyperparameter file)")
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--data", type=Path, help="an estimator dataset: use its object split")
+    t.add_argument("--test-fraction", type=float, default=0.5, help="held-out share of objects")
+    t.add_argument("--eval-every", type=int, default=4000, help="env steps between evaluations")
+    t.add_argument("--eval-episodes", type=int, default=64)
+    t.add_argument("--checkpoint-every", type=int, default=8000, help="env steps")
+    t.add_argument("--hyperparams", type=Path, help="an RL Zoo-format YAML file to use instead")
+    t.set_defaults(func=_train)
+    e = sub.add_parser("eval", help="a trained policy on the held-out objects")
+    e.add_argument("--policy", type=Path, required=True, help="run folder of masslift rl train")
+    e.add_argument("--out", type=Path, help="report folder (default: RUN/eval_report)")
+    e.add_argument("--episodes", type=int, default=200)
+    e.add_argument("--seed", type=int, default=0, help="episode seed (as bench grasp --seed)")
+    e.add_argument("--env", help="refuse a policy trained on another env id")
+    e.add_argument("--prior", help="evaluate under another prior (default: the training one)")
+    e.set_defaults(func=_eval)
+
+
+def _train(args: argparse.Namespace) -> int:
+    from masslift.rl.config import RLTrainConfig
+    from masslift.rl.train import train
+
+    cfg = RLTrainConfig(
+        objects=args.objects,
+        out=args.out,
+        env_id=args.env,
+        prior=args.prior,
+        algo=args.algo,
+        timesteps=args.timesteps,
+        n_envs=args.n_envs,
+        seed=args.seed,
+        data=args.data,
+        test_fraction=args.test_fraction,
+        eval_every_steps=args.eval_every,
+        eval_episodes=args.eval_episodes,
+        checkpoint_every_steps=args.checkpoint_every,
+        hyperparams=args.hyperparams,
+    )
+    record = train(cfg)
+    print(json.dumps({k: v for k, v in record.items() if k != "eval"}, indent=2))
+    if record["eval"]:
+        last = record["eval"][-1]
+        print(
+            f"last held-out evaluation at {last['timesteps']} steps: success {last['success_rate']}"
+        )
+    return 0
+
+
+def _eval(args: argparse.Namespace) -> int:
+    from masslift.rl.evaluate import evaluate_run
+
+    out = args.out or args.policy / "eval_report"
+    report = evaluate_run(args.policy, out, args.episodes, args.seed, args.env, args.prior)
+    print((out / "eval.md").read_text(), end="")
+    return 0 if report["summary"]["episodes"] else 1

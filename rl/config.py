@@ -1,0 +1,116 @@
+"""What a ``masslift rl train`` run is: ``RLTrainConfig`` and the hyperparameters of its env id.
+
+Hyperparameters live in ``hyperparams/<algo>.yml``, one entry per env id, in the RL Zoo's
+format. The Zoo ``eval``s its string-valued entries (``policy_kwargs: "dict(net_arch=[64])"``,
+``normalize: "{'norm_obs': True}"``); here they are parsed as literals only (:func:`literal`),
+so a hyperparameter file cannot run code.
+"""
+
+from __future__ import annotations
+
+import ast
+import math
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+ALGOS = ("ppo", "sac")
+ENV_IDS = ("MassLiftGrip-v0", "MassLift-v0")  # the ids with hyperparameters
+# Keys of a Zoo entry that are not arguments of the algorithm's constructor.
+_RUN_KEYS = ("n_timesteps", "n_envs", "normalize", "policy")
+
+
+@dataclass(frozen=True)
+class RLTrainConfig:
+    """One training run (the CLI fills it; ``None`` takes the hyperparameter file's value)."""
+
+    objects: Path  # the object library; training sees only its training split
+    out: Path  # the run folder (checkpoints, logs, the final policy)
+    env_id: str = "MassLiftGrip-v0"
+    prior: str = "oracle"  # as the env's prior= (constant: the training objects' median)
+    algo: str = "ppo"  # PPO first: SB3's recommendation on CPU
+    timesteps: int | None = None
+    n_envs: int | None = None
+    seed: int = 0
+    data: Path | None = None  # an estimator dataset: use its object split instead
+    # Held-out objects without --data: the seeded split bench grasp makes (its default seed 0),
+    # the same for every training seed, so that seeds differ only in training.
+    test_fraction: float = 0.5
+    split_seed: int = 0
+    eval_every_steps: int = 4000  # env steps (all envs together) between held-out evaluations
+    eval_episodes: int = 64
+    checkpoint_every_steps: int = 8000  # env steps between checkpoints (resume after a kill)
+    hyperparams: Path | None = None  # another Zoo-format file instead of hyperparams/<algo>.yml
+
+    def __post_init__(self) -> None:
+        if self.algo not in ALGOS:
+            raise ValueError(f"rl train: algo {self.algo!r} not in {ALGOS}")
+        for name in ("timesteps", "n_envs"):
+            value = getattr(self, name)
+            if value is not None and value < 1:
+                raise ValueError(f"rl train: {name} must be >= 1, got {value}")
+        for name in ("eval_every_steps", "eval_episodes", "checkpoint_every_steps"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"rl train: {name} must be >= 1, got {getattr(self, name)}")
+        if not 0 < self.test_fraction < 1:
+            raise ValueError(f"rl train: test_fraction must be in (0, 1), got {self.test_fraction}")
+
+
+def literal(text: str, where: str) -> Any:
+    """A Python literal, or ``dict(key=literal, ...)``, from a Zoo string entry."""
+    try:
+        node = ast.parse(text.strip(), mode="eval").body
+        if (
+            isinstance(node, ast.Call)
+            and isinstance(node.func, ast.Name)
+            and node.func.id == "dict"
+        ):
+            if node.args:
+                raise ValueError("dict(...) takes keyword arguments only")
+            return {kw.arg: ast.literal_eval(kw.value) for kw in node.keywords}
+        return ast.literal_eval(node)
+    except (SyntaxError, ValueError) as e:
+        raise ValueError(
+            f"{where}: {text!r} is not a literal or dict(...) of literals ({e})"
+        ) from None
+
+
+def load_hyperparams(algo: str, env_id: str, path: Path | None = None) -> dict[str, Any]:
+    """The Zoo entry of ``env_id`` with its string entries parsed: ``policy``, ``n_timesteps``,
+    ``n_envs``, ``normalize`` (VecNormalize's keyword arguments, or None) and ``algo_kwargs``."""
+    if path is None:
+        path = Path(str(resources.files("masslift.rl") / "hyperparams" / f"{algo}.yml"))
+    try:
+        table = yaml.safe_load(Path(path).read_text())
+    except FileNotFoundError:
+        raise FileNotFoundError(f"{path}: hyperparameter file not found") from None
+    except yaml.YAMLError as e:
+        raise ValueError(f"{path}: not valid YAML ({e})") from None
+    if not isinstance(table, dict) or env_id not in table:
+        known = sorted(table) if isinstance(table, dict) else []
+        raise ValueError(f"{path}: no hyperparameters for {env_id!r} (it has {known})")
+    entry = dict(table[env_id])
+    where = f"{path} [{env_id}]"
+    for key in ("n_timesteps", "n_envs"):
+        value = entry.get(key, 1 if key == "n_envs" else None)
+        if not (isinstance(value, int | float) and math.isfinite(value) and value >= 1):
+            raise ValueError(f"{where}: {key} must be a positive number, got {value!r}")
+        entry[key] = int(value)
+    normalize = entry.get("normalize", False)
+    if isinstance(normalize, str):
+        normalize = literal(normalize, f"{where} normalize")
+    elif normalize is True:
+        normalize = {}
+    kwargs = {k: v for k, v in entry.items() if k not in _RUN_KEYS}
+    if isinstance(kwargs.get("policy_kwargs"), str):
+        kwargs["policy_kwargs"] = literal(kwargs["policy_kwargs"], f"{where} policy_kwargs")
+    return {
+        "policy": entry.get("policy", "MultiInputPolicy"),
+        "n_timesteps": entry["n_timesteps"],
+        "n_envs": entry["n_envs"],
+        "normalize": normalize or None,
+        "algo_kwargs": kwargs,
+    }

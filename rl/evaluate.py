@@ -1,0 +1,148 @@
+"""``masslift rl eval``: a trained policy on the held-out objects, deterministic actions.
+
+The episodes are ``bench grasp``'s (``episode_plan``: object ``k mod n`` of the sorted test ids,
+the seed of ``(seed, k)``), so with the same ``--episodes`` and ``--seed`` they are paired with
+its scripted controllers episode for episode. The records hold the same fields as a rollout's
+(``EPISODE_FIELDS``); the report adds Wilson intervals and a breakdown by mass quintile.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from masslift.fileio import atomic_write_json, atomic_write_text, read_json
+
+
+class LearnedPolicy:
+    """Observation -> action of a saved SB3 policy, observations normalised with the run's
+    frozen VecNormalize statistics; ``grip_force_n`` is its largest commanded force so far."""
+
+    def __init__(self, run: Path, env) -> None:
+        import pickle
+
+        from stable_baselines3 import PPO, SAC
+
+        info = read_json(run / "run.json")
+        algo = {"ppo": PPO, "sac": SAC}[info["algo"]]
+        model_path = run / "final_model.zip"
+        if not model_path.exists():
+            raise FileNotFoundError(f"{model_path}: no finished policy (is training done?)")
+        self.model = algo.load(str(model_path), device="cpu")
+        self._stats = None
+        if (run / "vecnormalize.pkl").exists():
+            with open(run / "vecnormalize.pkl", "rb") as f:
+                self._stats = pickle.load(f)  # a VecNormalize without its envs
+        self._env = env
+        self.reset()
+
+    def reset(self) -> None:
+        self.grip_force_n = 0.0
+
+    def __call__(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        if self._stats is not None:
+            obs = self._stats.normalize_obs({k: v.copy() for k, v in obs.items()})
+        action, _ = self.model.predict(obs, deterministic=True)
+        env = self._env
+        if hasattr(env, "force_n"):  # the grip task: its one action is the force
+            force = env.force_n(action)
+        else:  # full control: the fifth action scales the gripper's maximum force
+            force = max(float(action[4]), 0.0) * env.config.max_grip_force_n
+        self.grip_force_n = max(self.grip_force_n, force)
+        return action
+
+
+def evaluate_run(
+    run: Path,
+    out: Path,
+    episodes: int = 200,
+    seed: int = 0,
+    env_id: str | None = None,
+    prior: str | None = None,
+) -> dict[str, Any]:
+    """Run ``episodes`` held-out episodes of ``run``'s policy; writes ``eval.json``/``eval.md``."""
+    import gymnasium
+
+    import masslift.envs  # noqa: F401 - registers the ids
+    from masslift.benchmarks.stats import rate_summary
+    from masslift.envs.registration import ENV_IDS
+    from masslift.envs.rollout import episode_plan, run_episode, summarize
+
+    run = Path(run)
+    if not (run / "run.json").exists():
+        raise FileNotFoundError(f"{run}: not a masslift rl train run (no run.json)")
+    info = read_json(run / "run.json")
+    if env_id is not None and env_id != info["env_id"]:
+        raise ValueError(f"{run}: the policy was trained on {info['env_id']}, not {env_id}")
+    objects = Path(info["objects"])
+    test_ids = info["split"]["test"]
+    dirs = [str(objects / i) for i in test_ids]
+    missing = [d for d in dirs if not Path(d, "object.json").exists()]
+    if missing:
+        raise FileNotFoundError(f"{missing[0]}: a held-out object of {run} is missing")
+    prior = prior or info["prior"]
+    env = gymnasium.make(info["env_id"], objects=dirs, prior=prior, disable_env_checker=True)
+    base = env.unwrapped
+    policy = LearnedPolicy(run, base)
+    max_steps = ENV_IDS[info["env_id"]][1] or 1
+    records = []
+    try:
+        for k, ep_seed, object_id in episode_plan(test_ids, episodes, seed):
+            record = run_episode(base, policy, ep_seed, object_id, max_steps)
+            records.append({"episode": k, "seed": ep_seed, **record})
+    finally:
+        env.close()
+    summary = summarize(records)
+    ok = [r for r in records if "error" not in r]
+    summary["success"] = rate_summary([bool(r["success"]) for r in ok])
+    summary["per_mass_quintile"] = _by_quintile(ok)
+    report = {"run": str(run), "env_id": info["env_id"], "prior": prior, "seed": seed,
+              "summary": summary, "records": records}  # fmt: skip
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(out / "eval.json", report)
+    atomic_write_text(out / "eval.md", format_report(report))
+    return report
+
+
+def _by_quintile(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Success, slip and crush rates per fifth of the episodes by true mass (lightest first)."""
+    if not records:
+        return []
+    ordered = sorted(records, key=lambda r: r["object_mass_kg"])
+    rows = []
+    for part in np.array_split(np.arange(len(ordered)), min(5, len(ordered))):
+        group = [ordered[i] for i in part]
+        rows.append({
+            "mass_kg": [group[0]["object_mass_kg"], group[-1]["object_mass_kg"]],
+            "episodes": len(group),
+            **{k: sum(bool(r[k]) for r in group) / len(group)
+               for k in ("success", "slipped", "crushed")},
+        })  # fmt: skip
+    return rows
+
+
+def format_report(report: dict[str, Any]) -> str:
+    s = report["summary"]
+    ok = s["success"]
+    lines = [
+        f"# rl eval: {report['run']}",
+        "",
+        f"{report['env_id']}, prior {report['prior']}, {s['episodes']} held-out episodes "
+        f"(seed {report['seed']}), {s['errors']} errors",
+        "",
+        f"success {ok['rate']:.3f} [95% Wilson {ok['lo']:.3f}, {ok['hi']:.3f}]; slipped "
+        f"{s['slipped_rate']:.3f}; crushed {s['crushed_rate']:.3f}",
+        "",
+        "| mass (kg) | episodes | success | slipped | crushed |",
+        "|---|---:|---:|---:|---:|",
+    ]
+    for row in s["per_mass_quintile"]:
+        lo, hi = row["mass_kg"]
+        lines.append(
+            f"| {lo:.3g}-{hi:.3g} | {row['episodes']} | {row['success']:.2f} | "
+            f"{row['slipped']:.2f} | {row['crushed']:.2f} |"
+        )
+    return "\n".join(lines) + "\n"

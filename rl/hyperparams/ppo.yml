@@ -1,0 +1,37 @@
+# PPO hyperparameters per env id, in the RL Zoo's format: `masslift rl train` reads them, and
+# `rl_zoo3 train --algo ppo --env masslift.envs:MassLiftGrip-v0 --conf-file rl/hyperparams/ppo.yml`
+# runs the same settings. `normalize` is VecNormalize's arguments: every observation entry but
+# the 0/1 `mass_prior_valid` flag is normalised, and so is the reward.
+
+# One decision per episode (the grip force): a one-step bandit, so gamma and GAE do not matter.
+# 8 envs x 64 steps = 512 episodes per update; ~100 episodes/s on 2 cores.
+MassLiftGrip-v0:
+  policy: MultiInputPolicy
+  n_timesteps: 40000
+  n_envs: 8
+  n_steps: 64
+  batch_size: 128
+  n_epochs: 10
+  learning_rate: 0.0003
+  gamma: 0.99
+  gae_lambda: 0.95
+  ent_coef: 0.0
+  clip_range: 0.2
+  policy_kwargs: "dict(net_arch=[64, 64])"
+  normalize: "{'norm_obs': True, 'norm_reward': True, 'norm_obs_keys': ['gripper_pos_m', 'gripper_vel_m_s', 'gripper_yaw_rad', 'gripper_target', 'finger_width_m', 'finger_force_n', 'mass_prior', 'object_pos_m', 'object_quat', 'object_vel_m_s', 'object_angvel_rad_s', 'object_com_m', 'object_dims_m']}"
+
+# Full control (move, yaw, squeeze) for 200 steps: SB3's MuJoCo defaults at 8 envs.
+MassLift-v0:
+  policy: MultiInputPolicy
+  n_timesteps: 1800000
+  n_envs: 8
+  n_steps: 256
+  batch_size: 256
+  n_epochs: 10
+  learning_rate: 0.0003
+  gamma: 0.99
+  gae_lambda: 0.95
+  ent_coef: 0.0
+  clip_range: 0.2
+  policy_kwargs: "dict(net_arch=[256, 256])"
+  normalize: "{'norm_obs': True, 'norm_reward': True, 'norm_obs_keys': ['gripper_pos_m', 'gripper_vel_m_s', 'gripper_yaw_rad', 'gripper_target', 'finger_width_m', 'finger_force_n', 'mass_prior', 'object_pos_m', 'object_quat', 'object_vel_m_s', 'object_angvel_rad_s', 'object_com_m', 'object_dims_m']}"

@@ -1,0 +1,29 @@
+# SAC hyperparameters per env id, in the RL Zoo's format (see ppo.yml).
+
+MassLiftGrip-v0:
+  policy: MultiInputPolicy
+  n_timesteps: 20000
+  n_envs: 2
+  learning_rate: 0.0003
+  buffer_size: 100000
+  batch_size: 256
+  learning_starts: 1000
+  gamma: 0.99
+  train_freq: 1
+  gradient_steps: 1
+  policy_kwargs: "dict(net_arch=[64, 64])"
+  normalize: "{'norm_obs': True, 'norm_reward': True, 'norm_obs_keys': ['gripper_pos_m', 'gripper_vel_m_s', 'gripper_yaw_rad', 'gripper_target', 'finger_width_m', 'finger_force_n', 'mass_prior', 'object_pos_m', 'object_quat', 'object_vel_m_s', 'object_angvel_rad_s', 'object_com_m', 'object_dims_m']}"
+
+MassLift-v0:
+  policy: MultiInputPolicy
+  n_timesteps: 1000000
+  n_envs: 2
+  learning_rate: 0.0003
+  buffer_size: 1000000
+  batch_size: 256
+  learning_starts: 10000
+  gamma: 0.99
+  train_freq: 1
+  gradient_steps: 1
+  policy_kwargs: "dict(net_arch=[256, 256])"
+  normalize: "{'norm_obs': True, 'norm_reward': True, 'norm_obs_keys': ['gripper_pos_m', 'gripper_vel_m_s', 'gripper_yaw_rad', 'gripper_target', 'finger_width_m', 'finger_force_n', 'mass_prior', 'object_pos_m', 'object_quat', 'object_vel_m_s', 'object_angvel_rad_s', 'object_com_m', 'object_dims_m']}"

@@ -1,0 +1,258 @@
+"""``masslift rl train``: a Stable-Baselines3 policy on the training objects of a library.
+
+A run folder holds ``run.json`` (what the run is: env id, prior, algorithm, hyperparameters,
+the object split, versions), ``checkpoints/`` (policy and VecNormalize statistics every
+``checkpoint_every_steps``), ``monitor/`` (one Monitor CSV per env, success included),
+``logs/`` (CSV and TensorBoard) and ``eval/`` (EvalCallback's ``evaluations.npz``: the
+held-out objects, deterministic actions), each one folder per start of the run (``from_<steps>``),
+``best/`` and, when done,
+``final_model.zip`` + ``vecnormalize.pkl`` + ``train.json``. Running the same command again
+resumes from the latest complete checkpoint and continues its step count; a finished run is
+left as it is. Observations are normalised (all but the 0/1 ``mass_prior_valid`` flag, as the
+hyperparameters say) and so are rewards; the statistics are saved with the policy and frozen
+at evaluation.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import time
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import gymnasium
+import numpy as np
+
+from masslift.fileio import atomic_write_json, read_json
+from masslift.rl.config import RLTrainConfig, load_hyperparams
+
+SUCCESS_KEY = "is_success"  # the info key SB3's Monitor and EvalCallback read
+_CHECKPOINT = re.compile(r"model_(\d+)_steps\.zip")
+
+
+class SuccessInfo(gymnasium.Wrapper):
+    """Copies the task's ``success`` into ``info["is_success"]``, the key SB3 reads."""
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        return obs, reward, terminated, truncated, info | {SUCCESS_KEY: bool(info["success"])}
+
+
+def _env_maker(env_id: str, object_dirs: list[str], prior: str, monitor_file: str | None):
+    def make():
+        from stable_baselines3.common.monitor import Monitor
+
+        import masslift.envs  # noqa: F401 - registers the ids in a fresh worker process
+
+        env = gymnasium.make(env_id, objects=object_dirs, prior=prior, disable_env_checker=True)
+        return Monitor(SuccessInfo(env), filename=monitor_file, info_keywords=(SUCCESS_KEY,))
+
+    return make
+
+
+def make_vec_env(
+    env_id: str,
+    object_dirs: list[str],
+    prior: str,
+    n_envs: int,
+    seed: int,
+    monitor_dir: Path | None = None,
+):
+    """``n_envs`` envs (subprocesses when more than one), env ``i`` seeded ``seed + i``."""
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    makers = [
+        _env_maker(
+            env_id,
+            object_dirs,
+            prior,
+            None if monitor_dir is None else str(monitor_dir / f"env{i}"),
+        )
+        for i in range(n_envs)
+    ]
+    # spawn: a forked copy of a parent holding torch threads or a GL context is unsafe.
+    vec = SubprocVecEnv(makers, start_method="spawn") if n_envs > 1 else DummyVecEnv(makers)
+    vec.seed(seed)
+    return vec
+
+
+def latest_checkpoint(run: Path) -> tuple[Path, Path | None, int] | None:
+    """(policy zip, VecNormalize pickle or None, env steps) of the newest complete checkpoint."""
+    found = []
+    for path in (run / "checkpoints").glob("model_*_steps.zip"):
+        match = _CHECKPOINT.fullmatch(path.name)
+        if match:
+            found.append((int(match.group(1)), path))
+    for steps, path in sorted(found, reverse=True):
+        stats = path.with_name(f"model_vecnormalize_{steps}_steps.pkl")
+        if zipfile.is_zipfile(path):  # a kill while saving leaves a torn zip: take an older one
+            return path, stats if stats.is_file() else None, steps
+    return None
+
+
+def _split(cfg: RLTrainConfig):
+    from masslift.benchmarks.grasp import select_objects
+
+    return select_objects(cfg.objects, cfg.data, cfg.split_seed, cfg.test_fraction)
+
+
+def _run_record(cfg: RLTrainConfig, hp: dict[str, Any], prior: str, split) -> dict[str, Any]:
+    import stable_baselines3
+    import torch
+
+    import masslift
+
+    return {
+        "env_id": cfg.env_id,
+        "algo": cfg.algo,
+        "prior": prior,
+        "prior_spec": cfg.prior,
+        "seed": cfg.seed,
+        "objects": str(cfg.objects),
+        "data": None if cfg.data is None else str(cfg.data),
+        "split": {
+            "source": split.source,
+            "train": [a.id for a in split.train],
+            "test": [a.id for a in split.test],
+        },
+        "hyperparams": hp,
+        "versions": {
+            "masslift": masslift.__version__,
+            "stable_baselines3": stable_baselines3.__version__,
+            "torch": torch.__version__,
+        },
+    }
+
+
+def _check_same_run(path: Path, record: dict[str, Any]) -> None:
+    """A run folder is one run: refuse to resume it with other settings."""
+    if not path.exists():
+        atomic_write_json(path, record)
+        return
+    existing = read_json(path)
+    ignore = {"versions"}
+    diff = sorted(
+        k
+        for k in set(existing) | set(record)
+        if k not in ignore and existing.get(k) != record.get(k)
+    )
+    if diff:
+        raise ValueError(
+            f"{path}: this run folder holds a run with other settings ({', '.join(diff)}); "
+            "use another --out or the same options"
+        )
+
+
+def train(cfg: RLTrainConfig) -> dict[str, Any]:
+    """Train (or resume) the run of ``cfg``; returns what ``train.json`` records."""
+    import torch
+    from stable_baselines3 import PPO, SAC
+    from stable_baselines3.common.callbacks import CheckpointCallback, EvalCallback
+    from stable_baselines3.common.logger import configure
+    from stable_baselines3.common.utils import set_random_seed
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from masslift.envs.priors import make_prior
+    from masslift.envs.rollout import resolve_prior
+
+    hp = load_hyperparams(cfg.algo, cfg.env_id, cfg.hyperparams)
+    n_envs = cfg.n_envs or hp["n_envs"]
+    total = cfg.timesteps or hp["n_timesteps"]
+    split = _split(cfg)
+    prior = resolve_prior(cfg.prior, [a.mass_kg for a in split.train])
+    make_prior(prior)  # a bad prior fails here, before any worker starts
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    _check_same_run(out / "run.json", _run_record(cfg, hp, prior, split))
+    if (out / "train.json").exists() and read_json(out / "train.json")["timesteps"] >= total:
+        return read_json(out / "train.json")
+    torch.set_num_threads(1)  # the envs take the cores
+    set_random_seed(cfg.seed)
+    train_dirs = [str(a.folder) for a in split.train]
+    test_dirs = [str(a.folder) for a in split.test]
+    (out / "monitor").mkdir(exist_ok=True)
+    venv = make_vec_env(cfg.env_id, train_dirs, prior, n_envs, cfg.seed, out / "monitor")
+    eval_env = make_vec_env(cfg.env_id, test_dirs, prior, 1, cfg.seed + 1_000_003)
+    resume = latest_checkpoint(out)
+    normalize = hp["normalize"]
+    if normalize is not None:
+        if resume is not None and resume[1] is not None:
+            venv = VecNormalize.load(str(resume[1]), venv)
+            venv.training = True
+        else:
+            gamma = hp["algo_kwargs"].get("gamma", 0.99)
+            venv = VecNormalize(venv, gamma=gamma, **normalize)
+        keys = normalize.get("norm_obs_keys")
+        eval_env = VecNormalize(eval_env, training=False, norm_reward=False, norm_obs_keys=keys)
+    algo = {"ppo": PPO, "sac": SAC}[cfg.algo]
+    if resume is None:
+        model = algo(hp["policy"], venv, seed=cfg.seed, device="cpu", **hp["algo_kwargs"])
+    else:
+        model = algo.load(str(resume[0]), env=venv, device="cpu")
+    logs = out / "logs" / f"from_{model.num_timesteps}"
+    model.set_logger(configure(str(logs), ["csv", "tensorboard"]))
+    callbacks = [
+        CheckpointCallback(
+            save_freq=max(cfg.checkpoint_every_steps // n_envs, 1),
+            save_path=str(out / "checkpoints"),
+            name_prefix="model",
+            save_vecnormalize=normalize is not None,
+        ),
+        EvalCallback(
+            eval_env,
+            n_eval_episodes=cfg.eval_episodes,
+            eval_freq=max(cfg.eval_every_steps // n_envs, 1),
+            deterministic=True,
+            best_model_save_path=str(out / "best"),
+            log_path=str(out / "eval" / f"from_{model.num_timesteps}"),
+            verbose=0,
+        ),
+    ]
+    start_steps, t0 = model.num_timesteps, time.perf_counter()
+    try:
+        if total > model.num_timesteps:
+            model.learn(total - model.num_timesteps, callback=callbacks,
+                        reset_num_timesteps=resume is None)  # fmt: skip
+        wall_s = time.perf_counter() - t0
+        _save_final(model, venv if normalize is not None else None, out)
+    finally:
+        venv.close()
+        eval_env.close()
+    record = {
+        "timesteps": int(model.num_timesteps),
+        "resumed_from": None if resume is None else resume[2],
+        "wall_s_this_start": wall_s,
+        "steps_per_s": (model.num_timesteps - start_steps) / wall_s if wall_s > 0 else None,
+        "n_envs": n_envs,
+        "eval": eval_history(out),
+    }
+    atomic_write_json(out / "train.json", record)
+    return record
+
+
+def _save_final(model, venv, out: Path) -> None:
+    """The policy and its VecNormalize statistics, each written to a temporary file and renamed."""
+    tmp = out / f".final_model.{os.getpid()}.zip"
+    model.save(str(tmp))
+    os.replace(tmp, out / "final_model.zip")
+    if venv is not None:
+        tmp = out / f".vecnormalize.{os.getpid()}.pkl"
+        venv.save(str(tmp))
+        os.replace(tmp, out / "vecnormalize.pkl")
+
+
+def eval_history(run: Path) -> list[dict[str, Any]]:
+    """The held-out evaluations of every start of the run, in step order: env steps, mean
+    reward and success rate of each."""
+    rows = []
+    for path in (run / "eval").glob("from_*/evaluations.npz"):
+        with np.load(path) as ev:
+            successes = ev["successes"] if "successes" in ev.files else None
+            for i, (t, r) in enumerate(zip(ev["timesteps"], ev["results"], strict=True)):
+                rate = None if successes is None else float(np.mean(successes[i]))
+                rows.append(
+                    {"timesteps": int(t), "mean_reward": float(np.mean(r)), "success_rate": rate}
+                )
+    return sorted(rows, key=lambda row: row["timesteps"])

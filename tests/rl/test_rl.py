@@ -1,0 +1,117 @@
+"""masslift rl: training writes a policy eval runs, resume, determinism, the split, bad input."""
+
+from __future__ import annotations
+
+import json
+import zipfile
+
+import pytest
+import torch
+
+from masslift.cli import main
+from masslift.rl import train as rl_train
+from masslift.rl.config import RLTrainConfig, literal, load_hyperparams
+from masslift.rl.evaluate import evaluate_run
+
+
+def _cfg(library, out, hp, **kw):
+    base = dict(objects=library, out=out, hyperparams=hp, eval_every_steps=16, eval_episodes=2,
+                checkpoint_every_steps=16)  # fmt: skip
+    return RLTrainConfig(**(base | kw))
+
+
+def _weights(run):
+    with zipfile.ZipFile(run / "final_model.zip") as z, z.open("policy.pth") as f:
+        return torch.load(f, weights_only=True)
+
+
+def test_train_then_eval_through_the_cli(library, tiny_hyperparams, tmp_path, capsys):
+    run = tmp_path / "run"
+    argv = ["rl", "train", "--objects", str(library), "--out", str(run), "--hyperparams",
+            str(tiny_hyperparams), "--eval-every", "16", "--eval-episodes", "2",
+            "--n-envs", "2"]  # fmt: skip
+    assert main(argv) == 0
+    record = json.loads((run / "train.json").read_text())
+    assert record["timesteps"] == 32 and record["n_envs"] == 2
+    assert [e["timesteps"] for e in record["eval"]] == [16, 32]
+    assert all(0 <= e["success_rate"] <= 1 for e in record["eval"])
+    assert (run / "vecnormalize.pkl").exists() and list((run / "monitor").glob("env*.csv"))
+    assert list((run / "logs").glob("from_0/progress.csv"))
+    capsys.readouterr()
+    assert main(["rl", "eval", "--policy", str(run), "--episodes", "4"]) == 0
+    assert "held-out episodes" in capsys.readouterr().out
+    report = json.loads((run / "eval_report" / "eval.json").read_text())
+    info = json.loads((run / "run.json").read_text())
+    assert report["summary"]["episodes"] == 4
+    assert {r["object_id"] for r in report["records"]} <= set(info["split"]["test"])
+    assert all(r["grip_command_n"] > 0 for r in report["records"])
+
+
+def test_resume_continues_the_step_count(library, tiny_hyperparams, tmp_path):
+    run = tmp_path / "run"
+    first = rl_train.train(_cfg(library, run, tiny_hyperparams))
+    assert first["timesteps"] == 32 and first["resumed_from"] is None
+    # A killed run leaves its checkpoints: drop the final files and go on to 64 steps.
+    (run / "train.json").unlink()
+    (run / "final_model.zip").unlink()
+    second = rl_train.train(_cfg(library, run, tiny_hyperparams, timesteps=64))
+    assert second["resumed_from"] == 32 and second["timesteps"] == 64
+    assert [e["timesteps"] for e in second["eval"]] == [16, 32, 48, 64]
+    again = rl_train.train(_cfg(library, run, tiny_hyperparams, timesteps=64))
+    assert again == second  # a finished run is left as it is
+    with pytest.raises(ValueError, match="other settings .*prior"):
+        rl_train.train(_cfg(library, run, tiny_hyperparams, prior="none"))
+
+
+def test_same_seed_same_first_update(library, tiny_hyperparams, tmp_path):
+    runs = {}
+    for name, seed in (("a", 3), ("b", 3), ("c", 4)):
+        rl_train.train(_cfg(library, tmp_path / name, tiny_hyperparams, seed=seed, timesteps=16))
+        runs[name] = _weights(tmp_path / name)
+    assert all(torch.equal(runs["a"][k], runs["b"][k]) for k in runs["a"])
+    assert not all(torch.equal(runs["a"][k], runs["c"][k]) for k in runs["a"])
+
+
+def test_training_envs_see_only_training_objects(library, tiny_hyperparams, tmp_path, monkeypatch):
+    seen = []
+    real = rl_train.make_vec_env
+
+    def spy(env_id, object_dirs, prior, n_envs, seed, monitor_dir=None):
+        seen.append((monitor_dir is not None, {d.rsplit("/", 1)[-1] for d in object_dirs}))
+        return real(env_id, object_dirs, prior, n_envs, seed, monitor_dir)
+
+    monkeypatch.setattr(rl_train, "make_vec_env", spy)
+    rl_train.train(_cfg(library, tmp_path / "run", tiny_hyperparams, timesteps=16))
+    split = json.loads((tmp_path / "run" / "run.json").read_text())["split"]
+    assert not set(split["train"]) & set(split["test"]) and split["test"]
+    (_, train_ids), (_, eval_ids) = seen
+    assert train_ids == set(split["train"]) and eval_ids == set(split["test"])
+
+
+def test_bad_input_is_named(library, tiny_hyperparams, tmp_path, capsys):
+    with pytest.raises(ValueError, match="prior 'heavy' not understood"):
+        rl_train.train(_cfg(library, tmp_path / "a", tiny_hyperparams, prior="heavy"))
+    with pytest.raises(FileNotFoundError, match="missing"):
+        rl_train.train(_cfg(tmp_path / "missing", tmp_path / "b", tiny_hyperparams))
+    with pytest.raises(ValueError, match="no hyperparameters for 'MassCarry-v0'"):
+        load_hyperparams("ppo", "MassCarry-v0", tiny_hyperparams)
+    with pytest.raises(ValueError, match="algo 'dqn'"):
+        RLTrainConfig(objects=library, out=tmp_path, algo="dqn")
+    run = tmp_path / "run"
+    rl_train.train(_cfg(library, run, tiny_hyperparams, timesteps=16))
+    with pytest.raises(ValueError, match="trained on MassLiftGrip-v0, not MassLift-v0"):
+        evaluate_run(run, tmp_path / "ev", episodes=1, env_id="MassLift-v0")
+    assert main(["rl", "eval", "--policy", str(tmp_path / "nothing")]) == 2
+    assert "no run.json" in capsys.readouterr().err
+
+
+def test_hyperparameter_strings_are_literals_only():
+    assert literal("dict(net_arch=[64, 64])", "x") == {"net_arch": [64, 64]}
+    assert literal("{'norm_obs': True}", "x") == {"norm_obs": True}
+    with pytest.raises(ValueError, match="not a literal"):
+        literal("__import__('os').system('true')", "x")
+    for algo in ("ppo", "sac"):
+        for env_id in ("MassLiftGrip-v0", "MassLift-v0"):
+            hp = load_hyperparams(algo, env_id)
+            assert "mass_prior_valid" not in hp["normalize"]["norm_obs_keys"]
+            assert "mass_prior" in hp["normalize"]["norm_obs_keys"]
