@@ -69,6 +69,7 @@ def evaluate_run(
     from masslift.benchmarks.stats import rate_summary
     from masslift.envs.registration import ENV_IDS
     from masslift.envs.rollout import episode_plan, run_episode, summarize
+    from masslift.rl.train import MODEL_CACHE_MAX
 
     run = Path(run)
     if not (run / "run.json").exists():
@@ -83,7 +84,8 @@ def evaluate_run(
     if missing:
         raise FileNotFoundError(f"{missing[0]}: a held-out object of {run} is missing")
     prior = prior or info["prior"]
-    env = gymnasium.make(info["env_id"], objects=dirs, prior=prior, disable_env_checker=True)
+    env = gymnasium.make(info["env_id"], objects=dirs, prior=prior, disable_env_checker=True,
+                         model_cache_size=min(len(dirs), MODEL_CACHE_MAX))  # fmt: skip
     base = env.unwrapped
     policy = LearnedPolicy(run, base)
     max_steps = ENV_IDS[info["env_id"]][1] or 1

@@ -30,6 +30,9 @@ from masslift.rl.config import RLTrainConfig, load_hyperparams
 
 SUCCESS_KEY = "is_success"  # the info key SB3's Monitor and EvalCallback read
 _CHECKPOINT = re.compile(r"model_(\d+)_steps\.zip")
+# Compiled scenes kept per env: every training object's, up to this many (a reset that misses
+# the cache compiles the scene again, which costs about as much as the grip episode itself).
+MODEL_CACHE_MAX = 256
 
 
 class SuccessInfo(gymnasium.Wrapper):
@@ -46,7 +49,8 @@ def _env_maker(env_id: str, object_dirs: list[str], prior: str, monitor_file: st
 
         import masslift.envs  # noqa: F401 - registers the ids in a fresh worker process
 
-        env = gymnasium.make(env_id, objects=object_dirs, prior=prior, disable_env_checker=True)
+        env = gymnasium.make(env_id, objects=object_dirs, prior=prior, disable_env_checker=True,
+                             model_cache_size=min(len(object_dirs), MODEL_CACHE_MAX))  # fmt: skip
         return Monitor(SuccessInfo(env), filename=monitor_file, info_keywords=(SUCCESS_KEY,))
 
     return make

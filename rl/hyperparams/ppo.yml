@@ -4,10 +4,10 @@
 # the 0/1 `mass_prior_valid` flag is normalised, and so is the reward.
 
 # One decision per episode (the grip force): a one-step bandit, so gamma and GAE do not matter.
-# 8 envs x 64 steps = 512 episodes per update; ~100 episodes/s on 2 cores.
+# 8 envs x 64 steps = 512 episodes per update, 32 updates: the <= 10 minute budget on 2 cores.
 MassLiftGrip-v0:
   policy: MultiInputPolicy
-  n_timesteps: 40000
+  n_timesteps: 16384
   n_envs: 8
   n_steps: 64
   batch_size: 128
