@@ -10,16 +10,15 @@ processes that rasterise in their own thread, so "per process" is "per core":
 from __future__ import annotations
 
 import os
-import platform
 import tempfile
 from pathlib import Path
 
+from masslift.benchmarks.report import machine_info
 from masslift.datagen.encode import PNG_COMPRESS_LEVEL
 from masslift.datagen.generate import DatagenConfig
 from masslift.datagen.run import RASTERISER_THREADS, RunOptions, generate_dataset
-from masslift.fileio import read_json
 
-# The user's floor (issue: datagen simplification): far above what training reads.
+# The floors the user set: far above what training reads.
 TARGET_VIEWS_PER_S_PER_PROCESS = 60.0
 TARGET_VIEWS_PER_S_WALL_2_WORKERS = 100.0
 
@@ -39,6 +38,7 @@ def _measure(objects_dir: Path, out_dir: Path, workers: int) -> dict:
         "views_per_s_wall": views / report["wall_s"],
         "views_per_s_per_process": views / report["worker_s"],
         "bytes_per_view": sum(p.stat().st_size for p in _files(out_dir).values()) / views,
+        "split": report["split"],
     }
 
 
@@ -74,23 +74,16 @@ def run_benchmark(
             outs.append(Path(tmp) / f"data_w{workers}")
             runs.append(_measure(Path(objects_dir), outs[-1], workers))
         same = _identical(*outs) if len(outs) == 2 else None
-        split = read_json(outs[0] / "split.json")
     one, last = runs[0], runs[-1]
+    machine = machine_info()  # plus the load and the rasteriser threads the workers inherit
+    machine["load_average_1_5_15min"] = [round(x, 2) for x in os.getloadavg()]
+    machine["LP_NUM_THREADS"] = os.environ.get("LP_NUM_THREADS", RASTERISER_THREADS)
     return {
-        "machine": {
-            "cpus": os.cpu_count(),
-            "load_average_1_5_15min": [round(x, 2) for x in os.getloadavg()],
-            "platform": platform.platform(),
-            "python": platform.python_version(),
-            # Inherited by the workers when the caller's environment sets it.
-            "LP_NUM_THREADS": os.environ.get("LP_NUM_THREADS", RASTERISER_THREADS),
-        },
+        "machine": machine,
         "objects": {"folder": str(objects_dir), "count": one["objects"]},
-        "image": "640x480 crops: RGB PNG + uint16 depth PNG + 1-bit mask PNG + float depth, "
-        f"Pillow zlib level {PNG_COMPRESS_LEVEL}",
+        "image": f"640x480 PNG crops (RGB, mm depth, mask; zlib {PNG_COMPRESS_LEVEL}), float depth",
         "runs": runs,
         "identical_across_workers": same,
-        "split": {"train": len(split["train"]), "test": len(split["test"])},
         "targets": {
             "views_per_s_per_process_min": TARGET_VIEWS_PER_S_PER_PROCESS,
             "met_per_process": one["views_per_s_per_process"] >= TARGET_VIEWS_PER_S_PER_PROCESS,

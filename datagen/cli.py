@@ -63,8 +63,7 @@ def register(subparsers) -> None:
 
 def register_bench(bench_subparsers) -> None:
     p = bench_subparsers.add_parser(
-        "datagen",
-        help="RGB-D views/s per process and wall (render + PNG + write), 1 vs 2 workers",
+        "datagen", help="RGB-D views/s per process and wall (render + PNG + write), 1 vs 2 workers"
     )
     p.add_argument("--objects", type=Path, help="object library (default: build a few)")
     p.add_argument("--n-objects", type=int, default=24, help="objects to build without --objects")

@@ -1,9 +1,7 @@
-"""Encoders for the dataset files: PNG by Pillow, float arrays by ``np.save``.
+"""Encoders for the dataset files (layout: generate.py): PNG by Pillow, arrays by ``np.save``.
 
 The bytes depend only on the pixels (and the Pillow and zlib versions), so any worker writes
-the same files for the same view. Depth PNGs hold uint16 millimetres (0 = no measurement); the
-full-precision metres go to depth_m.npy as the float values at the depth PNG's nonzero pixels,
-in row-major order (:func:`scatter_depth` puts them back).
+the same files for the same view.
 """
 
 from __future__ import annotations

@@ -234,11 +234,7 @@ def render_object(
         files = {SURFACE_NPY: encode_npy(sample_surface(scene, config.surface_points, rng))}
     except ValueError as e:
         raise ValueError(f"{asset.folder}: {e}") from None
-    renderer = renderer_pool.get(scene.model, config.camera)
-    poses = [view.T_ref_cam for view in views]  # object views: world = object frame
-    frames = renderer.render_views(
-        scene.data, CAMERA_NAME, poses, mask_geoms=_mask_geoms(scene, config)
-    )
+    frames = _render(renderer_pool, scene, views, config)
     T_obj_world = invert_pose(scene.T_world_obj)
     depth_values, n_values, camera_views = [], 0, {}
     for view, frame in zip(views, frames, strict=True):
@@ -313,10 +309,7 @@ def warm_up(pool: RendererPool, config: DatagenConfig) -> None:
     try:
         scene = probe_scene(config.camera, config.scene)
         view = _scene_views(scene.table_top_z_m, PROBE_DIMS_M, config)[0]
-        renderer = pool.get(scene.model, config.camera)
-        (frame,) = renderer.render_views(
-            scene.data, CAMERA_NAME, [view.T_ref_cam], mask_geoms=_mask_geoms(scene, config)
-        )
+        (frame,) = _render(pool, scene, [view], config)
         _encode_view(frame, view.name, {})
     except Exception:
         pool.close()
@@ -326,18 +319,17 @@ def _scene_views(table_top_z_m: float | None, dims_m, config: DatagenConfig) -> 
     # The tabletop scene's views look at an object standing on the table at that height.
     if config.scene == "tabletop":
         return tabletop_views(table_top_z_m, dims_m[2])
-    return object_views(
-        dims_m,
-        config.view_set,
-        config.distance_mode,
-        config.distance_factor,
-        znear_m=config.camera.znear_m,
-    )
+    options = (config.view_set, config.distance_mode, config.distance_factor)
+    return object_views(dims_m, *options, znear_m=config.camera.znear_m)
 
 
-def _mask_geoms(scene: ObjectScene, config: DatagenConfig) -> np.ndarray | None:
+def _render(pool: RendererPool, scene: ObjectScene, views, config: DatagenConfig) -> list:
+    """The RGBDFrames of ``views`` (object views: world = object frame) by ``pool``'s renderer."""
     # Alone in its scene every geom is the object's; on the table a segmentation pass is needed.
-    return scene.object_geoms if config.scene == "tabletop" else None
+    mask_geoms = scene.object_geoms if config.scene == "tabletop" else None
+    poses = [view.T_ref_cam for view in views]
+    renderer = pool.get(scene.model, config.camera)
+    return renderer.render_views(scene.data, CAMERA_NAME, poses, mask_geoms=mask_geoms)
 
 
 class RendererPool:

@@ -77,13 +77,11 @@ def incidence_angle_rad(depth_m: np.ndarray, K: np.ndarray) -> np.ndarray:
     du[:, 1:-1] = points[:, 2:] - points[:, :-2]
     dv[1:-1, :] = points[2:, :] - points[:-2, :]
     ok = np.zeros_like(valid)  # the pixel and its four neighbours have depth
-    ok[1:-1, 1:-1] = (
-        valid[1:-1, 2:] & valid[1:-1, :-2] & valid[2:, 1:-1] & valid[:-2, 1:-1] & valid[1:-1, 1:-1]
-    )
+    ok[1:-1, 1:-1] = valid[1:-1, 2:] & valid[1:-1, :-2] & valid[2:, 1:-1] & valid[:-2, 1:-1]
     normal = np.cross(du, dv)
     norm_n = np.linalg.norm(normal, axis=-1)
     norm_p = np.linalg.norm(points, axis=-1)
-    ok &= (norm_n > 0) & (norm_p > 0)
+    ok &= valid & (norm_n > 0) & (norm_p > 0)
     cos = np.zeros((h, w))
     cos[ok] = np.abs(np.einsum("ij,ij->i", normal[ok], points[ok])) / (norm_n[ok] * norm_p[ok])
     return np.where(ok, np.arccos(np.clip(cos, 0.0, 1.0)), 0.0)
@@ -123,14 +121,9 @@ def apply_kinect_v1_noise(
     valid = z > 0
     # 2. Axial.
     theta_c = np.minimum(theta, math.radians(89.0))
-    sigma = (
-        cfg.axial_base_m
-        + cfg.axial_quad_m * (z - cfg.axial_offset_m) ** 2
-        + cfg.axial_grazing_m
-        / np.sqrt(np.maximum(z, 1e-6))
-        * theta_c**2
-        / (np.pi / 2 - theta_c) ** 2
-    )
+    grazing = cfg.axial_grazing_m / np.sqrt(np.maximum(z, 1e-6)) * theta_c**2
+    sigma = cfg.axial_base_m + cfg.axial_quad_m * (z - cfg.axial_offset_m) ** 2
+    sigma += grazing / (np.pi / 2 - theta_c) ** 2
     z = z + sigma * rng.standard_normal(size=(h, w))
     # 3. Disparity quantization.
     bf = cfg.baseline_m * cfg.ir_focal_px

@@ -98,10 +98,8 @@ def read_float_depth(object_folder: Path, view: str, cameras: dict | None = None
     path = object_folder / DEPTH_NPY
     values = np.load(path, mmap_mode="r", allow_pickle=False)  # reads only this view's run
     if not 0 <= start <= stop <= len(values):
-        raise ValueError(
-            f"{object_folder / CAMERAS_JSON}: depth_values {[start, stop]} of view {view!r} "
-            f"outside {path}"
-        )
+        where = object_folder / CAMERAS_JSON
+        raise ValueError(f"{where}: depth_values {[start, stop]} of view {view!r} outside {path}")
     depth_mm = read_view_png(object_folder, "depth", view, cameras)
     return scatter_depth(depth_mm, values[start:stop], f"{path} (view {view!r})")
 
@@ -110,11 +108,7 @@ class RGBDDataset(Dataset):
     """Views of a dataset written by ``masslift datagen`` (see the module docstring)."""
 
     def __init__(
-        self,
-        root: str | Path,
-        split: str = "train",
-        *,
-        extras: tuple[str, ...] = (),
+        self, root: str | Path, split: str = "train", *, extras: tuple[str, ...] = ()
     ) -> None:
         self.root = Path(root)
         if split not in READER_SPLITS:

@@ -109,9 +109,8 @@ def render_job(asset: ObjectAsset, out_root: str, config: DatagenConfig) -> Obje
     except Exception as e:  # one bad object is recorded, never stops the run
         _POOL.close()  # start the next object with a fresh GL context, whatever broke
         code = e.errno if isinstance(e, OSError) else None
-        return ObjectResult(
-            asset.id, str(asset.folder), error=f"{type(e).__name__}: {e}", errno=code
-        )
+        error = f"{type(e).__name__}: {e}"
+        return ObjectResult(asset.id, str(asset.folder), error=error, errno=code)
     return ObjectResult(asset.id, str(asset.folder), n_views, total_s=time.perf_counter() - t0)
 
 
@@ -326,9 +325,7 @@ def generate_dataset(
                 if result.error is None:
                     done.append(result)
                     continue
-                failures.append(
-                    {"object_id": result.object_id, "folder": result.folder, "error": result.error}
-                )
+                failures.append({k: getattr(result, k) for k in ("object_id", "folder", "error")})
                 bar.set_postfix(failed=len(failures))
                 if result.errno in FATAL_ERRNOS:
                     fatal = result

@@ -43,21 +43,6 @@ class ObjectScene:
     table_top_z_m: float | None  # None in the object scene
 
 
-def _add_lights(spec: mujoco.MjSpec) -> None:
-    for i, (direction, diffuse, specular) in enumerate(_LIGHTS):
-        d = np.asarray(direction) / np.linalg.norm(direction)
-        spec.worldbody.add_light(
-            name=f"light_{i}",
-            type=int(mujoco.mjtLightType.mjLIGHT_DIRECTIONAL),
-            pos=(-3.0 * d).tolist(),
-            dir=d.tolist(),
-            castshadow=0,
-            diffuse=[diffuse] * 3,
-            specular=[specular] * 3,
-            ambient=[_AMBIENT / len(_LIGHTS)] * 3,
-        )
-
-
 @functools.lru_cache(maxsize=8)
 def _base_scene(mode: str, camera: KinectCamera) -> tuple[mujoco.MjSpec, float | None]:
     """The ``mode`` scene without the object (lights, camera, the table), and the height of the
@@ -75,7 +60,18 @@ def _base_scene(mode: str, camera: KinectCamera) -> tuple[mujoco.MjSpec, float |
         top_z = float(data.site("table_surface").xpos[2])
     spec.modelname = f"datagen_{mode}"
     spec.compiler.usethread = False  # a worker is meant to use one core
-    _add_lights(spec)
+    for i, (direction, diffuse, specular) in enumerate(_LIGHTS):
+        d = np.asarray(direction) / np.linalg.norm(direction)
+        spec.worldbody.add_light(
+            name=f"light_{i}",
+            type=int(mujoco.mjtLightType.mjLIGHT_DIRECTIONAL),
+            pos=(-3.0 * d).tolist(),
+            dir=d.tolist(),
+            castshadow=0,
+            diffuse=[diffuse] * 3,
+            specular=[specular] * 3,
+            ambient=[_AMBIENT / len(_LIGHTS)] * 3,
+        )
     camera.add_to_spec(spec, CAMERA_NAME)
     return spec, top_z
 

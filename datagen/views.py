@@ -112,9 +112,8 @@ def check_clip_range(dims_m, views: tuple[View, ...], camera: KinectCamera, what
         if near < camera.znear_m or far > camera.zfar_m:
             raise ValueError(
                 f"{what}: view {view.name!r} at {view.distance_m:.3f} m sees the object between "
-                f"{near:.3f} and {far:.3f} m, outside the camera clip range "
-                f"[{camera.znear_m}, {camera.zfar_m}] m (bounding-box diagonal "
-                f"{2 * radius:.3f} m)"
+                f"{near:.3f} and {far:.3f} m, outside the camera clip range [{camera.znear_m}, "
+                f"{camera.zfar_m}] m (bounding-box diagonal {2 * radius:.3f} m)"
             )
 
 

@@ -150,7 +150,6 @@ _EMPTY_BOX = (slice(0, 0), slice(0, 0))
 _CATMASK = int(mujoco.mjtCatBit.mjCAT_STATIC) | int(mujoco.mjtCatBit.mjCAT_DYNAMIC)
 _GEOM_GROUPS = (0, 1, 2)  # the geom groups drawn: MjvOption's default
 _UNBOUNDED_GEOMS = (int(mujoco.mjtGeom.mjGEOM_PLANE), int(mujoco.mjtGeom.mjGEOM_HFIELD))
-# The 8 corners of a unit box, (8, 3) signs.
 _CORNER_SIGNS = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
 
 
@@ -388,8 +387,7 @@ class RGBDRenderer:
         1 - T, so F + T * 255 (the geoms over white) follows exactly, in any draw order.
         """
         scene = self._scene
-        # Edited in place and not restored: mjv_updateScene rebuilds every geom before the
-        # next render.
+        # Edited in place, not restored: mjv_updateScene rebuilds every geom before the next render.
         for i in range(scene.ngeom):
             g = scene.geoms[i]
             if g.transparent:
