@@ -103,6 +103,10 @@ def register_bench(sub: argparse._SubParsersAction) -> None:
         help="episodes per candidate force of fixed:best on the training objects (0: --episodes)",
     )
     p.add_argument("--runs", type=Path, nargs="*", default=[], help="add an estimator prior each")
+    p.add_argument(
+        "--policies", type=Path, nargs="*", default=[],
+        help="masslift rl train runs: add a learned policy each (with its training prior)",
+    )  # fmt: skip
     p.add_argument("--episodes", type=int, default=100, help="episodes per prior")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=0, help="processes (0: all cores)")
@@ -218,6 +222,7 @@ def _run_bench_grasp(args: argparse.Namespace) -> int:
         out=args.out,
         priors=tuple(DEFAULT_PRIORS if args.priors is None else args.priors),
         runs=tuple(args.runs),
+        policies=tuple(args.policies),
         data=args.data,
         episodes=args.episodes,
         seed=args.seed,

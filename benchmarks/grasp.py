@@ -82,6 +82,8 @@ class PriorSpec:
     fingerprint: str  # changes whenever the prior's answers could change
     # Controller overrides of this prior alone (the fixed-force baseline sets its force).
     controller: tuple[tuple[str, float], ...] = ()
+    # A masslift rl train run folder: its policy acts instead of the scripted controller.
+    policy: str | None = None
 
 
 @dataclass(frozen=True)
@@ -92,6 +94,7 @@ class GraspBenchConfig:
     out: Path
     priors: tuple[str, ...] = DEFAULT_PRIORS
     runs: tuple[Path, ...] = ()  # each adds an estimator prior
+    policies: tuple[Path, ...] = ()  # each adds a learned policy (masslift rl train runs)
     data: Path | None = None
     episodes: int = 100  # per prior
     seed: int = 0
@@ -175,9 +178,16 @@ def select_objects(
     return ObjectSplit(chosen, train, median, f"the split of {data}")
 
 
-def parse_priors(specs: Sequence[str], runs: Sequence[Path], constant_kg: float) -> list[PriorSpec]:
+def parse_priors(
+    specs: Sequence[str],
+    runs: Sequence[Path],
+    constant_kg: float,
+    policies: Sequence[Path] = (),
+    task: str = "lift",
+) -> list[PriorSpec]:
     """Expand the CLI's prior list: ``constant`` alone means the median, ``estimator:RUN``
-    accepts a run folder, each ``--runs`` entry adds an estimator prior."""
+    accepts a run folder, each ``--runs`` entry adds an estimator prior and each ``--policies``
+    entry a learned policy (with the prior it was trained with)."""
     from masslift.envs.rollout import fixed_baseline
     from masslift.estimator.runs import resolve_checkpoint
 
@@ -234,11 +244,38 @@ def parse_priors(specs: Sequence[str], runs: Sequence[Path], constant_kg: float)
                 f"prior {spec!r} not understood; use oracle, noisy:SIGMA_LOG, constant[:KG], "
                 "fixed:N, fixed:best, none, estimator:RUN, python:MODULE:FACTORY or csv:PATH"
             )
+    out += [_policy(Path(run), task) for run in policies]
     labels = [p.label for p in out]
     for p in out:
         if labels.count(p.label) > 1:
             raise ValueError(f"bench grasp: prior {p.label!r} given twice")
     return out
+
+
+POLICY_ENVS = {"lift": ("MassLiftGrip-v0", "MassLift-v0"), "carry": ()}
+
+
+def _policy(run: Path, task: str) -> PriorSpec:
+    """A learned policy of ``masslift rl train``: it runs on the benchmark's episodes of its own
+    env (the grip task resets like the lift, so the episodes stay paired)."""
+    from masslift.rl.evaluate import run_info
+
+    info = run_info(run)
+    if info["env_id"] not in POLICY_ENVS[task]:
+        raise ValueError(
+            f"bench grasp: the policy {run} acts in {info['env_id']}, not in the {task} task "
+            f"({', '.join(POLICY_ENVS[task]) or 'no learned policies yet'})"
+        )
+    model = run / "final_model.zip"
+    if not model.exists():
+        raise FileNotFoundError(f"{model}: no finished policy (is training done?)")
+    return PriorSpec(
+        f"policy {run.name} ({info['prior']})",
+        "policy",
+        info["prior"],
+        f"policy:{sha256_file(model)}:{info['prior']}",
+        policy=str(run),
+    )
 
 
 def _plugin_digest(target: str) -> str:
@@ -289,13 +326,19 @@ def run_episodes(
     episodes: Sequence[tuple[int, int, str]],
     controller: dict[str, float],
     task: str = "lift",
+    policy: str | None = None,
 ) -> list[dict[str, Any]]:
     """Worker: ``masslift.envs.rollout.run_chunk`` for ``(k, seed, object_id)`` episodes of
-    ``task`` with one prior (an episode that raises becomes a record with its error), as plain
-    JSON types."""
+    ``task`` with one prior (an episode that raises becomes a record with its error), or the
+    learned ``policy``'s episodes, as plain JSON types."""
     from masslift.envs.rollout import run_chunk
 
-    records = run_chunk(object_dirs, env_spec, episodes, controller, None, task)
+    if policy is None:
+        records = run_chunk(object_dirs, env_spec, episodes, controller, None, task)
+    else:
+        from masslift.rl.evaluate import policy_records
+
+        records = policy_records(Path(policy), list(object_dirs), env_spec, list(episodes))
     # Plain JSON types (NaN -> None), so fresh and reloaded records compare equal.
     return [to_jsonable(r) for r in records]
 
@@ -380,16 +423,16 @@ def _run_priors(
 
     if cfg.workers == 1 or len(chunks) == 1:
         for p, fp, controller, chunk in chunks:  # in-process: no start-up cost, same records
-            finish(p, fp, run_episodes(object_dirs, p.env_spec, chunk, controller, cfg.task))
+            recs = run_episodes(object_dirs, p.env_spec, chunk, controller, cfg.task, p.policy)
+            finish(p, fp, recs)
     elif chunks:
         # spawn, not fork: forked children would inherit the parent's OpenGL/EGL and torch
         # thread state, which neither library supports.
         with ProcessPoolExecutor(max_workers=cfg.workers, mp_context=get_context("spawn")) as pool:
             futures = {
-                pool.submit(run_episodes, object_dirs, p.env_spec, chunk, controller, cfg.task): (
-                    p,
-                    fp,
-                )
+                pool.submit(
+                    run_episodes, object_dirs, p.env_spec, chunk, controller, cfg.task, p.policy
+                ): (p, fp)
                 for p, fp, controller, chunk in chunks
             }
             for fut in as_completed(futures):
@@ -437,7 +480,7 @@ def run_grasp_bench(cfg: GraspBenchConfig) -> dict[str, Any]:
 
     t0 = time.perf_counter()
     split = select_objects(Path(cfg.objects), cfg.data, cfg.seed, cfg.test_fraction)
-    priors = parse_priors(cfg.priors, cfg.runs, split.constant_kg)
+    priors = parse_priors(cfg.priors, cfg.runs, split.constant_kg, cfg.policies, cfg.task)
     tuning = None
     if any(p.kind == "fixed-best" for p in priors):
         tuning = tune_fixed_force(cfg, split)

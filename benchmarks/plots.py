@@ -120,7 +120,9 @@ class PriorPoint:
     """One prior's place on the success-vs-error plot."""
 
     label: str
-    kind: str  # "oracle", "noisy", "estimator", "python", "csv", "constant", "fixed", "none"
+    # "oracle", "noisy", "estimator", "python", "csv", "constant", "fixed", "none", or "policy"
+    # (a learned policy, at its prior's error; without a prior drawn like the massless ones)
+    kind: str
     prior_alde: float | None  # mean |ln m_prior - ln m_true|; None when the prior gives no mass
     success: float
     success_lo: float
@@ -128,14 +130,15 @@ class PriorPoint:
 
     def __post_init__(self) -> None:
         if self.kind not in ("oracle", "noisy", "estimator", "python", "csv", "constant", "fixed",
-                             "none"):  # fmt: skip
+                             "none", "policy"):  # fmt: skip
             raise ValueError(f"PriorPoint {self.label!r}: unknown kind {self.kind!r}")
         if not (0.0 <= self.success_lo <= self.success <= self.success_hi <= 1.0):
             raise ValueError(
                 f"PriorPoint {self.label!r}: need 0 <= lo <= success <= hi <= 1, got "
                 f"{self.success_lo}, {self.success}, {self.success_hi}"
             )
-        if self.kind not in MASSLESS and (self.prior_alde is None or not self.prior_alde >= 0):
+        needs_alde = self.kind not in MASSLESS and self.kind != "policy"
+        if needs_alde and (self.prior_alde is None or not self.prior_alde >= 0):
             raise ValueError(f"PriorPoint {self.label!r}: prior_alde must be >= 0")
 
 
@@ -179,7 +182,8 @@ def plot_success_vs_alde(
                 fontsize=7,
                 color="tab:gray",
             )
-    markers = {"estimator": ("*", 12), "python": ("*", 12), "csv": ("*", 12), "constant": ("s", 7)}
+    markers = {"estimator": ("*", 12), "python": ("*", 12), "csv": ("*", 12), "constant": ("s", 7),
+               "policy": ("D", 8)}  # fmt: skip
     colors = iter(["tab:red", "tab:blue", "tab:purple", "tab:orange", "tab:brown", "tab:olive"])
     xs = [p.prior_alde for p in points if p.prior_alde is not None]
     xmax = max(xs + [LN2]) * 1.15 + 0.05
@@ -188,7 +192,7 @@ def plot_success_vs_alde(
             continue
         color = next(colors, "k")
         err = [[p.success - p.success_lo], [p.success_hi - p.success]]
-        if p.kind in MASSLESS:
+        if p.kind in MASSLESS or p.prior_alde is None:
             ax.axhspan(p.success_lo, p.success_hi, color=color, alpha=0.12)
             ax.axhline(p.success, color=color, ls=":", lw=1.2, label=p.label)
             continue

@@ -25,8 +25,7 @@ class LearnedPolicy:
 
         from stable_baselines3 import PPO, SAC
 
-        info = read_json(run / "run.json")
-        algo = {"ppo": PPO, "sac": SAC}[info["algo"]]
+        algo = {"ppo": PPO, "sac": SAC}[run_info(run)["algo"]]
         model_path = run / "final_model.zip"
         if not model_path.exists():
             raise FileNotFoundError(f"{model_path}: no finished policy (is training done?)")
@@ -54,6 +53,45 @@ class LearnedPolicy:
         return action
 
 
+def policy_records(
+    run: Path, object_dirs: list[str], prior: str, episodes: list[tuple[int, int, str]]
+) -> list[dict[str, Any]]:
+    """``run``'s policy on ``(k, seed, object_id)`` episodes of its env with ``prior``: rollout
+    records, an episode that raises recorded with its ``error`` (as ``run_chunk`` does)."""
+    import gymnasium
+
+    import masslift.envs  # noqa: F401 - registers the ids
+    from masslift.envs.registration import ENV_IDS
+    from masslift.envs.rollout import run_episode
+    from masslift.rl.train import MODEL_CACHE_MAX
+
+    env_id = run_info(run)["env_id"]
+    env = gymnasium.make(env_id, objects=list(object_dirs), prior=prior, disable_env_checker=True,
+                         model_cache_size=min(len(object_dirs), MODEL_CACHE_MAX))  # fmt: skip
+    base = env.unwrapped
+    policy = LearnedPolicy(run, base)
+    max_steps = ENV_IDS[env_id][1] or 1  # the grip task ends after its one step
+    records = []
+    try:
+        for k, seed, object_id in episodes:
+            try:
+                record = run_episode(base, policy, seed, object_id, max_steps)
+            except (ValueError, RuntimeError, OSError) as e:
+                record = {"object_id": object_id, "error": f"{type(e).__name__}: {e}"}
+            records.append({"episode": k, "seed": seed, **record})
+    finally:
+        env.close()
+    return records
+
+
+def run_info(run: Path) -> dict[str, Any]:
+    """``run.json`` of a ``masslift rl train`` run folder (clear errors for anything else)."""
+    path = Path(run) / "run.json"
+    if not path.exists():
+        raise FileNotFoundError(f"{run}: not a masslift rl train run (no run.json)")
+    return read_json(path)
+
+
 def evaluate_run(
     run: Path,
     out: Path,
@@ -63,18 +101,11 @@ def evaluate_run(
     prior: str | None = None,
 ) -> dict[str, Any]:
     """Run ``episodes`` held-out episodes of ``run``'s policy; writes ``eval.json``/``eval.md``."""
-    import gymnasium
-
-    import masslift.envs  # noqa: F401 - registers the ids
     from masslift.benchmarks.stats import rate_summary
-    from masslift.envs.registration import ENV_IDS
-    from masslift.envs.rollout import episode_plan, run_episode, summarize
-    from masslift.rl.train import MODEL_CACHE_MAX
+    from masslift.envs.rollout import episode_plan, summarize
 
     run = Path(run)
-    if not (run / "run.json").exists():
-        raise FileNotFoundError(f"{run}: not a masslift rl train run (no run.json)")
-    info = read_json(run / "run.json")
+    info = run_info(run)
     if env_id is not None and env_id != info["env_id"]:
         raise ValueError(f"{run}: the policy was trained on {info['env_id']}, not {env_id}")
     objects = Path(info["objects"])
@@ -84,18 +115,7 @@ def evaluate_run(
     if missing:
         raise FileNotFoundError(f"{missing[0]}: a held-out object of {run} is missing")
     prior = prior or info["prior"]
-    env = gymnasium.make(info["env_id"], objects=dirs, prior=prior, disable_env_checker=True,
-                         model_cache_size=min(len(dirs), MODEL_CACHE_MAX))  # fmt: skip
-    base = env.unwrapped
-    policy = LearnedPolicy(run, base)
-    max_steps = ENV_IDS[info["env_id"]][1] or 1
-    records = []
-    try:
-        for k, ep_seed, object_id in episode_plan(test_ids, episodes, seed):
-            record = run_episode(base, policy, ep_seed, object_id, max_steps)
-            records.append({"episode": k, "seed": ep_seed, **record})
-    finally:
-        env.close()
+    records = policy_records(run, dirs, prior, episode_plan(test_ids, episodes, seed))
     summary = summarize(records)
     ok = [r for r in records if "error" not in r]
     summary["success"] = rate_summary([bool(r["success"]) for r in ok])

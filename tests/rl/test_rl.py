@@ -115,3 +115,25 @@ def test_hyperparameter_strings_are_literals_only():
             hp = load_hyperparams(algo, env_id)
             assert "mass_prior_valid" not in hp["normalize"]["norm_obs_keys"]
             assert "mass_prior" in hp["normalize"]["norm_obs_keys"]
+
+
+def test_bench_grasp_puts_a_learned_policy_beside_the_scripted_priors(library, tiny_hyperparams,
+                                                                       tmp_path):  # fmt: skip
+    from masslift.benchmarks.grasp import GraspBenchConfig, run_grasp_bench
+
+    run = tmp_path / "run"
+    rl_train.train(_cfg(library, run, tiny_hyperparams, timesteps=16))
+    cfg = GraspBenchConfig(objects=library, out=tmp_path / "bench", priors=("oracle",),
+                           policies=(run,), episodes=4, workers=1, progress=False)  # fmt: skip
+    result = run_grasp_bench(cfg)
+    label = "policy run (oracle)"
+    assert label in result["markdown"]
+    stored = json.loads((tmp_path / "bench" / "episodes" / "policy_run_oracle.json").read_text())
+    oracle = json.loads((tmp_path / "bench" / "episodes" / "oracle.json").read_text())
+    # The same episodes: object, seed and the true mass the env drew.
+    pairs = zip(stored["records"], oracle["records"], strict=True)
+    assert all((a["object_id"], a["seed"]) == (b["object_id"], b["seed"]) for a, b in pairs)
+    bad = GraspBenchConfig(objects=library, out=tmp_path / "b2", priors=("oracle",),
+                           policies=(run,), task="carry", episodes=2, progress=False)  # fmt: skip
+    with pytest.raises(ValueError, match="acts in MassLiftGrip-v0, not in the carry task"):
+        run_grasp_bench(bad)
