@@ -187,7 +187,12 @@ def run_chunk(
         torch.set_num_threads(1)  # one process per core; inference must not oversubscribe
     env = env_cls(objects=list(object_dirs), prior=prior)
     policy = policy_cls(env.config, defaults(**controller))
-    max_steps = limit if max_steps is None else max_steps
+    return run_plan(env, policy, episodes, limit if max_steps is None else max_steps)
+
+
+def run_plan(env, policy, episodes, max_steps: int) -> list[dict[str, Any]]:
+    """``policy`` on ``(k, seed, object_id)`` episodes of ``env`` (closed at the end); an
+    episode that raises becomes a record with its ``error``."""
     records = []
     try:
         for k, seed, object_id in episodes:

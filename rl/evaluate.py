@@ -62,26 +62,15 @@ def policy_records(
 
     import masslift.envs  # noqa: F401 - registers the ids
     from masslift.envs.registration import ENV_IDS
-    from masslift.envs.rollout import run_episode
+    from masslift.envs.rollout import run_plan
     from masslift.rl.train import MODEL_CACHE_MAX
 
     env_id = run_info(run)["env_id"]
     env = gymnasium.make(env_id, objects=list(object_dirs), prior=prior, disable_env_checker=True,
                          model_cache_size=min(len(object_dirs), MODEL_CACHE_MAX))  # fmt: skip
     base = env.unwrapped
-    policy = LearnedPolicy(run, base)
     max_steps = ENV_IDS[env_id][1] or 1  # the grip task ends after its one step
-    records = []
-    try:
-        for k, seed, object_id in episodes:
-            try:
-                record = run_episode(base, policy, seed, object_id, max_steps)
-            except (ValueError, RuntimeError, OSError) as e:
-                record = {"object_id": object_id, "error": f"{type(e).__name__}: {e}"}
-            records.append({"episode": k, "seed": seed, **record})
-    finally:
-        env.close()
-    return records
+    return run_plan(base, LearnedPolicy(run, base), episodes, max_steps)
 
 
 def run_info(run: Path) -> dict[str, Any]:
