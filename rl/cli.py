@@ -35,6 +35,10 @@ def register(subparsers) -> None:
     e.add_argument("--seed", type=int, default=0, help="episode seed (as bench grasp --seed)")
     e.add_argument("--env", help="refuse a policy trained on another env id")
     e.add_argument("--prior", help="evaluate under another prior (default: the training one)")
+    e.add_argument(
+        "--probes", nargs="*", default=[], metavar="PROBE",
+        help="also run with the prior edited: shuffle, scale:K, invalid (does it read the prior?)",
+    )  # fmt: skip
     e.set_defaults(func=_eval)
 
 
@@ -72,6 +76,8 @@ def _eval(args: argparse.Namespace) -> int:
     from masslift.rl.evaluate import evaluate_run
 
     out = args.out or args.policy / "eval_report"
-    report = evaluate_run(args.policy, out, args.episodes, args.seed, args.env, args.prior)
+    report = evaluate_run(
+        args.policy, out, args.episodes, args.seed, args.env, args.prior, tuple(args.probes)
+    )
     print((out / "eval.md").read_text(), end="")
     return 0 if report["summary"]["episodes"] else 1

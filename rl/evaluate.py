@@ -4,6 +4,11 @@ The episodes are ``bench grasp``'s (``episode_plan``: object ``k mod n`` of the 
 the seed of ``(seed, k)``), so with the same ``--episodes`` and ``--seed`` they are paired with
 its scripted controllers episode for episode. The records hold the same fields as a rollout's
 (``EPISODE_FIELDS``); the report adds Wilson intervals and a breakdown by mass quintile.
+
+Probes test whether a policy reads its prior: the same episodes again with the prior in the
+observation edited (``shuffle``: another episode's prior, a seeded permutation; ``scale:K``: the
+prior times K; ``invalid``: no prior, ``mass_prior_valid`` 0). A policy whose success does not
+move under them ignores its prior.
 """
 
 from __future__ import annotations
@@ -13,14 +18,16 @@ from typing import Any
 
 import numpy as np
 
-from masslift.fileio import atomic_write_json, atomic_write_text, read_json
+from masslift.fileio import atomic_write_json, atomic_write_text, derive_seed, read_json
+
+PROBES = ("shuffle", "scale:0.5", "scale:2", "invalid")
 
 
 class LearnedPolicy:
     """Observation -> action of a saved SB3 policy, observations normalised with the run's
     frozen VecNormalize statistics; ``grip_force_n`` is its largest commanded force so far."""
 
-    def __init__(self, run: Path, env) -> None:
+    def __init__(self, run: Path, env, probe=None) -> None:
         import pickle
 
         from stable_baselines3 import PPO, SAC
@@ -35,12 +42,17 @@ class LearnedPolicy:
             with open(run / "vecnormalize.pkl", "rb") as f:
                 self._stats = pickle.load(f)  # a VecNormalize without its envs
         self._env = env
+        self._probe = probe  # (episode index, obs) -> obs, or None
+        self._episode = -1
         self.reset()
 
     def reset(self) -> None:
         self.grip_force_n = 0.0
+        self._episode += 1
 
     def __call__(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        if self._probe is not None:
+            obs = self._probe(self._episode, {k: v.copy() for k, v in obs.items()})
         if self._stats is not None:
             obs = self._stats.normalize_obs({k: v.copy() for k, v in obs.items()})
         action, _ = self.model.predict(obs, deterministic=True)
@@ -53,8 +65,41 @@ class LearnedPolicy:
         return action
 
 
+def make_probe(spec: str, normal: list[dict[str, Any]], seed: int):
+    """The observation edit of probe ``spec`` (see the module docstring); ``normal``: the
+    unprobed records of the same episodes (their priors are what ``shuffle`` permutes)."""
+    kind, _, arg = spec.partition(":")
+    if kind == "invalid":
+        return lambda k, obs: obs | {"mass_prior": obs["mass_prior"] * 0, "mass_prior_valid":
+                                     obs["mass_prior_valid"] * 0}  # fmt: skip
+    if kind == "scale":
+        try:
+            log_k = np.float32(np.log(float(arg)))
+        except ValueError:
+            raise ValueError(f"probe {spec!r}: scale needs a factor, e.g. scale:2") from None
+        return lambda k, obs: (
+            obs | {"mass_prior": obs["mass_prior"] + log_k * obs["mass_prior_valid"]}
+        )
+    if kind == "shuffle":
+        priors = [r.get("mass_prior_kg") for r in normal]
+        order = np.random.default_rng(derive_seed(seed, "probe-shuffle")).permutation(len(priors))
+        swapped = [priors[i] for i in order]
+
+        def shuffle(k: int, obs):
+            if swapped[k] is None or not obs["mass_prior_valid"][0]:
+                return obs
+            return obs | {"mass_prior": np.full(1, np.log(swapped[k]), np.float32)}
+
+        return shuffle
+    raise ValueError(f"probe {spec!r} not in {PROBES} (scale takes any factor)")
+
+
 def policy_records(
-    run: Path, object_dirs: list[str], prior: str, episodes: list[tuple[int, int, str]]
+    run: Path,
+    object_dirs: list[str],
+    prior: str,
+    episodes: list[tuple[int, int, str]],
+    probe=None,
 ) -> list[dict[str, Any]]:
     """``run``'s policy on ``(k, seed, object_id)`` episodes of its env with ``prior``: rollout
     records, an episode that raises recorded with its ``error`` (as ``run_chunk`` does)."""
@@ -70,7 +115,7 @@ def policy_records(
                          model_cache_size=min(len(object_dirs), MODEL_CACHE_MAX))  # fmt: skip
     base = env.unwrapped
     max_steps = ENV_IDS[env_id][1] or 1  # the grip task ends after its one step
-    return run_plan(base, LearnedPolicy(run, base), episodes, max_steps)
+    return run_plan(base, LearnedPolicy(run, base, probe), episodes, max_steps)
 
 
 def run_info(run: Path) -> dict[str, Any]:
@@ -88,9 +133,11 @@ def evaluate_run(
     seed: int = 0,
     env_id: str | None = None,
     prior: str | None = None,
+    probes: tuple[str, ...] = (),
 ) -> dict[str, Any]:
-    """Run ``episodes`` held-out episodes of ``run``'s policy; writes ``eval.json``/``eval.md``."""
-    from masslift.benchmarks.stats import rate_summary
+    """Run ``episodes`` held-out episodes of ``run``'s policy, and again under each of
+    ``probes``; writes ``eval.json``/``eval.md``."""
+    from masslift.benchmarks.stats import bootstrap_ci, rate_summary
     from masslift.envs.rollout import episode_plan, summarize
 
     run = Path(run)
@@ -104,13 +151,24 @@ def evaluate_run(
     if missing:
         raise FileNotFoundError(f"{missing[0]}: a held-out object of {run} is missing")
     prior = prior or info["prior"]
-    records = policy_records(run, dirs, prior, episode_plan(test_ids, episodes, seed))
+    for spec in probes:
+        make_probe(spec, [], seed)  # a bad probe fails before any episode
+    plan = episode_plan(test_ids, episodes, seed)
+    records = policy_records(run, dirs, prior, plan)
     summary = summarize(records)
     ok = [r for r in records if "error" not in r]
     summary["success"] = rate_summary([bool(r["success"]) for r in ok])
     summary["per_mass_quintile"] = _by_quintile(ok)
+    probed = {}
+    for spec in probes:
+        recs = policy_records(run, dirs, prior, plan, make_probe(spec, records, seed))
+        diffs = [float(a["success"]) - float(b["success"]) for a, b in zip(recs, records, strict=True)
+                 if "error" not in a and "error" not in b]  # fmt: skip
+        lo, hi = bootstrap_ci(diffs, np.random.default_rng(derive_seed(seed, "probe", spec)))
+        probed[spec] = {"success": float(np.mean([r["success"] for r in recs if "error" not in r])),
+                        "diff": float(np.mean(diffs)), "lo": lo, "hi": hi, "n": len(diffs)}  # fmt: skip
     report = {"run": str(run), "env_id": info["env_id"], "prior": prior, "seed": seed,
-              "summary": summary, "records": records}  # fmt: skip
+              "summary": summary, "probes": probed, "records": records}  # fmt: skip
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_json(out / "eval.json", report)
@@ -156,4 +214,10 @@ def format_report(report: dict[str, Any]) -> str:
             f"| {lo:.3g}-{hi:.3g} | {row['episodes']} | {row['success']:.2f} | "
             f"{row['slipped']:.2f} | {row['crushed']:.2f} |"
         )
+    if report.get("probes"):
+        lines += ["", "| probe (prior edited) | success | minus unprobed [95% paired bootstrap] |",
+                  "|---|---:|---:|"]  # fmt: skip
+        for spec, p in report["probes"].items():
+            lines.append(f"| {spec} | {p['success']:.3f} | {p['diff']:+.3f} [{p['lo']:+.3f}, "
+                         f"{p['hi']:+.3f}] |")  # fmt: skip
     return "\n".join(lines) + "\n"

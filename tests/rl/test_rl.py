@@ -11,7 +11,7 @@ import torch
 from masslift.cli import main
 from masslift.rl import train as rl_train
 from masslift.rl.config import RLTrainConfig, literal, load_hyperparams
-from masslift.rl.evaluate import evaluate_run
+from masslift.rl.evaluate import evaluate_run, make_probe
 
 
 def _cfg(library, out, hp, **kw):
@@ -137,3 +137,31 @@ def test_bench_grasp_puts_a_learned_policy_beside_the_scripted_priors(library, t
                            policies=(run,), task="carry", episodes=2, progress=False)  # fmt: skip
     with pytest.raises(ValueError, match="acts in MassLiftGrip-v0, not in the carry task"):
         run_grasp_bench(bad)
+
+
+def test_probes_edit_only_the_prior_the_policy_sees(library, tiny_hyperparams, tmp_path):
+    import numpy as np
+
+    obs = {"mass_prior": np.array([np.log(0.5)], np.float32), "mass_prior_valid": np.ones(1),
+           "finger_force_n": np.zeros(2)}  # fmt: skip
+    scaled = make_probe("scale:2", [], 0)(0, dict(obs))
+    assert (
+        np.isclose(scaled["mass_prior"][0], 0.0, atol=1e-6)
+        and scaled["finger_force_n"] is obs["finger_force_n"]
+    )
+    invalid = make_probe("invalid", [], 0)(0, dict(obs))
+    assert invalid["mass_prior"][0] == 0 and invalid["mass_prior_valid"][0] == 0
+    normal = [{"mass_prior_kg": m} for m in (0.1, 0.2, 0.3, 0.4)]
+    swapped = sorted(float(np.exp(make_probe("shuffle", normal, 0)(k, dict(obs))["mass_prior"][0]))
+                     for k in range(4))  # fmt: skip
+    assert np.allclose(swapped, [0.1, 0.2, 0.3, 0.4])  # a permutation of the episodes' priors
+    with pytest.raises(ValueError, match="probe 'tilt'"):
+        make_probe("tilt", [], 0)
+    run = tmp_path / "run"
+    rl_train.train(_cfg(library, run, tiny_hyperparams, timesteps=16))
+    report = evaluate_run(
+        run, tmp_path / "ev", episodes=4, probes=("invalid", "scale:2", "shuffle")
+    )
+    assert set(report["probes"]) == {"invalid", "scale:2", "shuffle"}
+    assert all(p["n"] == 4 and -1 <= p["diff"] <= 1 for p in report["probes"].values())
+    assert "| invalid |" in (tmp_path / "ev" / "eval.md").read_text()
