@@ -13,6 +13,7 @@ move under them ignores its prior.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
@@ -43,8 +44,8 @@ class LearnedPolicy:
                 self._stats = pickle.load(f)  # a VecNormalize without its envs
         self._env = env
         self._probe = probe  # (episode index, obs) -> obs, or None
-        self._episode = -1
-        self.reset()
+        self._episode = -1  # reset() starts episode 0
+        self.grip_force_n = 0.0
 
     def reset(self) -> None:
         self.grip_force_n = 0.0
@@ -74,9 +75,12 @@ def make_probe(spec: str, normal: list[dict[str, Any]], seed: int):
                                      obs["mass_prior_valid"] * 0}  # fmt: skip
     if kind == "scale":
         try:
-            log_k = np.float32(np.log(float(arg)))
+            factor = float(arg)
         except ValueError:
-            raise ValueError(f"probe {spec!r}: scale needs a factor, e.g. scale:2") from None
+            factor = math.nan
+        if not (math.isfinite(factor) and factor > 0):
+            raise ValueError(f"probe {spec!r}: scale needs a positive factor, e.g. scale:2")
+        log_k = np.float32(math.log(factor))
         return lambda k, obs: (
             obs | {"mass_prior": obs["mass_prior"] + log_k * obs["mass_prior_valid"]}
         )
