@@ -40,6 +40,10 @@ def register(subparsers) -> None:
         help="also run with the prior edited: shuffle, scale:K, invalid (does it read the prior?)",
     )  # fmt: skip
     e.set_defaults(func=_eval)
+    c = sub.add_parser("curves", help="held-out success vs env steps over seeds (PNG + JSON)")
+    c.add_argument("--runs", type=Path, nargs="+", required=True, help="rl train run folders")
+    c.add_argument("--out", type=Path, required=True, help="the PNG (its .json beside it)")
+    c.set_defaults(func=_curves)
 
 
 def _train(args: argparse.Namespace) -> int:
@@ -81,3 +85,10 @@ def _eval(args: argparse.Namespace) -> int:
     )
     print((out / "eval.md").read_text(), end="")
     return 0 if report["summary"]["episodes"] else 1
+
+
+def _curves(args: argparse.Namespace) -> int:
+    from masslift.rl.curves import write_curves
+
+    print(f"wrote {write_curves(args.runs, args.out)} and its .json")
+    return 0

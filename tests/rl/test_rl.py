@@ -165,3 +165,22 @@ def test_probes_edit_only_the_prior_the_policy_sees(library, tiny_hyperparams, t
     assert set(report["probes"]) == {"invalid", "scale:2", "shuffle"}
     assert all(p["n"] == 4 and -1 <= p["diff"] <= 1 for p in report["probes"].values())
     assert "| invalid |" in (tmp_path / "ev" / "eval.md").read_text()
+
+
+def test_curves_average_the_seeds_of_a_condition(library, tiny_hyperparams, tmp_path):
+    from masslift.rl.curves import condition_curves
+
+    runs = []
+    for seed in (0, 1):
+        run = tmp_path / f"s{seed}"
+        rl_train.train(_cfg(library, run, tiny_hyperparams, seed=seed))
+        runs.append(run)
+    curves = condition_curves(runs)
+    (points,) = curves.values()
+    assert [p["timesteps"] for p in points] == [16, 32] and all(p["seeds"] == 2 for p in points)
+    rates = [[e["success_rate"] for e in rl_train.eval_history(r)] for r in runs]
+    assert points[1]["mean"] == pytest.approx((rates[0][1] + rates[1][1]) / 2)
+    assert main(["rl", "curves", "--runs", *map(str, runs), "--out", str(tmp_path / "c.png")]) == 0
+    assert (tmp_path / "c.png").stat().st_size > 1000 and (tmp_path / "c.json").exists()
+    with pytest.raises(ValueError, match="a second run of .* with seed 0"):
+        condition_curves([runs[0], runs[0]])
