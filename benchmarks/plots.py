@@ -28,7 +28,7 @@ _DPI = 120
 _PNG_METADATA = {"Software": None}
 
 
-def _save(fig: Figure, path: str | os.PathLike) -> Path:
+def save_figure(fig: Figure, path: str | os.PathLike) -> Path:
     import io
 
     FigureCanvasAgg(fig)
@@ -75,7 +75,7 @@ def plot_pred_vs_true(
     for ax in list(axes.flat)[len(names) :]:
         ax.set_visible(False)
     fig.suptitle(title, fontsize=11)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_cumulative_alde(
@@ -109,7 +109,7 @@ def plot_cumulative_alde(
     ax.grid(True, alpha=0.3)
     ax.legend(loc="lower right", fontsize=8)
     ax.set_title(title, fontsize=11)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 MASSLESS = ("none", "fixed")  # baselines that give the controller no mass
@@ -215,7 +215,7 @@ def plot_success_vs_alde(
     ax.grid(True, alpha=0.3)
     ax.legend(loc="best", fontsize=7)
     ax.set_title(title, fontsize=11)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def _positive_pair(name: str, true: np.ndarray, pred: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

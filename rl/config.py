@@ -59,6 +59,13 @@ class RLTrainConfig:
             raise ValueError(f"rl train: test_fraction must be in (0, 1), got {self.test_fraction}")
 
 
+def algo_class(algo: str):
+    """The Stable-Baselines3 class of ``algo`` (imported on use: SB3 imports torch)."""
+    from stable_baselines3 import PPO, SAC
+
+    return {"ppo": PPO, "sac": SAC}[algo]
+
+
 def literal(text: str, where: str) -> Any:
     """A Python literal, or ``dict(key=literal, ...)``, from a Zoo string entry."""
     try:

@@ -45,12 +45,9 @@ def condition_curves(runs: list[Path]) -> dict[str, list[dict[str, Any]]]:
 
 def write_curves(runs: list[Path], out: Path) -> Path:
     """``out`` (a PNG) and ``out`` with ``.json``: the curves of :func:`condition_curves`."""
-    import io
-
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    from masslift.fileio import atomic_write_bytes
+    from masslift.benchmarks.plots import save_figure
 
     curves = condition_curves(runs)
     fig = Figure(figsize=(6.4, 4.2))
@@ -69,10 +66,6 @@ def write_curves(runs: list[Path], out: Path) -> Path:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="lower right")
     ax.set_title("Learning curves: mean and 95% t-interval over seeds", fontsize=10)
-    FigureCanvasAgg(fig)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=120)
-    out = Path(out)
-    atomic_write_bytes(out, buf.getvalue())
+    out = save_figure(fig, out)
     atomic_write_json(out.with_suffix(".json"), curves)
     return out

@@ -31,9 +31,9 @@ class LearnedPolicy:
     def __init__(self, run: Path, env, probe=None) -> None:
         import pickle
 
-        from stable_baselines3 import PPO, SAC
+        from masslift.rl.config import algo_class
 
-        algo = {"ppo": PPO, "sac": SAC}[run_info(run)["algo"]]
+        algo = algo_class(run_info(run)["algo"])
         model_path = run / "final_model.zip"
         if not model_path.exists():
             raise FileNotFoundError(f"{model_path}: no finished policy (is training done?)")

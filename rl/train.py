@@ -26,7 +26,7 @@ import gymnasium
 import numpy as np
 
 from masslift.fileio import atomic_write_json, read_json
-from masslift.rl.config import RLTrainConfig, load_hyperparams
+from masslift.rl.config import RLTrainConfig, algo_class, load_hyperparams
 
 SUCCESS_KEY = "is_success"  # the info key SB3's Monitor and EvalCallback read
 _CHECKPOINT = re.compile(r"model_(\d+)_steps\.zip")
@@ -152,7 +152,6 @@ def _check_same_run(path: Path, record: dict[str, Any]) -> None:
 def train(cfg: RLTrainConfig) -> dict[str, Any]:
     """Train (or resume) the run of ``cfg``; returns what ``train.json`` records."""
     import torch
-    from stable_baselines3 import PPO, SAC
     from stable_baselines3.common.callbacks import CheckpointCallback, EvalCallback
     from stable_baselines3.common.logger import configure
     from stable_baselines3.common.utils import set_random_seed
@@ -190,7 +189,7 @@ def train(cfg: RLTrainConfig) -> dict[str, Any]:
             venv = VecNormalize(venv, gamma=gamma, **normalize)
         keys = normalize.get("norm_obs_keys")
         eval_env = VecNormalize(eval_env, training=False, norm_reward=False, norm_obs_keys=keys)
-    algo = {"ppo": PPO, "sac": SAC}[cfg.algo]
+    algo = algo_class(cfg.algo)
     if resume is None:
         model = algo(hp["policy"], venv, seed=cfg.seed, device="cpu", **hp["algo_kwargs"])
     else:
