@@ -32,8 +32,9 @@ def register(subparsers) -> None:
     g.add_argument(
         "--preset",
         default="default",
-        help="category mix: default (15 household categories) or hard (flat objects, tools with "
-        "heavy heads, produce and eggs, full paper cups; masslift.assets.procedural.PRESETS)",
+        help="category mix: default (15 household categories), hard (flat objects, tools with "
+        "heavy heads, produce and eggs, full paper cups) or household (hard plus ripe soft fruit "
+        "and full 1-4 kg jugs); masslift.assets.procedural.PRESETS",
     )
     g = p.add_argument_group("shapenetsem")
     g.add_argument("--root", type=Path, help="ShapeNetSem folder (models-OBJ/models/<hash>.obj)")

@@ -211,6 +211,18 @@ _TABLE = (
     _m("orange", 900, (850, 950), 0.6,
        _look((0.06, 0.75, 0.75), (0.10, 0.95, 0.98), "speckle", spec=(0.3, 0.5), shin=(0.3, 0.5)),
        0.7, 0.7, 5.0),
+    # Ripe soft fruit (procedural_household sets their measured bruise forces): fresh peaches
+    # and pears are 950-1040 kg/m^3 (Mohsenin 1986, Physical Properties of Plant and Animal
+    # Materials).
+    _m("peach", 970, (950, 1000), 0.55,
+       _look((0.02, 0.55, 0.70), (0.09, 0.85, 0.95), "speckle", spec=(0.1, 0.3), shin=(0.2, 0.4)),
+       0.15, 0.15, 5.0),
+    _m("nectarine", 980, (950, 1010), 0.5,
+       _look((0.97, 0.65, 0.55), (0.06, 0.95, 0.85), "speckle", spec=(0.4, 0.6), shin=(0.4, 0.6)),
+       0.15, 0.15, 5.0),
+    _m("pear", 1000, (970, 1040), 0.5,
+       _look((0.14, 0.45, 0.60), (0.22, 0.80, 0.90), "speckle", spec=(0.2, 0.4), shin=(0.3, 0.5)),
+       0.2, 0.2, 5.0),
     # Contents: liquids and granular fillings of containers.
     _m("water", 998, (997, 999), 0.3,
        _look((0.52, 0.15, 0.70), (0.60, 0.40, 0.95), "none", alpha=(0.35, 0.55), spec=(0.8, 1.0),
@@ -266,13 +278,14 @@ WALL_FACTORS: Mapping[str, float] = MappingProxyType(
         "box": 4.0,
         "carton": 4.0,
         "bottle": 6.0,
+        "jug": 6.0,
         "ball": 8.0,
         "can": 20.0,
     }
 )
 # Sealed containers (bottle, jar, can, box) full of liquid cannot collapse without stretching the
 # wall, which multiplies their resistance by up to 1 + FILL_STIFFENING at fill fraction 1.
-SEALED = ("bottle", "jar", "can", "box", "carton")
+SEALED = ("bottle", "jug", "jar", "can", "box", "carton")
 FILL_STIFFENING = 4.0
 
 

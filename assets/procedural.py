@@ -32,6 +32,7 @@ import numpy as np
 
 from masslift.assets import procedural_containers as containers
 from masslift.assets import procedural_hard as hard
+from masslift.assets import procedural_household as household
 from masslift.assets import procedural_solids as solids
 from masslift.assets.object_asset import ObjectAsset
 from masslift.assets.procedural_design import Design, design_bounds, design_solids, design_to_build
@@ -63,6 +64,8 @@ SAMPLERS: Mapping[str, Callable[[np.random.Generator], Design]] = MappingProxyTy
         "pan": hard.pan,
         "egg": hard.egg,
         "fruit": hard.fruit,
+        "soft_fruit": household.soft_fruit,
+        "jug": household.jug,
     }
 )
 # The default library's categories, taken in turn by index (its objects never change).
@@ -75,8 +78,12 @@ HARD_CATEGORIES: tuple[str, ...] = (
     "knife", "tool", "plate", "egg", "scissors", "wrench", "fruit", "cup", "cutting_board",
     "pan", "bottle", "bowl",
 )  # fmt: skip
+# The household library: the hard mix plus the two ends a kitchen also holds, ripe soft fruit
+# (bruised by ~10 N) and full 1-4 kg jugs (held only by 15-50 N), so that no single grip force
+# suits every object. Frozen like the others: protocol v1 pins "hard", this is its successor.
+HOUSEHOLD_CATEGORIES: tuple[str, ...] = (*HARD_CATEGORIES, "soft_fruit", "jug")
 PRESETS: Mapping[str, tuple[str, ...]] = MappingProxyType(
-    {"default": CATEGORIES, "hard": HARD_CATEGORIES}
+    {"default": CATEGORIES, "hard": HARD_CATEGORIES, "household": HOUSEHOLD_CATEGORIES}
 )
 
 MASS_RANGE_KG = (0.005, 5.0)
@@ -172,6 +179,7 @@ def build_procedural(
 __all__ = [
     "CATEGORIES",
     "HARD_CATEGORIES",
+    "HOUSEHOLD_CATEGORIES",
     "PRESETS",
     "MASS_RANGE_KG",
     "SAMPLERS",

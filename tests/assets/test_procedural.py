@@ -13,6 +13,7 @@ from masslift.assets.object_spec import load_object_spec
 from masslift.assets.procedural import (
     CATEGORIES,
     HARD_CATEGORIES,
+    HOUSEHOLD_CATEGORIES,
     MASS_RANGE_KG,
     PRESETS,
     build_procedural,
@@ -406,6 +407,38 @@ def test_produce_and_eggs_carry_measured_crush_forces():
         lo, hi = {"tomato": (15, 30), "apple": (40, 80), "orange": (50, 90)}[d.params["kind"]]
         assert lo <= d.crush_force_n <= hi and d.material == d.params["kind"]
     assert {d.params["kind"] for d in fruit} == {"tomato", "apple", "orange"}
+
+
+def test_household_preset_adds_soft_fruit_and_jugs_to_the_hard_mix(tmp_path):
+    mix = PRESETS["household"]
+    assert mix == HOUSEHOLD_CATEGORIES and mix[: len(HARD_CATEGORIES)] == HARD_CATEGORIES
+    assert mix[len(HARD_CATEGORIES) :] == ("soft_fruit", "jug")
+    for i in (len(mix) - 2, len(mix) - 1):
+        a = build_procedural(i, 0, tmp_path, preset="household")
+        assert a.id == object_id(0, i, a.category, "household") and a.category == mix[i]
+        model = mujoco.MjModel.from_xml_path(str(a.mjcf_path))
+        assert model.body("object").mass[0] == pytest.approx(a.mass_kg, rel=1e-6)
+
+
+def test_soft_fruit_bruise_below_and_full_jugs_need_more_than_a_common_grip():
+    rng = np.random.default_rng(0)
+    fruit = [sample_design("soft_fruit", rng) for _ in range(30)]
+    for d in fruit:
+        lo, hi = {"peach": (8.9, 13.3), "nectarine": (8.9, 13.3), "pear": (8.9, 17.8)}[
+            d.params["kind"]
+        ]
+        assert lo <= d.crush_force_n <= hi and d.material == d.params["kind"]
+        assert 0.05 <= design_mass_kg(d) <= 0.4
+    jugs = [sample_design("jug", rng) for _ in range(30)]
+    for d in jugs:
+        mass = design_mass_kg(d)
+        hold_n = mass * 9.81 / (2 * d.friction)  # the friction bound of a two-pad grasp
+        assert 0.8 <= mass <= 4.5 and d.fill_fraction >= 0.85
+        # Sealed and full, it takes the oracle controller's squeeze (s = 2, mu_hat = 0.4).
+        assert hold_n > 10.0 and d.crush_force_n > 2 * mass * (9.81 + 0.5) / (2 * 0.4)
+    # No force between the two holds both: the heaviest jug needs more than any fruit takes.
+    heavy = max(design_mass_kg(d) * 9.81 / (2 * d.friction) for d in jugs)
+    assert heavy > max(d.crush_force_n for d in fruit)
 
 
 def test_a_mass_range_restricts_the_library_from_the_same_stream(tmp_path):
