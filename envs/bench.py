@@ -68,7 +68,7 @@ def _scripted_steps(env, steps: int, seed: int) -> int:
     n, episode = 0, 0
     while n < steps:
         obs, _ = env.reset(seed=seed + episode)
-        policy.reset()
+        policy.reset(env.unwrapped.asset)
         episode += 1
         for _ in range(MAX_EPISODE_STEPS):
             obs, _, terminated, truncated, _ = env.step(policy(obs))

@@ -137,7 +137,7 @@ def _view(args) -> int:
         for episode in range(args.episodes):
             obs, _ = env.reset(seed=args.seed + episode, options=options)
             options = {"object_id": env.asset.id}  # the viewer stays on one object's model
-            policy.reset()
+            policy.reset(env.asset)
             for _ in range(200):
                 t0 = time.perf_counter()
                 obs, _, terminated, _, info = env.step(policy(obs))

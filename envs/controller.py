@@ -2,12 +2,15 @@
 
 It grips with ``F = s * m_hat * (g + a) / (2 * mu_hat)`` per finger: two friction contacts carry
 the weight plus the lift acceleration ``a`` when ``2 mu F >= m (g + a)``, so ``s`` is the safety
-factor over that bound with the guessed friction ``mu_hat``. ``m_hat`` comes from the
+factor over that bound with the guessed friction ``mu_hat``. A pinch off the centre of mass also
+carries a torque, which raises F (``ControllerConfig.torsion_arm_m``). ``m_hat`` comes from the
 observation's ``mass_prior``; without a prior the controller squeezes with the maximum force.
 
-It reads only the observation (proprioception, the prior and the privileged object box and
-pose), so it runs unchanged on vector envs and on recorded observations. Phases: approach above
-the object's centre of mass with the fingers across its narrower horizontal side, descend to
+It reads the observation (proprioception, the prior and the privileged object box and pose)
+and, when ``reset`` is given the episode's asset, that asset's collision pieces, where it plans
+the pinch (``pinch.py``). Phases: approach above the pinch point (the object's centre of mass,
+moved along the object to where the pads meet its surface face on) with the fingers across its
+narrower horizontal side, descend to
 the grasp height, close with a small touch force until the fingers stop, ramp to ``F``, lift
 ``lift_m`` with a trapezoidal velocity profile of acceleration ``a``, hold.
 """
@@ -20,7 +23,9 @@ from enum import IntEnum
 
 import numpy as np
 
+from masslift.assets.object_asset import ObjectAsset
 from masslift.envs.config import GRAVITY_M_S2, OPEN_COMMAND, LiftConfig
+from masslift.envs.pinch import pinch_u_m
 
 # Geometry of the hand (assets/scene/gripper.xml): fingertips 2 cm below the pinch point, palm
 # underside 23 cm above it.
@@ -56,6 +61,11 @@ class ControllerConfig:
     # 20% randomisation; with s = 2 the grip holds down to mu ~0.2 and stays under the crush
     # force of full paper cups.
     friction_guess: float = 0.4
+    # r: the pads' effective arm against twisting about the closing axis. A pinch a distance d
+    # from the centre of mass carries the torque m g d as well as the weight; by the combined
+    # friction limit the force grows by sqrt(1 + (d / r)^2). 2 cm: a 1.8 kg cast-iron pan
+    # pinched 4.2 cm off its centre of mass slipped at 46 N and held at 69 N.
+    torsion_arm_m: float = 0.02
     # Below this the grasp would not register (LiftConfig.grasp_force_threshold_n = 0.01 N).
     min_grip_force_n: float = 0.05
     touch_force_n: float = 2.0  # closing force until both fingers stop on the object
@@ -81,6 +91,7 @@ class ControllerConfig:
             "safety_factor",
             "lift_accel_m_s2",
             "friction_guess",
+            "torsion_arm_m",
             "min_grip_force_n",
             "touch_force_n",
             "lift_m",
@@ -103,9 +114,12 @@ class ControllerConfig:
             if getattr(self, name) < 1:
                 raise ValueError(f"ControllerConfig.{name} must be >= 1")
 
-    def grip_force_n(self, mass_kg: float | None, max_force_n: float) -> float:
-        """``s m (g + a) / (2 mu)`` clipped to [min, max]; the maximum without a mass; the fixed
-        force, whatever the mass, for the fixed-force baseline."""
+    def grip_force_n(
+        self, mass_kg: float | None, max_force_n: float, com_offset_m: float = 0.0
+    ) -> float:
+        """``s m (g + a) sqrt(1 + (d / r)^2) / (2 mu)`` clipped to [min, max], d the pinch's
+        distance from the centre of mass along the object; the maximum without a mass; the
+        fixed force, whatever the mass, for the fixed-force baseline."""
         if self.fixed_grip_force_n is not None:
             return float(min(max(self.fixed_grip_force_n, self.min_grip_force_n), max_force_n))
         if mass_kg is None:
@@ -114,6 +128,7 @@ class ControllerConfig:
             self.safety_factor
             * mass_kg
             * (GRAVITY_M_S2 + self.lift_accel_m_s2)
+            * math.hypot(1.0, com_offset_m / self.torsion_arm_m)
             / (2.0 * self.friction_guess)
         )
         return float(min(max(force, self.min_grip_force_n), max_force_n))
@@ -141,8 +156,12 @@ class ScriptedLiftController:
         self._scale = np.array([env_config.max_delta_m] * 3 + [env_config.max_delta_yaw_rad])
         self.reset()
 
-    def reset(self) -> None:
-        """Forget the episode (call after every env reset)."""
+    def reset(self, asset: ObjectAsset | None = None) -> None:
+        """Forget the episode (call after every env reset). With the episode's ``asset`` the
+        pinch point is planned on its collision pieces (``pinch.py``): on the centre of mass's
+        line, moved along the object to where both pads face its outline; without, the centre
+        of mass."""
+        self._asset = asset
         self.phase = Phase.APPROACH
         self._phase_steps = 0
         self._goal: np.ndarray | None = None  # (4,) x, y, z, yaw
@@ -169,10 +188,20 @@ class ScriptedLiftController:
             top + cfg.top_margin_m - PALM_ABOVE_PINCH_M,
         )
         hover_z = max(top + FINGERTIP_BELOW_PINCH_M + cfg.hover_clearance_m, self._grasp_z)
+        shift = 0.0
+        if self._asset is not None:
+            along = 1 if dims[0] <= dims[1] else 0  # the pads close across the other axis
+            com_obj = np.asarray(self._asset.com_m, float)
+            z_min = self._grasp_z - FINGERTIP_BELOW_PINCH_M - float(obs["object_pos_m"][2])
+            shift = pinch_u_m(self._asset, along, z_min, float(com_obj[along])) - com_obj[along]
+            c, s = math.cos(theta), math.sin(theta)
+            axis = np.array([c, s]) if along == 0 else np.array([-s, c])
+            com = com.copy()
+            com[:2] += shift * axis
         self._goal = np.array([com[0], com[1], hover_z, _wrap_half_turn(yaw)])
         valid = obs["mass_prior_valid"][0] > 0.5
         mass = math.exp(float(obs["mass_prior"][0])) if valid else None
-        self.grip_force_n = cfg.grip_force_n(mass, self.env_config.max_grip_force_n)
+        self.grip_force_n = cfg.grip_force_n(mass, self.env_config.max_grip_force_n, abs(shift))
 
     def _next(self, phase: Phase) -> None:
         self.phase = phase
@@ -259,8 +288,8 @@ class ScriptedCarryController(ScriptedLiftController):
     release_steps = 5  # fingers open for 0.2 s before the hand moves away
     retreat_m = 0.05
 
-    def reset(self) -> None:
-        super().reset()
+    def reset(self, asset: ObjectAsset | None = None) -> None:
+        super().reset(asset)
         self._path: tuple[np.ndarray, np.ndarray] | None = None  # (start xy, end xy) of the carry
         self._travelled = 0.0
         self._speed = 0.0

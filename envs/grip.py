@@ -65,7 +65,7 @@ class MassLiftGripEnv(MassLiftEnv):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         obs, info = super().reset(seed=seed, options=options)
-        self._policy.reset()
+        self._policy.reset(self.asset)
         self._steps = 0
         # Scripted approach until the fingers stand on the object, before the squeeze.
         while self._policy.phase < Phase.SQUEEZE and self._steps < INNER_STEPS:

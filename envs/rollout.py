@@ -152,10 +152,14 @@ def task_parts(task: str):
     raise ValueError(f"task {task!r} not in {TASKS}")
 
 
-def run_episode(env, policy, seed: int, object_id: str, max_steps: int) -> dict[str, Any]:
-    """One scripted episode; its ``evaluate()`` fields plus steps and the commanded force."""
+def run_episode(
+    env, policy, seed: int, object_id: str, max_steps: int, plan_pinch: bool = True
+) -> dict[str, Any]:
+    """One scripted episode; its ``evaluate()`` fields plus steps and the commanded force.
+    ``plan_pinch=False`` withholds the object's model: the controller pinches at the centre of
+    mass."""
     obs, _ = env.reset(seed=seed, options={"object_id": object_id})
-    policy.reset()
+    policy.reset(env.unwrapped.asset if plan_pinch else None)
     steps = 0
     for steps in range(1, max_steps + 1):  # noqa: B007 - steps is reported
         obs, _, terminated, _, _ = env.step(policy(obs))

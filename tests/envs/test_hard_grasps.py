@@ -26,10 +26,12 @@ def hard_objects(tmp_path_factory):
     }
 
 
-def _success_rate(assets, controller: ControllerConfig, seeds=(0, 1, 2)) -> float:
+def _success_rate(assets, controller: ControllerConfig, plan_pinch=True, seeds=(0, 1, 2)) -> float:
     env = MassLiftEnv(assets, prior="oracle")
     policy = ScriptedLiftController(env.config, controller)
-    runs = [run_episode(env, policy, s, a.id, 200)["success"] for a in assets for s in seeds]
+    runs = [
+        run_episode(env, policy, s, a.id, 200, plan_pinch)["success"] for a in assets for s in seeds
+    ]
     env.close()
     return sum(runs) / len(runs)
 
@@ -49,4 +51,5 @@ def test_a_knife_blade_is_missed_by_fingertips_held_3_mm_above_the_table(hard_ob
         handle_end_x = handle[0] - (handle[0] + blade[0]) / 2  # object frame: box-centred
         assert knife.com_m[0] - handle_end_x > 0.03 and blade[2] < 0.003
     high = dataclasses.replace(ControllerConfig(), fingertip_clearance_m=0.003)
-    assert _success_rate(hard_objects["knife"], high) == 0.0
+    # Pinched at the centre of mass (no model of the knife to plan on), as the scan was.
+    assert _success_rate(hard_objects["knife"], high, plan_pinch=False) == 0.0
