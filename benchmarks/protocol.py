@@ -17,7 +17,7 @@ import importlib.metadata
 import math
 import platform
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from types import MappingProxyType
 from typing import Any
@@ -55,38 +55,51 @@ class ProtocolDef:
     task_settings_sha256: str = ""
 
 
-PROTOCOLS: Mapping[str, ProtocolDef] = MappingProxyType(
-    {
-        "v1": ProtocolDef(
-            version="v1",
-            libraries=(
-                LibraryDef(
-                    "default",
-                    "default",
-                    200,
-                    0,
-                    "af5dfd0f5147001918ae5f69dd23a575bc418ba38c5eb21a3b61e46277a54dd8",
-                ),
-                LibraryDef(
-                    "hard",
-                    "hard",
-                    240,
-                    0,
-                    "a9a0e118d9175b935d565b3b5a332aacf6551ef31671b0048a8aec276051b8fc",
-                ),
-            ),  # fmt: skip
-            tasks=("lift", "carry"),
-            episodes=200,
-            tune_episodes=100,
-            seed=0,
-            test_fraction=0.5,
-            pins=MappingProxyType(
-                {"masslift": "0.1.0", "mujoco": "4.2.0", "torch": "2.14.1", "python": "3.11"}
-            ),
-            task_settings_sha256="9a65025dd2aa199c6615e63faf097411e9297e84cfd8f8ee1a94ef8c9f71c6c0",
-        )
-    }
+_DEFAULT_LIB = LibraryDef(
+    "default", "default", 200, 0, "af5dfd0f5147001918ae5f69dd23a575bc418ba38c5eb21a3b61e46277a54dd8"
 )
+_V1 = ProtocolDef(
+    version="v1",
+    libraries=(
+        _DEFAULT_LIB,
+        LibraryDef(
+            "hard",
+            "hard",
+            240,
+            0,
+            "a9a0e118d9175b935d565b3b5a332aacf6551ef31671b0048a8aec276051b8fc",
+        ),
+    ),
+    tasks=("lift", "carry"),
+    episodes=200,
+    tune_episodes=100,
+    seed=0,
+    test_fraction=0.5,
+    pins=MappingProxyType(
+        {"masslift": "0.1.0", "mujoco": "4.2.0", "torch": "2.14.1", "python": "3.11"}
+    ),
+    task_settings_sha256="9a65025dd2aa199c6615e63faf097411e9297e84cfd8f8ee1a94ef8c9f71c6c0",
+)
+# v2: the household library (the hard mix plus soft fruit and full jugs, where no single grip
+# force suits every object) replaces hard, and the controller plans its pinch on the object and
+# grips for the pinch's torque. v1's figures need the code of commit 2a77f6a.
+_V2 = replace(
+    _V1,
+    version="v2",
+    libraries=(
+        _DEFAULT_LIB,
+        LibraryDef(
+            "household",
+            "household",
+            280,
+            0,
+            "e7f3aaf74579c180be55cc8d403aa7dd3a83edf5dd173960b8e908df2b4c39cb",
+        ),
+    ),  # fmt: skip
+    task_settings_sha256="25c5a9704d5cc259bafe4c86bcf1cf278dd078abaaebf4c0712b0cb670f0a7ea",
+)
+PROTOCOLS: Mapping[str, ProtocolDef] = MappingProxyType({"v1": _V1, "v2": _V2})
+LATEST = "v2"  # the protocol the current code reproduces
 
 
 def library_sha256(folder: Path) -> str:

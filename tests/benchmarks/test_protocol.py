@@ -116,5 +116,9 @@ def test_changed_task_settings_refuse_the_headline(tiny, monkeypatch):
                         "was defined with"]  # fmt: skip
 
 
-def test_v1_is_defined_with_the_current_task_settings():
-    assert protocol.PROTOCOLS["v1"].task_settings_sha256 == protocol.task_settings_sha256()
+def test_the_latest_protocol_is_defined_with_the_current_task_settings():
+    latest = protocol.PROTOCOLS[protocol.LATEST]
+    assert latest.task_settings_sha256 == protocol.task_settings_sha256()
+    # v1 is frozen with the controller it was measured with: it now reports drift.
+    assert protocol.PROTOCOLS["v1"].task_settings_sha256 != latest.task_settings_sha256
+    assert latest.libraries[1].preset == "household"

@@ -31,8 +31,8 @@ def tutorial_commands() -> list[list[str]]:
     return commands
 
 
-def _tiny_v1(tmp_path, monkeypatch) -> None:
-    """Protocol v1 shrunk to a 4-object library and 2 episodes, pinned to this machine, so
+def _tiny_v2(tmp_path, monkeypatch) -> None:
+    """Protocol v2 shrunk to a 4-object library and 2 episodes, pinned to this machine, so
     that the tutorial's protocol command runs in seconds."""
     import dataclasses
     from types import MappingProxyType
@@ -40,13 +40,13 @@ def _tiny_v1(tmp_path, monkeypatch) -> None:
     import masslift.benchmarks.protocol as protocol
 
     lib = protocol.LibraryDef("default", "default", 4, 0, sha256="")
-    protocol._build_library(lib, tmp_path / "v1ref", workers=1)
-    lib = dataclasses.replace(lib, sha256=protocol.library_sha256(tmp_path / "v1ref"))
+    protocol._build_library(lib, tmp_path / "v2ref", workers=1)
+    lib = dataclasses.replace(lib, sha256=protocol.library_sha256(tmp_path / "v2ref"))
     tiny = dataclasses.replace(
-        protocol.PROTOCOLS["v1"], libraries=(lib,), episodes=2, tune_episodes=1,
+        protocol.PROTOCOLS["v2"], libraries=(lib,), episodes=2, tune_episodes=1,
         pins=MappingProxyType(protocol.current_versions()),
     )  # fmt: skip
-    monkeypatch.setattr(protocol, "PROTOCOLS", MappingProxyType({"v1": tiny}))
+    monkeypatch.setattr(protocol, "PROTOCOLS", MappingProxyType({"v2": tiny}))
 
 
 def test_the_tutorial_runs_from_install_to_a_score(tmp_path, monkeypatch):
@@ -56,9 +56,9 @@ def test_the_tutorial_runs_from_install_to_a_score(tmp_path, monkeypatch):
         ["masslift", "bench", "grasp"],
         ["masslift", "bench", "export-views"],
         ["masslift", "bench", "grasp"],
-        ["masslift", "bench", "grasp"],  # --protocol v1
+        ["masslift", "bench", "grasp"],  # --protocol v2
     ]
-    _tiny_v1(tmp_path, monkeypatch)
+    _tiny_v2(tmp_path, monkeypatch)
     shutil.copytree(DOCS, tmp_path / "docs")
     monkeypatch.chdir(tmp_path)
     for argv in commands:
@@ -73,5 +73,5 @@ def test_the_tutorial_runs_from_install_to_a_score(tmp_path, monkeypatch):
     assert (
         "python docs/examples/box_density.py:make" in (tmp_path / "tut/grasp/grasp.md").read_text()
     )
-    v1 = (tmp_path / "tut" / "v1" / "protocol.md").read_text()
-    assert "headline success" in v1 and "python:docs/examples/box_density.py:make" in v1
+    v2 = (tmp_path / "tut" / "v2" / "protocol.md").read_text()
+    assert "headline success" in v2 and "python:docs/examples/box_density.py:make" in v2
