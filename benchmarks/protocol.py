@@ -1,6 +1,6 @@
 """Benchmark protocols: one frozen definition of the grasp benchmark whose numbers can be quoted.
 
-``masslift bench grasp --protocol v1 --priors ... --out DIR`` builds (or reuses) the protocol's
+``masslift bench grasp --protocol v2 --priors ... --out DIR`` builds (or reuses) the protocol's
 object libraries under ``DIR/libraries``, checks their content hashes and the pinned versions,
 checks that the tasks' env and controller defaults are those the protocol was defined with,
 runs ``bench grasp`` on every (library, task) with the protocol's split, episodes and baselines, and reports one headline per prior: the success rate on the test objects

@@ -47,7 +47,9 @@ class LearnedPolicy:
         self._episode = -1  # reset() starts episode 0
         self.grip_force_n = 0.0
 
-    def reset(self) -> None:
+    def reset(self, asset=None) -> None:
+        """Start an episode; ``asset`` (the scripted controller's pinch model) is not used: the
+        policy sees only its observation."""
         self.grip_force_n = 0.0
         self._episode += 1
 
