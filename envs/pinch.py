@@ -30,12 +30,11 @@ MAX_SLOPE = float(np.tan(np.arctan(0.4) / 2))
 
 
 @functools.lru_cache(maxsize=256)
-def _pieces(root: str, files: tuple[str, ...]) -> tuple[np.ndarray, ...]:
-    """Vertices (V, 3) of each convex collision piece, in the object frame."""
-    return tuple(
-        np.asarray(trimesh.load(Path(root) / f, force="mesh", process=False).vertices)
-        for f in files
-    )
+def _pieces(root: str, files: tuple[str, ...]) -> tuple[trimesh.Trimesh, ...]:
+    """Each convex collision piece as a closed hull, object frame; loaded once per asset, not
+    on every episode's reset."""
+    meshes = (trimesh.load(Path(root) / f, force="mesh", process=False) for f in files)
+    return tuple(trimesh.convex.convex_hull(m.vertices) for m in meshes if len(m.vertices) >= 4)
 
 
 def _outline(pieces, z_min: float, along: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -43,11 +42,11 @@ def _outline(pieces, z_min: float, along: int) -> tuple[np.ndarray, np.ndarray, 
     the pieces' parts above ``z_min`` (the pads' lower edge) projected on the table."""
     across = 1 - along
     polys = []
-    for v in pieces:
+    for mesh in pieces:
+        v = np.asarray(mesh.vertices)
         keep = v[v[:, 2] >= z_min]
         # The piece's section at z_min bounds what lies above it (pieces are convex).
-        mesh = trimesh.convex.convex_hull(v) if len(v) >= 4 else None
-        if mesh is not None and v[:, 2].min() < z_min < v[:, 2].max():
+        if v[:, 2].min() < z_min < v[:, 2].max():
             segs = trimesh.intersections.mesh_plane(mesh, (0, 0, 1), (0, 0, z_min))
             keep = np.vstack([keep, segs.reshape(-1, 3)])
         if len(keep) < 3:
