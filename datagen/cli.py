@@ -19,7 +19,14 @@ def register(subparsers) -> None:
         description="Render every object of --objects (folders with object.json + object.xml) "
         "with the simulated Kinect and write DATA/objects/<id>/ (RGB, 16-bit depth in mm, "
         "float depth, mask, cameras), DATA/manifest.parquet, DATA/split.json and "
-        "DATA/report.json. Rerunning resumes: finished objects are skipped.",
+        "DATA/report.json. By default, for training sets that transfer to a real camera, "
+        "the views are domain-randomised (the number, direction, colour temperature and "
+        "intensity of the lights; object colours and textures jittered within their "
+        "material; a few cm and degrees of camera pose jitter: the ranges are "
+        "RandomizeConfig's in datagen/randomize.py, every draw is recorded in cameras.json) "
+        "and the depth has Kinect v1 noise; --no-randomize --noise none renders the paper's "
+        "clean views. A --seed gives the same bytes with any number of workers. Rerunning "
+        "resumes: finished objects are skipped.",
     )
     p.add_argument("--objects", type=Path, required=True, help="object library folder")
     p.add_argument("--out", type=Path, required=True, help="dataset folder")
@@ -43,10 +50,26 @@ def register(subparsers) -> None:
         "--scene",
         choices=("object", "tabletop"),
         default="object",
-        help="object alone on white (default) or standing on the table, robot-mounted camera",
+        help="object alone on white (default) or standing on the table, seen by the robot's "
+        "own Kinect rig (the camera the envs render), turned about the object",
     )
-    p.add_argument("--noise", choices=("none", "kinect_v1"), default="none")
-    p.add_argument("--seed", type=int, default=0, help="noise, surface samples and split")
+    p.add_argument(
+        "--noise",
+        choices=("none", "kinect_v1"),
+        default="kinect_v1",
+        help="depth noise: kinect_v1 (default: a real sensor's axial and lateral noise, "
+        "disparity steps and dropout) or none (the paper's clean depth)",
+    )
+    p.add_argument(
+        "--no-randomize",
+        dest="randomize",
+        action="store_false",
+        help="no domain randomisation: the fixed key and fill lights, the objects' own colours "
+        "and the nominal camera poses",
+    )
+    p.add_argument(
+        "--seed", type=int, default=0, help="randomisation, noise, surface samples and split"
+    )
     p.add_argument("--test-fraction", type=float, default=0.1)
     p.add_argument("--workers", type=int, default=0, help="parallel processes (0: all cores)")
     p.add_argument("--executor", choices=("local", "ray"), default="local")
@@ -72,11 +95,20 @@ def register_bench(bench_subparsers) -> None:
     p.set_defaults(func=_bench)
 
 
-def _datagen(args) -> int:
+def config_from_args(args):
+    """The DatagenConfig of parsed ``masslift datagen`` arguments."""
     from masslift.datagen.generate import DatagenConfig
+
+    options = {name: getattr(args, name) for name in _CONFIG_ARGS}
+    if not args.randomize:
+        options["randomize"] = None  # else DatagenConfig's default ranges
+    return DatagenConfig(**options)
+
+
+def _datagen(args) -> int:
     from masslift.datagen.run import RunOptions, generate_dataset
 
-    config = DatagenConfig(**{name: getattr(args, name) for name in _CONFIG_ARGS})
+    config = config_from_args(args)
     options = RunOptions(
         workers=args.workers or None,
         executor=args.executor,

@@ -8,9 +8,12 @@ Folder layout (``DATA/objects/<id>/``)::
     mask_<view>.png     # (h, w) 1-bit, 1 on object pixels
     depth_m.npy         # (N,) float32 planar depth in metres at full precision: for each
                         # view, the depth PNG's nonzero pixels in row-major order
-    cameras.json        # K, image size (H, W) and per view: T_obj_cam (OpenCV axes), angles,
-                        # crop_top_left_px (where the crop lies in the frame) and
-                        # depth_values (the [start, stop) of the view's run in depth_m.npy)
+    cameras.json        # K, image size (H, W) and per view: T_obj_cam (OpenCV axes, the
+                        # pose rendered, jitter included), the nominal view's angles, the
+                        # distance_m rendered, crop_top_left_px (where the crop lies in the
+                        # frame) and depth_values (the [start, stop) of the view's run in
+                        # depth_m.npy); with randomisation, the draws (randomize.py): the
+                        # object's under "randomization", each view's under its own
     surface_points.npy  # (N, 3) float32 points uniform on the object's surface, object frame
     object.json         # the ObjectAsset record the views were rendered from
     meta.json           # format version, fingerprint of options + object and every file's
@@ -25,7 +28,7 @@ from __future__ import annotations
 
 import json
 import zlib
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import mujoco
@@ -34,12 +37,22 @@ import numpy as np
 from masslift.assets.object_asset import ObjectAsset
 from masslift.datagen.encode import encode_npy, encode_view
 from masslift.datagen.noise import NOISE_MODELS, KinectNoiseConfig, apply_kinect_v1_noise
+from masslift.datagen.randomize import (
+    RandomizeConfig,
+    ViewDraw,
+    apply_lights,
+    apply_materials,
+    draw_materials,
+    draw_view,
+    jitter_pose,
+)
 from masslift.datagen.scene import (
     CAMERA_NAME,
     PROBE_DIMS_M,
     SCENE_MODES,
     ObjectScene,
     build_scene,
+    object_origin_m,
     probe_scene,
     scene_table_top_z_m,
 )
@@ -56,8 +69,9 @@ from masslift.sensor.camera import KinectCamera, RGBDFrame, RGBDRenderer, boundi
 from masslift.sensor.geometry import invert_pose
 
 # Changed whenever the bytes of an object folder change: meta.json records it, so a folder
-# of another format counts as unfinished and is rendered again.
-FORMAT_VERSION = 7
+# of another format counts as unfinished and is rendered again. 8: randomisation and Kinect
+# noise by default, their draws in cameras.json.
+FORMAT_VERSION = 8
 META_JSON = "meta.json"
 CAMERAS_JSON = "cameras.json"
 DEPTH_NPY = "depth_m.npy"
@@ -79,8 +93,12 @@ class DatagenConfig:
     distance_mode: str = "bbox_diag"  # the paper; "max_dim" is the published code's choice
     distance_factor: float = 2.1
     scene: str = "object"  # or "tabletop" (robot-mounted views of the object on the table)
-    noise: str = "none"  # the paper's clean depth, or "kinect_v1"
+    # A real Kinect's depth for training sets; "none" is the paper's clean depth.
+    noise: str = "kinect_v1"
     noise_config: KinectNoiseConfig = field(default_factory=KinectNoiseConfig)
+    # Lights, colours and camera pose drawn per object and view; None: the fixed key and fill
+    # lights, the objects' own colours and the nominal poses.
+    randomize: RandomizeConfig | None = field(default_factory=RandomizeConfig)
     camera: KinectCamera = field(default_factory=KinectCamera)
     seed: int = 0
     surface_points: int = 2048
@@ -104,7 +122,8 @@ class DatagenConfig:
             raise ValueError(f"surface_points must be >= 1, got {self.surface_points}")
 
     def to_json_dict(self) -> dict:
-        return {"format_version": FORMAT_VERSION, **asdict(self)}
+        # Through JSON: tuples become lists, as dataset.json reads back.
+        return json.loads(json.dumps({"format_version": FORMAT_VERSION, **asdict(self)}))
 
     def fingerprint(self) -> str:
         # test_fraction only affects the split, which is rebuilt at the end of every run.
@@ -226,18 +245,20 @@ def render_object(
 ) -> int:
     """Render all views of ``asset`` and write ``out_folder`` atomically (see module docs);
     returns the number of views."""
-    views = _scene_views(scene_table_top_z_m(config.scene, config.camera), asset.dims_m, config)
+    views, draws = _planned_views(asset, config)
     check_clip_range(asset.dims_m, views, config.camera, str(asset.folder))
-    scene = build_scene(asset, config.camera, config.scene)
+    slots = 0 if config.randomize is None else config.randomize.light_slots
+    scene = build_scene(asset, config.camera, config.scene, slots)
     rng = np.random.default_rng(derive_seed(config.seed, asset.id, "surface"))
     try:
         files = {SURFACE_NPY: encode_npy(sample_surface(scene, config.surface_points, rng))}
     except ValueError as e:
         raise ValueError(f"{asset.folder}: {e}") from None
-    frames = _render(renderer_pool, scene, views, config)
+    object_draw = _randomize_materials(scene, asset.id, config)  # before the renderer takes it
+    frames = _render(renderer_pool, scene, views, config, draws)
     T_obj_world = invert_pose(scene.T_world_obj)
     depth_values, n_values, camera_views = [], 0, {}
-    for view, frame in zip(views, frames, strict=True):
+    for i, (view, frame) in enumerate(zip(views, frames, strict=True)):
         if not frame.crop_mask.any():
             raise RuntimeError(f"{asset.folder}: the object is not visible in view {view.name!r}")
         if config.noise == "kinect_v1":
@@ -252,6 +273,8 @@ def render_object(
             "depth_values": [n_values, n_values + len(values)],
             "crop_top_left_px": [frame.roi[0].start, frame.roi[1].start],
         }
+        if draws is not None:
+            camera_views[view.name]["randomization"] = draws[i].to_json()
         depth_values.append(values)
         n_values += len(values)
     files[DEPTH_NPY] = encode_npy(np.concatenate(depth_values))
@@ -264,6 +287,7 @@ def render_object(
             "noise": config.noise,
             "T_world_obj": scene.T_world_obj.tolist(),
             "views": camera_views,
+            **object_draw,
         }
     )
     files[OBJECT_JSON] = (asset.folder / OBJECT_JSON).read_bytes()
@@ -277,6 +301,36 @@ def render_object(
             _write_file(tmp / name, data)
         _write_file(tmp / META_JSON, _json_bytes(meta))  # last: it marks the folder complete
     return len(views)
+
+
+def _planned_views(
+    asset: ObjectAsset, config: DatagenConfig
+) -> tuple[tuple[View, ...], list[ViewDraw] | None]:
+    """The views to render and their randomisation draws (None without randomisation). A
+    jittered view's ``distance_m`` is its camera's distance to the object's origin as rendered,
+    which the clip-range check needs."""
+    top_z = scene_table_top_z_m(config.scene, config.camera)
+    views = _scene_views(top_z, asset.dims_m, config)
+    if config.randomize is None:
+        return views, None
+    draws = [draw_view(config.randomize, config.seed, asset.id, v.name) for v in views]
+    origin_m = object_origin_m(top_z, asset.dims_m[2])
+    jittered = []
+    for view, draw in zip(views, draws, strict=True):
+        T = jitter_pose(view.T_ref_cam, draw)
+        distance_m = float(np.linalg.norm(T[:3, 3] - origin_m))
+        jittered.append(replace(view, T_ref_cam=T, distance_m=distance_m))
+    return tuple(jittered), draws
+
+
+def _randomize_materials(scene: ObjectScene, object_id: str, config: DatagenConfig) -> dict:
+    """Jitter the object's colours and textures in ``scene`` (with randomisation); returns what
+    cameras.json records of it. Before the renderer takes the model: it uploads textures then."""
+    if config.randomize is None:
+        return {}
+    materials = draw_materials(config.randomize, config.seed, object_id, scene)
+    apply_materials(scene, materials)
+    return {"randomization": {"materials": {k: asdict(v) for k, v in materials.items()}}}
 
 
 def _add_noise(frame: RGBDFrame, config: DatagenConfig, seed: int) -> RGBDFrame:
@@ -323,13 +377,27 @@ def _scene_views(table_top_z_m: float | None, dims_m, config: DatagenConfig) -> 
     return object_views(dims_m, *options, znear_m=config.camera.znear_m)
 
 
-def _render(pool: RendererPool, scene: ObjectScene, views, config: DatagenConfig) -> list:
-    """The RGBDFrames of ``views`` (object views: world = object frame) by ``pool``'s renderer."""
+def _render(
+    pool: RendererPool,
+    scene: ObjectScene,
+    views,
+    config: DatagenConfig,
+    draws: list[ViewDraw] | None = None,
+) -> list:
+    """The RGBDFrames of ``views`` (object views: world = object frame) by ``pool``'s renderer,
+    each view under its ``draws`` lights when given."""
     # Alone in its scene every geom is the object's; on the table a segmentation pass is needed.
     mask_geoms = scene.object_geoms if config.scene == "tabletop" else None
-    poses = [view.T_ref_cam for view in views]
     renderer = pool.get(scene.model, config.camera)
-    return renderer.render_views(scene.data, CAMERA_NAME, poses, mask_geoms=mask_geoms)
+    if draws is None:
+        poses = [view.T_ref_cam for view in views]
+        return renderer.render_views(scene.data, CAMERA_NAME, poses, mask_geoms=mask_geoms)
+    frames = []
+    for view, draw in zip(views, draws, strict=True):
+        apply_lights(scene, draw)
+        pose = [view.T_ref_cam]
+        frames += renderer.render_views(scene.data, CAMERA_NAME, pose, mask_geoms=mask_geoms)
+    return frames
 
 
 class RendererPool:

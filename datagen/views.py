@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from masslift.datagen.scene import object_origin_m
 from masslift.sensor.camera import KinectCamera
 from masslift.sensor.geometry import kinect_rig_pose, look_at
 
@@ -49,7 +50,9 @@ class View:
     distance_m: float
 
 
-def _direction(azimuth_deg: float, elevation_deg: float) -> np.ndarray:
+def unit_direction(azimuth_deg: float, elevation_deg: float) -> np.ndarray:
+    """(3,) unit vector from the object towards ``azimuth_deg``, ``elevation_deg`` (the views'
+    convention above; lights use it too)."""
     az, el = math.radians(azimuth_deg), math.radians(elevation_deg)
     return np.array([math.cos(el) * math.sin(az), -math.cos(el) * math.cos(az), math.sin(el)])
 
@@ -86,7 +89,7 @@ def object_views(
     if view_set in ("paper", "turntable"):
         elevation = TURNTABLE_ELEVATION_DEG
         for azimuth in range(0, 360, 45):
-            T = _pose_at(_direction(azimuth, elevation), (0.0, 0.0, 1.0), distance)
+            T = _pose_at(unit_direction(azimuth, elevation), (0.0, 0.0, 1.0), distance)
             views.append(View(f"turntable_{azimuth:03d}", T, float(azimuth), elevation, distance))
     if view_set in ("paper", "canonical"):
         for name, (direction, up) in _CANONICAL.items():
@@ -123,7 +126,7 @@ def tabletop_views(table_top_z_m: float, object_height_m: float) -> tuple[View, 
     table's vertical axis through the object, so that the estimator is trained on the camera the
     robot uses. Distance and elevation are the rig's, to the object's centre."""
     rig = kinect_rig_pose()
-    target = np.array([0.0, 0.0, table_top_z_m + object_height_m / 2.0])
+    target = object_origin_m(table_top_z_m, object_height_m)
     offset = rig[:3, 3] - target
     distance = float(np.linalg.norm(offset))
     elevation = math.degrees(math.asin(offset[2] / distance))

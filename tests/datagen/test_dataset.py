@@ -1,6 +1,7 @@
 import errno
 import json
 import shutil
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -38,7 +39,9 @@ def tree_bytes(root):
 
 def test_dataset_contract_geometry_and_split(library, tmp_path):
     out = tmp_path / "data"
-    report = generate_dataset(library, out, DatagenConfig(), SERIAL)
+    # Clean depth (the mask and depth checks need it), randomised views: the recorded poses
+    # are the rendered ones.
+    report = generate_dataset(library, out, DatagenConfig(noise="none"), SERIAL)
     assert (report["objects_done"], report["objects_failed"], report["views_written"]) == (3, 0, 42)
     assert report["views_per_s"] > 0 and report["worker_s"] > 0
     ds = RGBDDataset(out, "all", extras=("depth_norm",))
@@ -139,7 +142,7 @@ def test_resume_skips_finished_and_redoes_damaged_objects(library, tmp_path):
     edited = generate_dataset(library, out, DatagenConfig(), SERIAL)
     assert (edited["objects_skipped"], edited["objects_done"]) == (2, 1)
     with pytest.raises(ValueError, match=r"dataset.json.*other options.*noise"):
-        generate_dataset(library, out, DatagenConfig(noise="kinect_v1"), SERIAL)
+        generate_dataset(library, out, DatagenConfig(noise="none"), SERIAL)
     # The refused run released its lock: the original options still run.
     assert generate_dataset(library, out, DatagenConfig(), SERIAL)["objects_skipped"] == 3
 
@@ -216,13 +219,14 @@ def test_a_second_run_on_the_same_folder_is_refused(library, tmp_path):
 
 def test_noise_is_seeded_and_kept_on_the_object(tmp_path, library_factory):
     lib = library_factory(tmp_path / "objects", (("box_a", "box", (0.12, 0.08, 0.2), 700.0),))
-    cfg = DatagenConfig(noise="kinect_v1", view_set="turntable")
+    # Without randomisation: the clean views are then the same views without noise.
+    cfg = DatagenConfig(noise="kinect_v1", view_set="turntable", randomize=None)
     a, b = tmp_path / "a", tmp_path / "b"
     generate_dataset(lib, a, cfg, SERIAL)
     generate_dataset(lib, b, cfg, SERIAL)
     assert tree_bytes(a) == tree_bytes(b)
     clean = tmp_path / "clean"
-    generate_dataset(lib, clean, DatagenConfig(view_set="turntable"), SERIAL)
+    generate_dataset(lib, clean, replace(cfg, noise="none"), SERIAL)
     noisy_item, clean_item = RGBDDataset(a, "all")[1], RGBDDataset(clean, "all")[1]
     np.testing.assert_array_equal(noisy_item["mask"], clean_item["mask"])
     both = (noisy_item["depth_m"] > 0) & clean_item["mask"]
@@ -235,7 +239,7 @@ def test_noise_is_seeded_and_kept_on_the_object(tmp_path, library_factory):
 def test_tabletop_scene_masks_only_the_object(tmp_path, library_factory):
     lib = library_factory(tmp_path / "objects", (("cyl_a", "cylinder", (0.04, 0.15), 1200.0),))
     out = tmp_path / "data"
-    report = generate_dataset(lib, out, DatagenConfig(scene="tabletop"), SERIAL)
+    report = generate_dataset(lib, out, DatagenConfig(scene="tabletop", noise="none"), SERIAL)
     assert report["views_written"] == 5
     asset = ObjectAsset.load(lib / "cyl_a")
     from masslift.datagen.scene import build_scene, scene_table_top_z_m
