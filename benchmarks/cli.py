@@ -91,10 +91,12 @@ def register_bench(sub: argparse._SubParsersAction) -> None:
         "--priors",
         nargs="*",
         default=None,
-        help="oracle, noisy:SIGMA_LOG, constant[:KG], fixed:N[@A] (squeeze N newtons, move at A "
+        help="oracle, noisy:SIGMA_LOG, constant[:KG[:SIGMA_LOG]] (alone: the training median, "
+        "their spread as sigma), fixed:N[@A] (squeeze N newtons, move at A "
         "m/s^2, no prior), "
         "fixed:best (the fixed force that does best on the training objects), none, "
-        "estimator:RUN (default: oracle, noisy 0.1/0.3/0.5/1.0, constant, fixed:best, none)",
+        "estimator:RUN, python:MODULE:FACTORY, csv:PATH (default: oracle, noisy "
+        "0.1/0.3/0.5/1.0, constant, fixed:best, none)",
     )
     p.add_argument(
         "--tune-episodes",
@@ -114,6 +116,13 @@ def register_bench(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--safety-factor", type=float, default=None, help="controller s (default 2)")
     p.add_argument("--friction-guess", type=float, default=None, help="controller mu_hat")
     p.add_argument("--lift-accel", type=float, default=None, help="controller a, m/s^2")
+    p.add_argument(
+        "--grip-z",
+        metavar="Z|best",
+        help="risk-aware grip: F from m exp(z sigma), sigma the prior's mass_prior_sigma; "
+        "a number for every prior, or best: each prior's z of 0, 0.5, ..., 2.5 with the most "
+        "successes on the training objects (crushes count as failures; --tune-episodes each)",
+    )
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=_run_bench_grasp)
 
@@ -197,6 +206,8 @@ def _run_bench_grasp(args: argparse.Namespace) -> int:
 
         if args.objects is not None or args.data is not None:
             raise ValueError("--protocol fixes the objects: leave out --objects and --data")
+        if args.grip_z is not None:
+            raise ValueError("--protocol fixes the controller: leave out --grip-z")
         result = run_protocol(
             args.protocol,
             priors=[] if args.priors is None else args.priors,
@@ -210,6 +221,13 @@ def _run_bench_grasp(args: argparse.Namespace) -> int:
         return 0
     if args.objects is None:
         raise ValueError("bench grasp needs --objects (or --protocol)")
+    tune_grip_z = args.grip_z is not None and args.grip_z.strip().lower() == "best"
+    grip_z = None
+    if args.grip_z is not None and not tune_grip_z:
+        try:
+            grip_z = float(args.grip_z)
+        except ValueError:
+            raise ValueError(f"--grip-z must be a number or best, got {args.grip_z!r}") from None
     from masslift.benchmarks.grasp import (
         DEFAULT_PRIORS,
         ControllerParams,
@@ -229,8 +247,11 @@ def _run_bench_grasp(args: argparse.Namespace) -> int:
         task=args.task,
         test_fraction=args.test_fraction,
         tune_episodes=args.tune_episodes,
+        tune_grip_z=tune_grip_z,
         workers=_workers(args.workers),
-        controller=ControllerParams(args.safety_factor, args.friction_guess, args.lift_accel),
+        controller=ControllerParams(
+            args.safety_factor, args.friction_guess, args.lift_accel, grip_z
+        ),
         progress=not args.no_progress,
         command=_command(),
     )

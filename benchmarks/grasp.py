@@ -9,10 +9,17 @@ differences between priors are paired comparisons on identical episodes.
 Objects are split into training and test objects: with ``--data`` the dataset's split (what
 an estimator trained on it has seen), without it a seeded object-level split of ``--objects``
 (``test_fraction``). Every prior is evaluated on the test objects; the constant prior is the
-median mass of the training objects, and ``fixed:best`` is the fixed grip force (a controller
-that ignores the prior) with the highest success on the training objects, chosen from
-``FIXED_FORCE_GRID_N``. The report's headroom table gives the oracle's success minus the best
-fixed force's and the constant's on the same episodes: what a mass prior can gain here.
+median mass of the training objects (its sigma: their spread, ``mass_spread_log``), and
+``fixed:best`` is the fixed grip force (a controller that ignores the prior) with the highest
+success on the training objects, chosen from ``FIXED_FORCE_GRID_N``. The report's headroom
+table gives the oracle's success minus the best fixed force's and the constant's on the same
+episodes: what a mass prior can gain here.
+
+The risk-aware grip (``ControllerConfig.grip_z``: F from m exp(z sigma)) runs every prior at
+one z (``ControllerParams.grip_z``), or with ``tune_grip_z`` at the z of ``GRIP_Z_GRID`` that
+does best on the training objects for that prior, tuned like ``fixed:best`` (a crush is a
+failure); priors whose grip cannot depend on sigma (``GRIP_Z_KINDS`` lists those that can) are
+left as they are.
 
 Episodes run in ``workers`` processes; each prior's episodes are stored in
 ``<out>/episodes/<prior>.json`` as soon as they are complete, with a fingerprint of everything
@@ -29,7 +36,7 @@ import re
 import time
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
@@ -58,6 +65,10 @@ FIXED_FORCE_GRID_N = (1.5, 3.0, 5.0, 8.0, 12.0, 20.0, 30.0, 50.0, 80.0, 150.0)
 # The carry's fixed baseline also picks its acceleration: slower needs less grip but must still
 # make the time limit (the carry controller's own is 2.5 m/s^2).
 FIXED_ACCEL_GRID_M_S2 = {"lift": (None,), "carry": (1.5, 2.5)}
+# Candidate z of the risk-aware grip: up to 2.5 standard deviations (the 99.4% quantile).
+GRIP_Z_GRID = (0.0, 0.5, 1.0, 1.5, 2.0, 2.5)
+# Priors whose grip can depend on their sigma (oracle: always 0; fixed and none: no mass).
+GRIP_Z_KINDS = ("noisy", "constant", "estimator", "python", "csv")
 
 
 @dataclass(frozen=True)
@@ -67,6 +78,7 @@ class ControllerParams:
     safety_factor: float | None = None
     friction_guess: float | None = None
     lift_accel_m_s2: float | None = None
+    grip_z: float | None = None  # the risk-aware grip's z, for every prior
 
     def overrides(self) -> dict[str, float]:
         return {k: v for k, v in asdict(self).items() if v is not None}
@@ -102,6 +114,8 @@ class GraspBenchConfig:
     # Without --data: the share of the library's objects held out for evaluation.
     test_fraction: float = 0.5
     tune_episodes: int = 0  # per candidate force of fixed:best, on training objects; 0: episodes
+    # Pick each prior's grip z from GRIP_Z_GRID on the training objects (``--grip-z best``).
+    tune_grip_z: bool = False
     workers: int = 2
     controller: ControllerParams = field(default_factory=ControllerParams)
     progress: bool = True
@@ -122,6 +136,11 @@ class GraspBenchConfig:
             raise ValueError(f"bench grasp: task {self.task!r} not in {TASKS}")
         if self.tune_episodes < 0:
             raise ValueError(f"bench grasp: tune_episodes must be >= 0, got {self.tune_episodes}")
+        z = self.controller.grip_z
+        if z is not None and not math.isfinite(z):
+            raise ValueError(f"bench grasp: grip_z must be a finite number, got {z!r}")
+        if z is not None and self.tune_grip_z:
+            raise ValueError(f"bench grasp: grip_z {z!r} given and tune_grip_z: choose one")
 
 
 def _slug(label: str) -> str:
@@ -136,6 +155,7 @@ class ObjectSplit:
     train: list[Any]  # assets in the library (those fixed:best is tuned on)
     constant_kg: float  # median mass of the training objects
     source: str  # where the split comes from, for the report
+    constant_sigma_log: float  # their spread: the std of ln mass (mass_spread_log)
 
 
 def select_objects(
@@ -145,6 +165,7 @@ def select_objects(
     from masslift.assets.object_asset import load_library
     from masslift.benchmarks.baselines import MedianMassBaseline
     from masslift.datagen.index import split_objects
+    from masslift.envs.priors import mass_spread_log
 
     assets = sorted(load_library(objects_dir), key=lambda a: a.id)
     if not assets:
@@ -155,9 +176,14 @@ def select_objects(
             raise ValueError(f"{objects_dir}: a train/test split needs at least 2 objects")
         split = split_objects(list(by_id), seed, test_fraction)
         train = [by_id[i] for i in split["train"]]
-        median = MedianMassBaseline.fit(a.mass_kg for a in train).mass_kg
-        source = f"a seeded split of {objects_dir} (seed {seed}, test fraction {test_fraction:g})"
-        return ObjectSplit([by_id[i] for i in split["test"]], train, median, source)
+        masses = [a.mass_kg for a in train]
+        return ObjectSplit(
+            test=[by_id[i] for i in split["test"]],
+            train=train,
+            constant_kg=MedianMassBaseline.fit(masses).mass_kg,
+            source=f"a seeded split of {objects_dir} (seed {seed}, test fraction {test_fraction:g})",
+            constant_sigma_log=mass_spread_log(masses),
+        )
     from masslift.datagen.reader import RGBDDataset
 
     table = RGBDDataset(data, split="all").objects
@@ -173,9 +199,13 @@ def select_objects(
         )
     if not chosen:
         raise ValueError(f"{data}: the test split is empty")
-    median = MedianMassBaseline.fit(train_mass).mass_kg
-    train = [a for a in assets if a.id in train_ids]
-    return ObjectSplit(chosen, train, median, f"the split of {data}")
+    return ObjectSplit(
+        test=chosen,
+        train=[a for a in assets if a.id in train_ids],
+        constant_kg=MedianMassBaseline.fit(train_mass).mass_kg,
+        source=f"the split of {data}",
+        constant_sigma_log=mass_spread_log(train_mass),
+    )
 
 
 def parse_priors(
@@ -184,10 +214,13 @@ def parse_priors(
     constant_kg: float,
     policies: Sequence[Path] = (),
     task: str = "lift",
+    constant_sigma_log: float | None = None,
 ) -> list[PriorSpec]:
-    """Expand the CLI's prior list: ``constant`` alone means the median, ``estimator:RUN``
-    accepts a run folder, each ``--runs`` entry adds an estimator prior and each ``--policies``
-    entry a learned policy (with the prior it was trained with)."""
+    """Expand the CLI's prior list: ``constant`` alone means the median (with
+    ``constant_sigma_log`` as its sigma, if given), ``constant:KG[:SIGMA_LOG]`` a mass of your
+    own, ``estimator:RUN`` accepts a run folder, each ``--runs`` entry adds an estimator prior
+    and each ``--policies`` entry a learned policy (with the prior it was trained with)."""
+    from masslift.envs.priors import ConstantPrior
     from masslift.envs.rollout import fixed_baseline
     from masslift.estimator.runs import resolve_checkpoint
 
@@ -206,9 +239,16 @@ def parse_priors(
                 PriorSpec(f"noisy σ={sigma:g}", "noisy", f"noisy:{sigma!r}", f"noisy:{sigma!r}")
             )
         elif kind == "constant":
-            mass = constant_kg if not arg else _float(spec, arg)
-            label = f"constant {mass:.3g} kg" + ("" if arg else " (median)")
-            out.append(PriorSpec(label, "constant", f"constant:{mass!r}", f"constant:{mass!r}"))
+            mass_text, _, sigma_text = arg.partition(":")
+            if arg:
+                mass = _float(spec, mass_text)
+                sigma = _float(spec, sigma_text) if sigma_text else None
+                label = f"constant {mass:.3g} kg" + ("" if sigma is None else f" σ={sigma:g}")
+            else:
+                mass, sigma = constant_kg, constant_sigma_log
+                label = f"constant {mass:.3g} kg (median)"
+            env_spec = ConstantPrior(mass, sigma).spec()
+            out.append(PriorSpec(label, "constant", env_spec, env_spec))
         elif kind == "fixed" and arg.strip().lower() == "best":
             out.append(PriorSpec("best fixed force", "fixed-best", "none", "fixed:best"))
         elif kind == "fixed":
@@ -241,7 +281,8 @@ def parse_priors(
             )
         else:
             raise ValueError(
-                f"prior {spec!r} not understood; use oracle, noisy:SIGMA_LOG, constant[:KG], "
+                f"prior {spec!r} not understood; use oracle, noisy:SIGMA_LOG, "
+                "constant[:KG[:SIGMA_LOG]], "
                 "fixed:N, fixed:best, none, estimator:RUN, python:MODULE:FACTORY or csv:PATH"
             )
     out += [_policy(Path(run), task) for run in policies]
@@ -252,7 +293,10 @@ def parse_priors(
     return out
 
 
-POLICY_ENVS = {"lift": ("MassLiftGrip-v0", "MassLift-v0"), "carry": ()}
+POLICY_ENVS = {
+    "lift": ("MassLiftGrip-v1", "MassLift-v1", "MassLiftGrip-v0", "MassLift-v0"),
+    "carry": (),
+}
 
 
 def _policy(run: Path, task: str) -> PriorSpec:
@@ -441,31 +485,47 @@ def _run_priors(
     return episodes
 
 
-def tune_fixed_force(cfg: GraspBenchConfig, split: ObjectSplit) -> dict[str, Any]:
-    """The force of ``FIXED_FORCE_GRID_N`` with the most successes on the training objects
-    (ties: fewer crushes, then the smaller force), with every candidate's training rate."""
+def _train_rates(
+    cfg: GraspBenchConfig, split: ObjectSplit, candidates: Sequence[PriorSpec], what: str
+) -> list[dict[str, Any]]:
+    """Each candidate's episodes, success and crush rates on the training objects, in order.
+    Every tuning runs the same training episodes (stored under ``tuning/``); a crushed episode
+    is a failure like any other."""
     from masslift.envs.rollout import episode_plan
 
     if not split.train:
-        raise ValueError(f"bench grasp: fixed:best needs training objects ({split.source})")
+        raise ValueError(f"bench grasp: {what} needs training objects ({split.source})")
     n = cfg.tune_episodes or cfg.episodes
     plan = episode_plan([a.id for a in split.train], n, derive_seed(cfg.seed, "tune-fixed"))
-    grid = [(f, a) for a in FIXED_ACCEL_GRID_M_S2[cfg.task] for f in FIXED_FORCE_GRID_N]
-    candidates = [_fixed(f, a) for f, a in grid]
-    runs = _run_priors(cfg, candidates, plan, split.train, Path(cfg.out) / "tuning", "tune fixed")
+    runs = _run_priors(cfg, candidates, plan, split.train, Path(cfg.out) / "tuning", f"tune {what}")
     rows = []
-    for p, (force, accel) in zip(candidates, grid, strict=True):
+    for p in candidates:
         ok = [r for r in runs[p.label] if "error" not in r]
         rows.append(
             {
-                "force_n": force,
-                "accel_m_s2": accel,
                 "episodes": len(ok),
                 "success": sum(bool(r["success"]) for r in ok) / max(len(ok), 1),
                 "crushed": sum(bool(r["crushed"]) for r in ok) / max(len(ok), 1),
             }
         )
-    best = max(rows, key=lambda r: (r["success"], -r["crushed"], -r["force_n"]))
+    return rows
+
+
+def _most_successful(rows: Sequence[dict[str, Any]], smaller: str) -> dict[str, Any]:
+    """The row with the highest success; ties: fewer crushes, then the smaller ``smaller``."""
+    return max(rows, key=lambda r: (r["success"], -r["crushed"], -r[smaller]))
+
+
+def tune_fixed_force(cfg: GraspBenchConfig, split: ObjectSplit) -> dict[str, Any]:
+    """The force of ``FIXED_FORCE_GRID_N`` with the most successes on the training objects
+    (ties: fewer crushes, then the smaller force), with every candidate's training rate."""
+    grid = [(f, a) for a in FIXED_ACCEL_GRID_M_S2[cfg.task] for f in FIXED_FORCE_GRID_N]
+    rates = _train_rates(cfg, split, [_fixed(f, a) for f, a in grid], "fixed:best")
+    rows = [
+        {"force_n": force, "accel_m_s2": accel} | rate
+        for (force, accel), rate in zip(grid, rates, strict=True)
+    ]
+    best = _most_successful(rows, "force_n")
     return {
         "force_n": best["force_n"],
         "accel_m_s2": best["accel_m_s2"],
@@ -474,21 +534,56 @@ def tune_fixed_force(cfg: GraspBenchConfig, split: ObjectSplit) -> dict[str, Any
     }
 
 
+def with_grip_z(prior: PriorSpec, z: float) -> PriorSpec:
+    """``prior`` gripping from its quantile ``m exp(z sigma)``, labelled with its z."""
+    return replace(
+        prior, label=f"{prior.label}, z={z:g}", controller=(*prior.controller, ("grip_z", z))
+    )
+
+
+def tune_grip_z(
+    cfg: GraspBenchConfig, split: ObjectSplit, priors: Sequence[PriorSpec]
+) -> dict[str, dict[str, Any]]:
+    """For each prior of a ``GRIP_Z_KINDS`` kind (by label), the z of ``GRIP_Z_GRID`` with the
+    most successes on the training objects (ties: fewer crushes, then the smaller z), with
+    every candidate's training rates. A prior whose training episodes all fail keeps z = 0."""
+    tunable = [p for p in priors if p.kind in GRIP_Z_KINDS]
+    if not tunable:
+        return {}
+    candidates = [with_grip_z(p, z) for p in tunable for z in GRIP_Z_GRID]
+    rates = _train_rates(cfg, split, candidates, "grip z")
+    out = {}
+    for i, p in enumerate(tunable):
+        mine = rates[i * len(GRIP_Z_GRID) : (i + 1) * len(GRIP_Z_GRID)]
+        rows = [{"z": z} | rate for z, rate in zip(GRIP_Z_GRID, mine, strict=True)]
+        best = _most_successful(rows, "z")
+        out[p.label] = {"z": best["z"], "train_objects": len(split.train), "candidates": rows}
+    return out
+
+
 def run_grasp_bench(cfg: GraspBenchConfig) -> dict[str, Any]:
     """Run (or resume) every prior's episodes, then write the table, JSON and plot."""
     from masslift.envs.rollout import episode_plan
 
     t0 = time.perf_counter()
     split = select_objects(Path(cfg.objects), cfg.data, cfg.seed, cfg.test_fraction)
-    priors = parse_priors(cfg.priors, cfg.runs, split.constant_kg, cfg.policies, cfg.task)
+    priors = parse_priors(
+        cfg.priors, cfg.runs, split.constant_kg, cfg.policies, cfg.task, split.constant_sigma_log
+    )
     tuning = None
     if any(p.kind == "fixed-best" for p in priors):
         tuning = tune_fixed_force(cfg, split)
         best = _fixed(tuning["force_n"], tuning["accel_m_s2"], prefix="best fixed")
         priors = [best if p.kind == "fixed-best" else p for p in priors]
+    z_tuning = None
+    if cfg.tune_grip_z:
+        z_tuning = tune_grip_z(cfg, split, priors)
+        priors = [
+            with_grip_z(p, z_tuning[p.label]["z"]) if p.label in z_tuning else p for p in priors
+        ]
     plan = episode_plan([a.id for a in split.test], cfg.episodes, cfg.seed)
     episodes = _run_priors(cfg, priors, plan, split.test, Path(cfg.out) / "episodes", "bench grasp")
-    return _write_outputs(cfg, priors, episodes, split, tuning, t0)
+    return _write_outputs(cfg, priors, episodes, split, tuning, z_tuning, t0)
 
 
 def _headroom(summaries: dict[str, Any], priors: Sequence[PriorSpec]) -> dict[str, Any]:
@@ -501,7 +596,7 @@ def _headroom(summaries: dict[str, Any], priors: Sequence[PriorSpec]) -> dict[st
     return out
 
 
-def _write_outputs(cfg, priors, episodes, split: ObjectSplit, tuning, t0):
+def _write_outputs(cfg, priors, episodes, split: ObjectSplit, tuning, z_tuning, t0):
     assets, controller = split.test, cfg.controller.overrides()
     records, errors = [], {}
     for p in priors:
@@ -545,8 +640,28 @@ def _write_outputs(cfg, priors, episodes, split: ObjectSplit, tuning, t0):
         grasp_table(summaries),
         "\nRates: 95% Wilson intervals; force: 95% t-interval. The same episodes (object, pose, "
         f"friction) for every prior, on the test objects of {split.source}; the constant prior "
-        f"is the median mass of its {len(split.train)} training objects.\n",
+        f"is the median mass of its {len(split.train)} training objects (σ: their spread, "
+        f"{split.constant_sigma_log:.2f} in ln kg).\n",
     ]
+    if cfg.controller.grip_z is not None:
+        md.append(
+            f"\nRisk-aware grip: every prior grips for m exp(z σ), z = {cfg.controller.grip_z:g}"
+            " (σ: the prior's mass_prior_sigma).\n"
+        )
+    if z_tuning:
+        md.append(
+            "\nRisk-aware grip: each prior grips for m exp(z σ) (σ: its mass_prior_sigma) with "
+            "the z of " + ", ".join(f"{z:g}" for z in GRIP_Z_GRID) + " that does best on "
+            f"{next(iter(z_tuning.values()))['candidates'][0]['episodes']} episodes over the "
+            f"{len(split.train)} training objects (a crush is a failure): "
+            + "; ".join(
+                f"{label}: z = {t['z']:g} ("
+                + ", ".join(f"{c['success']:.2f}" for c in t["candidates"])
+                + ")"
+                for label, t in z_tuning.items()
+            )
+            + ".\n"
+        )
     if tuning is not None:
         md.append(
             f"\nBest fixed force: {tuning['force_n']:g} N"
@@ -607,6 +722,8 @@ def _write_outputs(cfg, priors, episodes, split: ObjectSplit, tuning, t0):
         "seed": cfg.seed,
         "priors": [asdict(p) for p in priors],
         "constant_prior_kg": split.constant_kg,
+        "constant_prior_sigma_log": split.constant_sigma_log,
+        "tune_grip_z": cfg.tune_grip_z,
         "controller_overrides": controller,
     }
     results = {
@@ -615,6 +732,7 @@ def _write_outputs(cfg, priors, episodes, split: ObjectSplit, tuning, t0):
         "by_material": by_material,
         "headroom": headroom,
         "fixed_force_tuning": tuning,
+        "grip_z_tuning": z_tuning,
     }
     markdown = "".join(md)
     write_report(

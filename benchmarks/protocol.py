@@ -116,6 +116,20 @@ def library_sha256(folder: Path) -> str:
     return digest.hexdigest()
 
 
+# Options added after protocols were defined, with the value that runs the tasks as before:
+# left out of the hash at that value (so a new option does not move every protocol), hashed at
+# any other. The v1 observation's mass_prior_sigma is not read by the scripted controller at
+# grip_z 0, and one prior view is the view the protocols were measured with.
+_NEUTRAL_OPTIONS = {
+    "env": {"prior_views": 1, "include_prior_sigma": True},
+    "controller": {"grip_z": 0.0},
+}
+
+
+def _hashed(part: str, config) -> dict:
+    return {k: v for k, v in asdict(config).items() if _NEUTRAL_OPTIONS[part].get(k, ...) != v}
+
+
 def task_settings_sha256() -> str:
     """Hash of the tasks' settings as the code defines them now: env configurations (time
     limits, randomisation, thresholds) and scripted-controller defaults, lift and carry."""
@@ -126,8 +140,11 @@ def task_settings_sha256() -> str:
     from masslift.envs.controller import ControllerConfig, carry_controller_config
 
     settings = {
-        "lift": {"env": asdict(LiftConfig()), "controller": asdict(ControllerConfig())},
-        "carry": {"env": asdict(CarryConfig()), "controller": asdict(carry_controller_config())},
+        task: {"env": _hashed("env", env), "controller": _hashed("controller", controller)}
+        for task, env, controller in (
+            ("lift", LiftConfig(), ControllerConfig()),
+            ("carry", CarryConfig(), carry_controller_config()),
+        )
     }
     return hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()
 
@@ -367,7 +384,11 @@ def run_mass_protocol(
     t0 = time.perf_counter()
     out = Path(out)
     hashes, versions, problems = _prepare(proto, out, workers)
-    config = DatagenConfig(scene="tabletop", seed=proto.seed, test_fraction=proto.test_fraction)
+    # Clean, unrandomised views: what the protocols were defined with (datagen's defaults
+    # then), so their figures stay comparable now that training sets default to randomised
+    # and noisy views.
+    config = DatagenConfig(scene="tabletop", seed=proto.seed, test_fraction=proto.test_fraction,
+                           noise="none", randomize=None)  # fmt: skip
     per_library = {}
     for lib in proto.libraries:
         data = out / "data" / lib.name

@@ -1,14 +1,16 @@
 """masslift.envs: the MassLift Gymnasium environment, mass priors and the scripted controller.
 
-- ``masslift.envs.lift.MassLiftEnv`` (``gymnasium.make("MassLift-v0", objects=..., prior=...,
-  obs_mode=...)``; ids in ``registration.py``), its ``evaluate()`` outcome dict, and
-  ``masslift.envs.carry.MassCarryEnv`` (``MassCarry-v0``: carry 30 cm, set down within 5 s),
+- ``masslift.envs.lift.MassLiftEnv`` (``gymnasium.make("MassLift-v1", objects=..., prior=...,
+  obs_mode=...)``; ids, and their ``-v0`` twins without ``mass_prior_sigma``, in
+  ``registration.py``), its ``evaluate()`` outcome dict, and
+  ``masslift.envs.carry.MassCarryEnv`` (``MassCarry-v1``: carry 30 cm, set down within 5 s),
   both thin task files over ``masslift.envs.grasp.GraspTaskEnv``, and
-  ``masslift.envs.grip.MassLiftGripEnv`` (``MassLiftGrip-v0``: one action, the grip force);
-- ``masslift.envs.priors``: ``MassPrior``, ``OraclePrior``, ``NoisyOraclePrior``,
-  ``ConstantPrior``, ``EstimatorPrior``, ``NoPrior``, ``make_prior(spec)``;
-- ``masslift.envs.controller.ScriptedLiftController`` (F = s m (g + a) / (2 mu)) and
-  ``ScriptedCarryController``;
+  ``masslift.envs.grip.MassLiftGripEnv`` (``MassLiftGrip-v1``: one action, the grip force);
+- ``masslift.envs.priors``: ``MassPrior`` (``estimate(ctx)`` -> ``MassEstimate``: mass and
+  ``sigma_log``), ``OraclePrior``, ``NoisyOraclePrior``, ``ConstantPrior``, ``EstimatorPrior``,
+  ``NoPrior``, ``make_prior(spec)``;
+- ``masslift.envs.controller.ScriptedLiftController`` (F = s m (g + a) / (2 mu), from
+  m exp(z sigma) with ``grip_z``) and ``ScriptedCarryController``;
 - ``masslift.envs.rollout.run_rollouts`` and ``masslift.envs.bench.run_benchmark`` behind
   ``masslift rollout`` and ``masslift bench env``.
 

@@ -108,14 +108,22 @@ class MujocoSceneEnv(gymnasium.Env):
             )
 
     # -- rendering ---------------------------------------------------------------------------
-    def render_camera(self, name: str, mask_geoms: np.ndarray | None = None) -> RGBDFrame:
-        """Render scene camera ``name`` ("kinect_obs", "kinect_sensor" or "viewer")."""
+    def render_camera(
+        self,
+        name: str,
+        mask_geoms: np.ndarray | None = None,
+        T_world_cam: np.ndarray | None = None,
+    ) -> RGBDFrame:
+        """Render scene camera ``name`` ("kinect_obs", "kinect_sensor" or "viewer"), at its pose
+        in the scene or at ``T_world_cam`` (4, 4, OpenCV axes) with its intrinsics."""
         renderer = self._renderers.get(name)
         if renderer is None:
             camera: KinectCamera = getattr(self.cameras, name)
             renderer = RGBDRenderer(self.scene.model, camera)
             self._renderers[name] = renderer
-        return renderer.render(self.scene.data, name, mask_geoms=mask_geoms)
+        return renderer.render(
+            self.scene.data, name, T_world_cam=T_world_cam, mask_geoms=mask_geoms
+        )
 
     def render(self) -> np.ndarray | None:
         if self.render_mode == "rgb_array":

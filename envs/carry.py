@@ -15,7 +15,7 @@ As MassLift: ``Box(-1, 1, (5,), float32)`` (gripper x, y, z, yaw target changes 
 force command).
 
 ## Observation Space
-MassLift's entries (``lift.py``), plus:
+MassLift's entries (``lift.py``; ``mass_prior_sigma`` in v1), plus:
 
 | key | shape | meaning | unit |
 |---|---|---|---|
@@ -35,7 +35,9 @@ not crushed, not dropped (lost from the grasp before the fingers opened) and
 when the object leaves the table.
 
 ## Version History
-- v0: initial version.
+- v1: adds ``mass_prior_sigma`` (the prior's uncertainty, as in MassLift-v1) to the observation
+  and ``mass_prior_sigma_log`` to ``info``; otherwise as v0. ``MassCarry-v1``; the class default.
+- v0: initial version (``include_prior_sigma=False``). ``MassCarry-v0``.
 """
 
 from __future__ import annotations

@@ -16,6 +16,10 @@ def _controller_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--safety-factor", type=float, help="s (default 2.0)")
     g.add_argument("--lift-accel", type=float, help="a in m/s^2 (default 0.5; carry 2.5)")
     g.add_argument("--friction-guess", type=float, help="mu (default 0.4)")
+    g.add_argument(
+        "--grip-z", type=float,
+        help="risk-aware grip: F from m exp(z sigma), sigma the prior's (default 0: m)",
+    )  # fmt: skip
 
 
 def _controller_config(args, task: str = "lift"):
@@ -25,6 +29,7 @@ def _controller_config(args, task: str = "lift"):
         "safety_factor": args.safety_factor,
         "lift_accel_m_s2": args.lift_accel,
         "friction_guess": args.friction_guess,
+        "grip_z": args.grip_z,
     }
     defaults = task_parts(task)[2]
     return defaults(**{k: v for k, v in given.items() if v is not None})
@@ -43,7 +48,8 @@ def register(subparsers) -> None:
     p.add_argument(
         "--prior",
         default="oracle",
-        help="oracle | none | noisy:SIGMA_LOG | constant[:KG] (alone: the median mass) | "
+        help="oracle | none | noisy:SIGMA_LOG | constant[:KG[:SIGMA_LOG]] (alone: the median "
+        "mass, the spread of the masses as sigma) | csv:PATH | python:MODULE:FACTORY | "
         "estimator:CHECKPOINT_OR_RUN | fixed:N (no prior; squeeze N newtons, a baseline) "
         "(default oracle)",
     )

@@ -17,6 +17,11 @@ GRAVITY_M_S2 = 9.81  # MuJoCo's default gravity, used by the controller and the 
 # The grip action that opens the hand: 10% of the maximum force outwards (the fingers then rest
 # against their joint limit). The env starts every episode with it; controllers release with it.
 OPEN_COMMAND = -0.1
+# Azimuths of the rig poses a view-based prior renders with ``prior_views=K`` (the first K): the
+# rig's own pose, then that pose swung about the vertical through the object's origin, at the
+# same distance and height, by +-30 and +-60 degrees (a robot re-aiming its head camera; the
+# object stays at the same pixel, seen from another side).
+PRIOR_VIEW_AZIMUTHS_DEG = (0.0, 30.0, -30.0, 60.0, -60.0)
 
 
 def _check_range(name: str, value: tuple[float, float], lo: float = -math.inf) -> None:
@@ -103,6 +108,12 @@ class LiftConfig:
     render_height: int = 480
     # Compiled scene models kept per environment (one per object id).
     model_cache_size: int = 16
+    # Robot views a view-based prior (estimator, python) fuses at reset: the first of
+    # PRIOR_VIEW_AZIMUTHS_DEG. Other priors ignore it.
+    prior_views: int = 1
+    # The v1 observation: mass_prior_sigma, the prior's uncertainty. False gives the v0
+    # observation without it (the -v0 ids), which policies trained on v0 expect.
+    include_prior_sigma: bool = True
 
     def __post_init__(self) -> None:
         if self.obs_mode not in OBS_MODES:
@@ -147,6 +158,19 @@ class LiftConfig:
                 raise ValueError(f"{name} must be an int in [8, 4096], got {value!r}")
         if not (isinstance(self.model_cache_size, int) and self.model_cache_size >= 1):
             raise ValueError(f"model_cache_size must be an int >= 1, got {self.model_cache_size!r}")
+        n_views = len(PRIOR_VIEW_AZIMUTHS_DEG)
+        if not (
+            isinstance(self.prior_views, int)
+            and not isinstance(self.prior_views, bool)
+            and 1 <= self.prior_views <= n_views
+        ):
+            raise ValueError(
+                f"prior_views must be an int in [1, {n_views}], got {self.prior_views!r}"
+            )
+        if not isinstance(self.include_prior_sigma, bool):
+            raise ValueError(
+                f"include_prior_sigma must be True or False, got {self.include_prior_sigma!r}"
+            )
 
     @property
     def substeps(self) -> int:

@@ -6,6 +6,12 @@ factor over that bound with the guessed friction ``mu_hat``. A pinch off the cen
 carries a torque, which raises F (``ControllerConfig.torsion_arm_m``). ``m_hat`` comes from the
 observation's ``mass_prior``; without a prior the controller squeezes with the maximum force.
 
+Risk-aware grip (``ControllerConfig.grip_z``): the prior is a log-normal belief, ln m ~ N(ln
+m_prior, sigma^2) with sigma the observation's ``mass_prior_sigma`` (0 in the v0 envs, which
+lack it), and the controller grips for its quantile ``m_hat = m_prior exp(z sigma)``: z standard
+deviations heavier than the prior. z = 0 is the plain prior; unlike a larger ``s``, the margin
+grows only where the prior is unsure, so a certain prior (oracle) is gripped as before.
+
 It reads the observation (proprioception, the prior and the privileged object box and pose)
 and, when ``reset`` is given the episode's asset, that asset's collision pieces, where it plans
 the pinch (``pinch.py``). Phases: approach above the pinch point (the object's centre of mass,
@@ -52,6 +58,9 @@ class ControllerConfig:
     """Parameters of the scripted controller; ``s``, ``a`` and ``mu_hat`` set the grip force."""
 
     safety_factor: float = 2.0  # s: margin over the friction bound
+    # z: grip for m_prior exp(z sigma), the prior's quantile z standard deviations up in log
+    # space (``bench grasp --grip-z best`` picks it on training objects); 0: the prior mass.
+    grip_z: float = 0.0
     # A baseline that ignores the prior: squeeze this force (N) on every object (``fixed:N``).
     fixed_grip_force_n: float | None = None
     # a: the lift's acceleration, also used in the force formula; gentle, because a fast start or
@@ -105,6 +114,10 @@ class ControllerConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"ControllerConfig.{name} must be positive, got {value!r}")
+        if not (isinstance(self.grip_z, int | float) and math.isfinite(self.grip_z)):
+            raise ValueError(
+                f"ControllerConfig.grip_z must be a finite number, got {self.grip_z!r}"
+            )
         fixed = self.fixed_grip_force_n
         if fixed is not None and not (
             isinstance(fixed, int | float) and math.isfinite(fixed) and fixed > 0
@@ -115,15 +128,23 @@ class ControllerConfig:
                 raise ValueError(f"ControllerConfig.{name} must be >= 1")
 
     def grip_force_n(
-        self, mass_kg: float | None, max_force_n: float, com_offset_m: float = 0.0
+        self,
+        mass_kg: float | None,
+        max_force_n: float,
+        com_offset_m: float = 0.0,
+        sigma_log: float = 0.0,
     ) -> float:
-        """``s m (g + a) sqrt(1 + (d / r)^2) / (2 mu)`` clipped to [min, max], d the pinch's
-        distance from the centre of mass along the object; the maximum without a mass; the
-        fixed force, whatever the mass, for the fixed-force baseline."""
+        """``s m (g + a) sqrt(1 + (d / r)^2) / (2 mu)`` clipped to [min, max], with
+        ``m = mass_kg exp(z sigma_log)`` (``grip_z``; sigma_log the prior's std of ln mass, 0 or
+        NaN: ``mass_kg`` itself) and d the pinch's distance from the centre of mass along the
+        object; the maximum without a mass; the fixed force, whatever the mass, for the
+        fixed-force baseline."""
         if self.fixed_grip_force_n is not None:
             return float(min(max(self.fixed_grip_force_n, self.min_grip_force_n), max_force_n))
         if mass_kg is None:
             return max_force_n
+        if sigma_log > 0:  # False for NaN, an unknown sigma
+            mass_kg = mass_kg * math.exp(self.grip_z * sigma_log)
         force = (
             self.safety_factor
             * mass_kg
@@ -201,7 +222,11 @@ class ScriptedLiftController:
         self._goal = np.array([com[0], com[1], hover_z, _wrap_half_turn(yaw)])
         valid = obs["mass_prior_valid"][0] > 0.5
         mass = math.exp(float(obs["mass_prior"][0])) if valid else None
-        self.grip_force_n = cfg.grip_force_n(mass, self.env_config.max_grip_force_n, abs(shift))
+        # The v0 observation has no sigma: the prior mass itself, whatever grip_z.
+        sigma = float(obs["mass_prior_sigma"][0]) if "mass_prior_sigma" in obs else 0.0
+        self.grip_force_n = cfg.grip_force_n(
+            mass, self.env_config.max_grip_force_n, abs(shift), sigma
+        )
 
     def _next(self, phase: Phase) -> None:
         self.phase = phase

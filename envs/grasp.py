@@ -19,16 +19,28 @@ import numpy as np
 from gymnasium import spaces
 
 from masslift.envs.base import MujocoSceneEnv
-from masslift.envs.config import GRAVITY_M_S2, OPEN_COMMAND, TIMESTEP_S, LiftConfig
+from masslift.envs.config import (
+    GRAVITY_M_S2,
+    OPEN_COMMAND,
+    PRIOR_VIEW_AZIMUTHS_DEG,
+    TIMESTEP_S,
+    LiftConfig,
+)
 from masslift.envs.objects import ObjectPool, ObjectSource
-from masslift.envs.priors import MassPrior, PriorContext, make_prior
+from masslift.envs.priors import MassPrior, PriorContext, checked_estimate, make_prior
 from masslift.envs.progress import Measurement, Progress, measure
-from masslift.envs.scene import FINGER_OPEN_HALF_WIDTH_M
+from masslift.envs.scene import FINGER_OPEN_HALF_WIDTH_M, orbit_pose
+from masslift.estimator.fusion import MassEstimate
+from masslift.sensor.camera import RGBDFrame
+from masslift.sensor.geometry import mujoco_to_pose
 
 ACTION_NAMES = ("dx", "dy", "dz", "dyaw", "grip")
 # Fingertips hang 2 cm below the pinch point (gripper.xml); keep them clear of the object top.
 START_CLEARANCE_M = 0.06
 LOG_MASS_BOUND = 12.0  # |ln kg| of the mass_prior entry (6 ug .. 160 t)
+# Upper bound of mass_prior_sigma: a factor e^5 ~ 150 either way, more than the whole range of
+# household masses, i.e. "no idea"; larger sigmas are clipped to it.
+SIGMA_LOG_BOUND = 5.0
 MAX_LEAD_YAW_RAD = 0.5
 FELL_BELOW_M = 0.05  # object origin this far below the table surface: it fell off
 
@@ -84,7 +96,7 @@ class GraspTaskEnv(MujocoSceneEnv):
         self._progress = Progress()
         self._measurement: Measurement | None = None
         self._rest_z_m = 0.0
-        self._prior_kg: float | None = None
+        self._prior: MassEstimate | None = None  # sigma_log NaN: the prior gave none
         self._grip_command = 0.0
 
     def _init_kwargs(self) -> dict[str, Any]:
@@ -112,6 +124,8 @@ class GraspTaskEnv(MujocoSceneEnv):
             "mass_prior": _box((1,), -LOG_MASS_BOUND, LOG_MASS_BOUND),
             "mass_prior_valid": _box((1,), 0.0, 1.0),
         }
+        if cfg.include_prior_sigma:
+            obs["mass_prior_sigma"] = _box((1,), 0.0, SIGMA_LOG_BOUND)
         if cfg.privileged:
             obs |= {
                 "object_pos_m": _box((3,), -POS_BOUND_M, POS_BOUND_M),
@@ -164,20 +178,43 @@ class GraspTaskEnv(MujocoSceneEnv):
         self._progress = Progress()
         self._measurement = measure(scene, self._rest_z_m)
         self._task_reset(rng)
-        self._prior_kg = self.prior.estimate_kg(
-            PriorContext(asset=asset, np_random=rng, observe=self._observe_for_prior)
+        ctx = PriorContext(
+            asset=asset, np_random=rng, observe=self._observe_for_prior, views=cfg.prior_views
         )
-        if self._prior_kg is not None and not (
-            math.isfinite(self._prior_kg) and self._prior_kg > 0
-        ):
-            raise RuntimeError(f"prior {self.prior.spec()!r} returned {self._prior_kg!r} kg")
+        self._prior = self._checked_prior(self.prior.estimate(ctx))
         ev = self.evaluate()
         if self.render_mode == "human":
             self.render()
         return self._get_obs(), self._get_info(ev, {})
 
-    def _observe_for_prior(self):
-        return self.render_camera("kinect_sensor", mask_geoms=self.scene.idx.object_visual_geoms)
+    def _checked_prior(self, estimate: MassEstimate | None) -> MassEstimate | None:
+        """The prior's answer as floats (``checked_estimate``: RuntimeError naming the prior)."""
+        if estimate is None:
+            return None
+        source = f"prior {self.prior.spec()!r}"
+        try:
+            return checked_estimate(estimate.mass_kg, estimate.sigma_log, source)
+        except (AttributeError, TypeError, ValueError):
+            raise RuntimeError(f"{source} returned {estimate!r}, not a MassEstimate") from None
+
+    def _observe_for_prior(self, view: int = 0) -> RGBDFrame:
+        """The robot's full-resolution Kinect view ``view`` now, the object's pixels masked:
+        view 0 from the rig's pose, view k from that pose swung by ``PRIOR_VIEW_AZIMUTHS_DEG[k]``
+        about the vertical through the object's origin (``orbit_pose``)."""
+        if not (isinstance(view, int) and 0 <= view < len(PRIOR_VIEW_AZIMUTHS_DEG)):
+            raise ValueError(
+                f"prior view must be an int in [0, {len(PRIOR_VIEW_AZIMUTHS_DEG) - 1}], got {view!r}"
+            )
+        idx = self.scene.idx
+        pose = None
+        if view:
+            rig = self.data.camera("kinect_sensor")
+            pivot_m = self.data.qpos[idx.object_qpos : idx.object_qpos + 3]
+            azimuth_rad = math.radians(PRIOR_VIEW_AZIMUTHS_DEG[view])
+            pose = orbit_pose(mujoco_to_pose(rig.xpos, rig.xmat), pivot_m, azimuth_rad)
+        return self.render_camera(
+            "kinect_sensor", mask_geoms=idx.object_visual_geoms, T_world_cam=pose
+        )
 
     # -- step ----------------------------------------------------------------------------------
     def step(self, action):
@@ -257,7 +294,9 @@ class GraspTaskEnv(MujocoSceneEnv):
             "object_mass_kg": asset.mass_kg,
             "crush_force_n": asset.crush_force_n,
             "object_friction": float(scene.views.geom_friction[idx.object_geoms[0], 0]),
-            "mass_prior_kg": math.nan if self._prior_kg is None else self._prior_kg,
+            "mass_prior_kg": math.nan if self._prior is None else self._prior.mass_kg,
+            # NaN without a prior and when the prior gives no uncertainty.
+            "mass_prior_sigma_log": math.nan if self._prior is None else self._prior.sigma_log,
             "prior": self.prior.spec(),
         } | self._task_evaluate(m)
 
@@ -319,9 +358,10 @@ class GraspTaskEnv(MujocoSceneEnv):
         scene, cfg = self.scene, self.config
         data, idx = scene.views, scene.idx
         gq = data.qpos[idx.gripper_qpos]  # (4,) x, y, z, yaw
-        valid = self._prior_kg is not None
+        prior = self._prior
+        valid = prior is not None
         log_mass = (
-            min(max(math.log(self._prior_kg), -LOG_MASS_BOUND), LOG_MASS_BOUND) if valid else 0.0
+            min(max(math.log(prior.mass_kg), -LOG_MASS_BOUND), LOG_MASS_BOUND) if valid else 0.0
         )
         parts = {
             "gripper_pos_m": gq[:3],
@@ -336,6 +376,11 @@ class GraspTaskEnv(MujocoSceneEnv):
             "mass_prior": log_mass,
             "mass_prior_valid": float(valid),
         }
+        if cfg.include_prior_sigma:
+            # 0 without a prior and when the prior gives no sigma (NaN > 0 is False);
+            # info["mass_prior_sigma_log"] tells an unknown sigma (NaN) from a certain prior.
+            sigma = prior.sigma_log if valid and prior.sigma_log > 0 else 0.0
+            parts["mass_prior_sigma"] = min(sigma, SIGMA_LOG_BOUND)
         if cfg.privileged:
             q, v = idx.object_qpos, idx.object_dof
             pos = data.qpos[q : q + 3] - (0.0, 0.0, idx.table_z_m)
@@ -359,14 +404,25 @@ class GraspTaskEnv(MujocoSceneEnv):
     def _get_task_state(self) -> dict[str, Any]:
         return {
             "rest_z_m": self._rest_z_m,
-            "prior_kg": self._prior_kg,
+            "prior_kg": None if self._prior is None else self._prior.mass_kg,
+            # None: the prior gave no sigma (NaN, which would not compare equal to itself).
+            "prior_sigma_log": (
+                None
+                if self._prior is None or math.isnan(self._prior.sigma_log)
+                else self._prior.sigma_log
+            ),
             "grip_command": self._grip_command,
             "progress": self._progress.to_dict(),
         }
 
     def _set_task_state(self, state: dict[str, Any]) -> None:
         self._rest_z_m = float(state["rest_z_m"])
-        self._prior_kg = state["prior_kg"]
+        mass_kg, sigma_log = state["prior_kg"], state["prior_sigma_log"]
+        self._prior = (
+            None
+            if mass_kg is None
+            else MassEstimate(mass_kg, math.nan if sigma_log is None else sigma_log)
+        )
         self._grip_command = float(state["grip_command"])
         self.scene.set_grip(self._grip_command)
         # The grip's force limit lives in the model: recompute forces and sensors with it.

@@ -13,7 +13,8 @@ isolates the decision a mass prior is for: how hard to squeeze an object of unkn
 
 ## Observation Space
 MassLift's ``Dict`` (``lift.py``), at the moment both fingers touch the object: proprioception,
-``mass_prior`` / ``mass_prior_valid`` and the privileged object state. Identical in every prior
+``mass_prior`` / ``mass_prior_valid``, in v1 ``mass_prior_sigma`` (the prior's uncertainty,
+std of ln mass in [0, 5]; ln kg) and the privileged object state. Identical in every prior
 condition (no prior: zeros with valid 0).
 
 ## Rewards
@@ -24,7 +25,13 @@ condition (no prior: zeros with valid 0).
 MassLift's ``evaluate()["success"]`` at the end of the scripted lift and hold.
 
 ## Version History
-- v0: initial version.
+- v1: adds ``mass_prior_sigma`` (as MassLift-v1) to the observation and
+  ``mass_prior_sigma_log`` to ``info``. Also records a change that landed in v0 without a
+  version bump: the scripted approach plans the pinch on the object's collision pieces
+  (``pinch.py``, where both pads face its outline, and grips for the torque of a pinch off the
+  centre of mass) instead of pinching at the centre of mass. Results of v0 runs made before
+  that change are not comparable with later ones. ``MassLiftGrip-v1``; the class default.
+- v0: initial version (``include_prior_sigma=False``). ``MassLiftGrip-v0``.
 """
 
 from __future__ import annotations

@@ -8,7 +8,11 @@ press with the commanded force, up to ``max_grip_force_n`` (150 N). Each object
 has a crush force from its material and category (a paper cup takes a few newtons, a steel can
 hundreds): squeezing harder crushes it. A light grip lets a heavy object slip; a hard grip
 crushes a fragile one. The mass prior (oracle, noisy, constant, a trained visual estimator or
-none) is in the observation so that a policy can choose the grip before it touches the object.
+none) is in the observation, with its uncertainty, so that a policy can choose the grip before
+it touches the object. A view-based prior (estimator, python) sees the robot's Kinect view at
+reset; with ``prior_views=K`` (1 to 5, default 1) it fuses K views: the rig's pose, then the
+rig swung about the vertical through the object's origin, at the same distance and height, by
++30, -30, +60 and -60 degrees (``PRIOR_VIEW_AZIMUTHS_DEG``).
 Physics: 2 ms steps, elliptic friction cones, impratio 10, a noslip pass, stiff object contacts
 (time constant 4 ms) and island sleeping for resting objects; control at 25 Hz. The object
 pose, the friction (x 0.8-1.2 of the asset's) and the gripper start are drawn on reset from
@@ -39,6 +43,7 @@ centre of the table surface, world axes, +z up); every call returns fresh arrays
 | finger_force_n | (2,) | finger motor force (+ closes); measured squeeze force on the object | N |
 | mass_prior | (1,) | ln(prior mass / 1 kg); 0 without a prior | ln kg |
 | mass_prior_valid | (1,) | 1 if a prior is given, else 0 | - |
+| mass_prior_sigma | (1,) | the prior's uncertainty, std of ln(mass), clipped to [0, 5]; v1 only | ln kg |
 | object_pos_m | (3,) | object origin (bounding-box centre); ``privileged`` only | m |
 | object_quat | (4,) | object orientation (w, x, y, z); ``privileged`` only | - |
 | object_vel_m_s | (3,) | object linear velocity; ``privileged`` only | m/s |
@@ -48,6 +53,10 @@ centre of the table surface, world axes, +z up); every call returns fresh arrays
 | rgb | (H, W, 3) uint8 | Kinect colour image; ``obs_mode="rgbd"`` only | - |
 | depth_m | (H, W) | Kinect planar depth, 0 = no return; ``rgbd`` only | m |
 | K | (3, 3) | Kinect intrinsics at (W, H) (588 px at 640 x 480); ``rgbd`` only | px |
+
+``mass_prior_sigma`` is 0 without a prior and also when the prior states no uncertainty (an
+estimator returning a plain mass, ``constant:KG``, a CSV without ``sigma_log``);
+``info["mass_prior_sigma_log"]`` is NaN in both cases and 0 only for a certain prior (oracle).
 
 ## Rewards
 ``reward_mode="dense"``: the sum of weighted terms (weights in ``RewardWeights``), each in [0, 1]
@@ -65,7 +74,13 @@ definition. The episode terminates on success, on crushing and when the object l
 the registered ids truncate it after 200 steps (8 s).
 
 ## Version History
-- v0: initial version.
+- v1: adds ``mass_prior_sigma`` (oracle 0, ``noisy:S`` S, ``constant`` the spread of the
+  training masses, an estimator its own prediction; see ``priors.py``) and ``info`` adds
+  ``mass_prior_sigma_log``; dynamics, rewards and success as v0. ``MassLift-v1``,
+  ``MassLiftSparse-v1``, ``MassLiftRGBD-v1``, ``MassLiftRGBD640-v1``; the class default.
+- v0: initial version (``include_prior_sigma=False``: the observation without
+  ``mass_prior_sigma``). ``MassLift-v0``, ``MassLiftSparse-v0``, ``MassLiftRGBD-v0``,
+  ``MassLiftRGBD640-v0``.
 """
 
 from __future__ import annotations

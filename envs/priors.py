@@ -1,17 +1,25 @@
 """Mass priors: what the robot believes the object weighs before it touches it.
 
 A prior is asked once per episode, at reset, after the object has settled on the table. It may
-use the object's record (the oracles), nothing (constant, none), or the robot's Kinect view
+use the object's record (the oracles), nothing (constant, none), or the robot's Kinect views
 (``EstimatorPrior``, which renders the scene exactly as a robot camera would see it and runs the
-trained estimator). The answer goes into the observation (``mass_prior`` in log-kg with a
-``mass_prior_valid`` flag) and into ``info``.
+trained estimator). Its answer is a ``MassEstimate``: the mass and ``sigma_log``, the standard
+deviation of ln(mass) the prior believes it has (NaN: the prior does not say). It goes into the
+observation (``mass_prior`` in log-kg with a ``mass_prior_valid`` flag, and in the v1 envs
+``mass_prior_sigma``) and into ``info``.
+
+Per prior, ``sigma_log`` is: ``oracle`` 0; ``noisy:S`` S; ``constant:KG:S`` S (``constant``
+alone, in the CLIs: the spread of the training masses, ``mass_spread_log``; ``constant:KG``:
+unknown); ``estimator`` / ``python`` the estimator's (fused over ``prior_views`` views; unknown
+for an estimator that returns a plain mass); ``csv`` the optional ``sigma_log`` column; ``none``
+gives no estimate at all.
 
 ``make_prior`` turns the strings used by the CLI and ``gymnasium.make(prior=...)`` into priors:
-``none``, ``oracle``, ``noisy:SIGMA_LOG``, ``constant:MASS_KG``, ``estimator:CHECKPOINT`` (a
-checkpoint file or a ``masslift train`` run folder), and two ways to plug in an estimator of
-your own: ``python:MODULE:FACTORY`` (``MODULE`` a module name or a ``.py`` file; ``FACTORY()``
-returns an object following ``MassEstimatorLike``) and ``csv:PATH`` (masses predicted elsewhere,
-a row per object: ``object_id,mass_kg``).
+``none``, ``oracle``, ``noisy:SIGMA_LOG``, ``constant:MASS_KG[:SIGMA_LOG]``,
+``estimator:CHECKPOINT`` (a checkpoint file or a ``masslift train`` run folder), and two ways to
+plug in an estimator of your own: ``python:MODULE:FACTORY`` (``MODULE`` a module name or a
+``.py`` file; ``FACTORY()`` returns an object following ``MassEstimatorLike``) and ``csv:PATH``
+(masses predicted elsewhere, a row per object: ``object_id,mass_kg[,sigma_log]``).
 """
 
 from __future__ import annotations
@@ -30,6 +38,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from masslift.assets.object_asset import ObjectAsset
+from masslift.estimator.fusion import MassEstimate, fuse_views
 from masslift.sensor.camera import RGBDFrame
 
 
@@ -39,18 +48,64 @@ class PriorContext:
 
     asset: ObjectAsset
     np_random: np.random.Generator
-    # Renders the robot's Kinect view now (640 x 480); mask = the object's pixels.
-    observe: Callable[[], RGBDFrame]
+    # observe(view) renders the robot's Kinect view ``view`` (0: the rig's own pose; see
+    # ``MassLiftEnv``'s ``prior_views``) now, 640 x 480; mask = the object's pixels.
+    observe: Callable[..., RGBDFrame]
+    views: int = 1  # how many views a view-based prior fuses (the env's prior_views)
+
+
+def mass_spread_log(masses_kg) -> float:
+    """The spread of a set of masses: the (population) standard deviation of ln(mass), the
+    ``sigma_log`` of a constant prior fitted to them."""
+    m = np.asarray(list(masses_kg), dtype=np.float64)
+    if m.size == 0 or not np.all(np.isfinite(m) & (m > 0)):
+        raise ValueError(f"mass_spread_log: need positive finite masses, got {m.tolist()}")
+    return float(np.std(np.log(m)))
+
+
+def is_sigma_log(value: float) -> bool:
+    """Whether ``value`` is a prior's sigma_log: finite and >= 0, or NaN (unknown)."""
+    return math.isnan(value) or (math.isfinite(value) and value >= 0)
+
+
+def _check_sigma_log(sigma_log: float, who: str) -> float:
+    """``sigma_log`` given by a user as a float; ValueError naming it unless ``is_sigma_log``."""
+    value = float(sigma_log)
+    if not is_sigma_log(value):
+        raise ValueError(f"{who}: sigma_log must be >= 0 (or NaN: unknown), got {sigma_log!r}")
+    return value
+
+
+def checked_estimate(
+    mass_kg: float, sigma_log: float, source: str, about: str = ""
+) -> MassEstimate:
+    """A ``MassEstimate`` of floats from what ``source`` computed (``about``: e.g. " for
+    'mug_3'"); RuntimeError "``source`` returned ..." unless the mass is positive and finite
+    and ``is_sigma_log(sigma_log)``."""
+    mass_kg, sigma_log = float(mass_kg), float(sigma_log)
+    if not (math.isfinite(mass_kg) and mass_kg > 0):
+        raise RuntimeError(f"{source} returned {mass_kg!r} kg{about}")
+    if not is_sigma_log(sigma_log):
+        raise RuntimeError(
+            f"{source} returned sigma_log {sigma_log!r}{about}; expected >= 0 (or NaN: unknown)"
+        )
+    return MassEstimate(mass_kg, sigma_log)
 
 
 class MassPrior(ABC):
-    """Interface: ``estimate_kg(ctx)`` returns a mass in kg, or None for "no prior"."""
+    """Interface: ``estimate(ctx)`` returns a ``MassEstimate`` (mass in kg, ``sigma_log``, NaN
+    when unknown), or None for "no prior"."""
 
     name: str = "prior"
 
     @abstractmethod
+    def estimate(self, ctx: PriorContext) -> MassEstimate | None:
+        """The prior for the object in ``ctx`` (mass positive and finite) or None."""
+
     def estimate_kg(self, ctx: PriorContext) -> float | None:
-        """The prior mass for the object in ``ctx`` (positive, finite) or None."""
+        """The prior mass in kg alone (None: no prior)."""
+        estimate = self.estimate(ctx)
+        return None if estimate is None else float(estimate.mass_kg)
 
     def spec(self) -> str:
         """The ``make_prior`` string that rebuilds this prior."""
@@ -62,17 +117,17 @@ class NoPrior(MassPrior):
 
     name = "none"
 
-    def estimate_kg(self, ctx: PriorContext) -> None:
+    def estimate(self, ctx: PriorContext) -> None:
         return None
 
 
 class OraclePrior(MassPrior):
-    """The true mass."""
+    """The true mass, with certainty (sigma_log 0)."""
 
     name = "oracle"
 
-    def estimate_kg(self, ctx: PriorContext) -> float:
-        return float(ctx.asset.mass_kg)
+    def estimate(self, ctx: PriorContext) -> MassEstimate:
+        return MassEstimate(float(ctx.asset.mass_kg), 0.0)
 
 
 class NoisyOraclePrior(MassPrior):
@@ -89,28 +144,35 @@ class NoisyOraclePrior(MassPrior):
             raise ValueError(f"NoisyOraclePrior: sigma_log must be >= 0, got {sigma_log!r}")
         self.sigma_log = float(sigma_log)
 
-    def estimate_kg(self, ctx: PriorContext) -> float:
-        return float(ctx.asset.mass_kg * math.exp(self.sigma_log * ctx.np_random.standard_normal()))
+    def estimate(self, ctx: PriorContext) -> MassEstimate:
+        noise = self.sigma_log * ctx.np_random.standard_normal()
+        return MassEstimate(float(ctx.asset.mass_kg * math.exp(noise)), self.sigma_log)
 
     def spec(self) -> str:
         return f"noisy:{self.sigma_log!r}"
 
 
 class ConstantPrior(MassPrior):
-    """The same mass for every object (e.g. the median of the object set)."""
+    """The same mass for every object (e.g. the median of the object set), with the spread
+    ``sigma_log`` of that set if given (``mass_spread_log``), else an unknown one."""
 
     name = "constant"
 
-    def __init__(self, mass_kg: float) -> None:
+    def __init__(self, mass_kg: float, sigma_log: float | None = None) -> None:
         if not (math.isfinite(mass_kg) and mass_kg > 0):
             raise ValueError(f"ConstantPrior: mass_kg must be positive, got {mass_kg!r}")
         self.mass_kg = float(mass_kg)
+        self.sigma_log = None
+        if sigma_log is not None:
+            value = _check_sigma_log(sigma_log, "ConstantPrior")
+            self.sigma_log = None if math.isnan(value) else value
 
-    def estimate_kg(self, ctx: PriorContext) -> float:
-        return self.mass_kg
+    def estimate(self, ctx: PriorContext) -> MassEstimate:
+        return MassEstimate(self.mass_kg, math.nan if self.sigma_log is None else self.sigma_log)
 
     def spec(self) -> str:
-        return f"constant:{self.mass_kg!r}"
+        sigma = "" if self.sigma_log is None else f":{self.sigma_log!r}"
+        return f"constant:{self.mass_kg!r}{sigma}"
 
 
 @runtime_checkable
@@ -120,7 +182,9 @@ class MassEstimatorLike(Protocol):
     ``predict`` gets one 640 x 480 Kinect view: ``rgb`` (H, W, 3) uint8, ``depth_m`` (H, W)
     float32 planar depth in metres (0 = no return), ``K`` (3, 3) intrinsics in pixels and
     ``mask`` (H, W) bool, the object's pixels (outside it: white RGB, zero depth). It returns the
-    mass in kg: a float, or any object with a ``mass_kg`` attribute.
+    mass in kg: a float, or any object with a ``mass_kg`` attribute and optionally a
+    ``sigma_log`` one (``MassEstimate``: the standard deviation of ln mass; missing or NaN:
+    unknown).
     """
 
     def predict(
@@ -136,24 +200,32 @@ def isolated(frame: RGBDFrame) -> tuple[np.ndarray, np.ndarray]:
     return rgb, depth_m
 
 
-def _mass_from_prediction(result: Any, who: str, object_id: str) -> float:
-    """The mass in kg of a ``predict`` result; RuntimeError naming what came back otherwise."""
-    value = getattr(result, "mass_kg", result)
+def _scalar(value: Any) -> float:
+    """A float from a number or a one-element array; TypeError or ValueError otherwise."""
+    return float(np.asarray(value, dtype=np.float64).reshape(()))
+
+
+def _estimate_from_prediction(result: Any, who: str, object_id: str) -> MassEstimate:
+    """The ``MassEstimate`` (sigma NaN when not given) of a ``predict`` result: a float, or an
+    object with ``mass_kg`` and optionally ``sigma_log``; RuntimeError naming what came back
+    otherwise."""
     try:
-        mass_kg = float(np.asarray(value, dtype=np.float64).reshape(()))
+        mass_kg = _scalar(getattr(result, "mass_kg", result))
+        sigma = getattr(result, "sigma_log", None)
+        sigma_log = math.nan if sigma is None else _scalar(sigma)
     except (TypeError, ValueError):
         raise RuntimeError(
             f"{who}: predict returned {result!r} ({type(result).__name__}) for {object_id!r}; "
             "expected a mass in kg (a float, or an object with a mass_kg attribute)"
         ) from None
-    if not (math.isfinite(mass_kg) and mass_kg > 0):
-        raise RuntimeError(f"{who}: estimator returned {mass_kg!r} kg for {object_id!r}")
-    return mass_kg
+    return checked_estimate(mass_kg, sigma_log, f"{who}: estimator", f" for {object_id!r}")
 
 
 class ViewPrior(MassPrior):
-    """A prior that runs a ``MassEstimatorLike`` on the robot's Kinect view at reset; a subclass
-    says where its estimator comes from (``estimator``) and how it rebuilds (``spec``)."""
+    """A prior that runs a ``MassEstimatorLike`` on the robot's Kinect views at reset, one
+    ``predict`` per view (``ctx.views`` of them, fused by ``fuse_views``; one view is returned
+    as the estimator gave it); a subclass says where its estimator comes from (``estimator``)
+    and how it rebuilds (``spec``)."""
 
     isolate: bool = True
 
@@ -162,16 +234,24 @@ class ViewPrior(MassPrior):
     def estimator(self) -> MassEstimatorLike:
         """The estimator, built on first use in this process."""
 
-    def estimate_kg(self, ctx: PriorContext) -> float:
+    def estimate(self, ctx: PriorContext) -> MassEstimate:
         estimator = self.estimator  # loaded on first use (torch is imported only then)
-        frame = ctx.observe()
-        if not frame.mask.any():
-            raise RuntimeError(
-                f"{type(self).__name__}: object {ctx.asset.id!r} is not visible from the Kinect"
-            )
-        rgb, depth_m = isolated(frame) if self.isolate else (frame.rgb, frame.depth_m)
-        result = estimator.predict(rgb, depth_m, frame.K, frame.mask)
-        return _mass_from_prediction(result, type(self).__name__, ctx.asset.id)
+        who = type(self).__name__
+        views = []
+        for view in range(ctx.views):
+            frame = ctx.observe(view)
+            if not frame.mask.any():
+                raise RuntimeError(
+                    f"{who}: object {ctx.asset.id!r} is not visible from the Kinect (view {view})"
+                )
+            rgb, depth_m = isolated(frame) if self.isolate else (frame.rgb, frame.depth_m)
+            result = estimator.predict(rgb, depth_m, frame.K, frame.mask)
+            views.append(_estimate_from_prediction(result, who, ctx.asset.id))
+        if len(views) == 1:
+            return views[0]
+        return fuse_views(
+            np.array([v.mass_kg for v in views]), np.array([v.sigma_log for v in views])
+        )
 
 
 class EstimatorPrior(ViewPrior):
@@ -279,8 +359,9 @@ class PluginPrior(ViewPrior):
 
 class CsvPrior(MassPrior):
     """Masses predicted elsewhere: a CSV with a header and a row per object, ``object_id,mass_kg``
-    (other columns are ignored). Read and checked at construction; an object without a row is
-    an error naming it."""
+    and optionally ``sigma_log`` (the standard deviation of ln mass; an empty cell or no column:
+    unknown); other columns are ignored. Read and checked at construction; an object without a
+    row is an error naming it."""
 
     name = "csv"
 
@@ -295,6 +376,7 @@ class CsvPrior(MassPrior):
         if missing:
             raise ValueError(f"prior csv:{self.path}: needs columns object_id and mass_kg")
         self.masses_kg: dict[str, float] = {}
+        self.sigmas_log: dict[str, float] = {}  # NaN: unknown
         for line, row in enumerate(rows, start=2):
             oid, text = (row["object_id"] or "").strip(), (row["mass_kg"] or "").strip()
             try:
@@ -309,11 +391,24 @@ class CsvPrior(MassPrior):
             if oid in self.masses_kg:
                 raise ValueError(f"prior csv:{self.path}, line {line}: {oid!r} given twice")
             self.masses_kg[oid] = mass
+            self.sigmas_log[oid] = self._sigma(row.get("sigma_log"), line)
         self.sha256 = hashlib.sha256(self.path.read_bytes()).hexdigest()
 
-    def estimate_kg(self, ctx: PriorContext) -> float:
+    def _sigma(self, cell: str | None, line: int) -> float:
+        text = (cell or "").strip()
+        if not text:
+            return math.nan
         try:
-            return self.masses_kg[ctx.asset.id]
+            return _check_sigma_log(float(text), f"prior csv:{self.path}, line {line}")
+        except ValueError:
+            raise ValueError(
+                f"prior csv:{self.path}, line {line}: sigma_log must be a number >= 0 (or "
+                f"empty: unknown), got {text!r}"
+            ) from None
+
+    def estimate(self, ctx: PriorContext) -> MassEstimate:
+        try:
+            return MassEstimate(self.masses_kg[ctx.asset.id], self.sigmas_log[ctx.asset.id])
         except KeyError:
             raise ValueError(
                 f"prior csv:{self.path}: no row for object {ctx.asset.id!r} "
@@ -325,7 +420,7 @@ class CsvPrior(MassPrior):
 
 
 PRIOR_SPECS = (
-    "none", "oracle", "noisy:SIGMA_LOG", "constant:MASS_KG", "estimator:CHECKPOINT",
+    "none", "oracle", "noisy:SIGMA_LOG", "constant:MASS_KG[:SIGMA_LOG]", "estimator:CHECKPOINT",
     "python:MODULE:FACTORY", "csv:PATH",
 )  # fmt: skip
 
@@ -348,7 +443,8 @@ def make_prior(spec: str | MassPrior | None) -> MassPrior:
         if kind in ("noisy", "noisy_oracle") and arg:
             return NoisyOraclePrior(float(arg))
         if kind == "constant" and arg:
-            return ConstantPrior(float(arg))
+            mass, _, sigma = arg.partition(":")
+            return ConstantPrior(float(mass), float(sigma) if sigma else None)
     except ValueError as e:
         raise ValueError(f"prior {spec!r}: {e}") from None
     if kind == "estimator" and arg:

@@ -45,6 +45,7 @@ EPISODE_FIELDS = (
     "crush_force_n",
     "object_friction",
     "mass_prior_kg",
+    "mass_prior_sigma_log",
 )
 # Entries of the carry task's evaluate() kept as well.
 TASK_FIELDS = ("placed", "dropped", "time_to_place_s")
@@ -57,7 +58,8 @@ class RolloutConfig:
 
     objects: Path  # library folder
     task: str = "lift"  # "lift" (MassLift-v0) or "carry" (MassCarry-v0)
-    # A make_prior spec; "constant" alone = the objects' median mass; "fixed:N" = no prior and
+    # A make_prior spec; "constant" alone = the objects' median mass (with their spread as its
+    # sigma); "fixed:N" = no prior and
     # a controller that squeezes N newtons (the fixed-force baseline).
     prior: str = "oracle"
     episodes: int = 0  # 0: one per object
@@ -87,9 +89,12 @@ def episode_plan(object_ids: Sequence[str], episodes: int, seed: int) -> list[tu
 
 
 def resolve_prior(spec: str, masses_kg: Sequence[float]) -> str:
-    """``constant`` without a mass becomes the median of ``masses_kg``; others pass through."""
+    """``constant`` without a mass becomes the median of ``masses_kg`` with their spread
+    (``mass_spread_log``) as its sigma; others pass through."""
     if spec.strip().lower() == "constant":
-        return f"constant:{statistics.median(masses_kg)!r}"
+        from masslift.envs.priors import mass_spread_log
+
+        return f"constant:{statistics.median(masses_kg)!r}:{mass_spread_log(masses_kg)!r}"
     return spec
 
 
@@ -167,8 +172,9 @@ def run_episode(
             break
     ev = env.evaluate()
     record = {name: ev[name] for name in EPISODE_FIELDS + TASK_FIELDS if name in ev}
-    if math.isnan(record["mass_prior_kg"]):
-        record["mass_prior_kg"] = None  # no prior; strict JSON has no NaN
+    for name in ("mass_prior_kg", "mass_prior_sigma_log"):
+        if math.isnan(record[name]):
+            record[name] = None  # no prior (or no sigma); strict JSON has no NaN
     record.update(steps=steps, grip_command_n=policy.grip_force_n)
     return record
 

@@ -67,6 +67,19 @@ def kinect_at_size(width_px: int, height_px: int) -> KinectCamera:
     )
 
 
+def orbit_pose(T_world_cam: np.ndarray, pivot_m, azimuth_rad: float) -> np.ndarray:
+    """A new (4, 4) pose: ``T_world_cam`` swung by ``azimuth_rad`` about the vertical axis
+    through ``pivot_m`` (3,). Distance and height from the pivot are kept, and the pivot stays
+    at the same pixel: the camera sees it from another side."""
+    c, s = math.cos(azimuth_rad), math.sin(azimuth_rad)
+    R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    pivot = np.asarray(pivot_m, dtype=np.float64)
+    T = np.eye(4)
+    T[:3, :3] = R @ T_world_cam[:3, :3]
+    T[:3, 3] = pivot + R @ (T_world_cam[:3, 3] - pivot)
+    return T
+
+
 def viewer_camera(width_px: int, height_px: int) -> KinectCamera:
     """Pinhole intrinsics of the third-person camera (45 deg vertical field of view)."""
     f = height_px / 2.0 / np.tan(np.radians(VIEWER_FOVY_DEG) / 2.0)

@@ -6,7 +6,9 @@ import argparse
 import json
 from pathlib import Path
 
-PRIOR_HELP = "oracle | none | noisy:SIGMA | constant[:KG] | estimator:RUN (as the env's prior=)"
+PRIOR_HELP = (
+    "oracle | none | noisy:SIGMA | constant[:KG[:SIGMA]] | estimator:RUN (as the env's prior=)"
+)
 
 
 def register(subparsers) -> None:
@@ -15,7 +17,10 @@ def register(subparsers) -> None:
     t = sub.add_parser("train", help="train (or resume) a policy on a library's training objects")
     t.add_argument("--objects", type=Path, required=True, help="object library folder")
     t.add_argument("--out", type=Path, required=True, help="run folder (rerun to resume)")
-    t.add_argument("--env", default="MassLiftGrip-v0", help="env id (default MassLiftGrip-v0)")
+    t.add_argument(
+        "--env", default="MassLiftGrip-v1",
+        help="env id (default MassLiftGrip-v1; the -v0 ids lack mass_prior_sigma)",
+    )  # fmt: skip
     t.add_argument("--prior", default="oracle", help=PRIOR_HELP)
     t.add_argument("--algo", choices=("ppo", "sac"), default="ppo")
     t.add_argument("--timesteps", type=int, help="env steps (default: the hyperparameter file)")

@@ -18,7 +18,8 @@ from typing import Any
 import yaml
 
 ALGOS = ("ppo", "sac")
-ENV_IDS = ("MassLiftGrip-v0", "MassLift-v0")  # the ids with hyperparameters
+# The ids with hyperparameters; the v0 ids (no mass_prior_sigma) train and load as before.
+ENV_IDS = ("MassLiftGrip-v1", "MassLift-v1", "MassLiftGrip-v0", "MassLift-v0")
 # Keys of a Zoo entry that are not arguments of the algorithm's constructor.
 _RUN_KEYS = ("n_timesteps", "n_envs", "normalize", "policy")
 
@@ -29,8 +30,9 @@ class RLTrainConfig:
 
     objects: Path  # the object library; training sees only its training split
     out: Path  # the run folder (checkpoints, logs, the final policy)
-    env_id: str = "MassLiftGrip-v0"
-    prior: str = "oracle"  # as the env's prior= (constant: the training objects' median)
+    env_id: str = "MassLiftGrip-v1"
+    # As the env's prior= (constant: the training objects' median, their spread as sigma).
+    prior: str = "oracle"
     algo: str = "ppo"  # PPO first: SB3's recommendation on CPU
     timesteps: int | None = None
     n_envs: int | None = None

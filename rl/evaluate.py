@@ -6,9 +6,9 @@ its scripted controllers episode for episode. The records hold the same fields a
 (``EPISODE_FIELDS``); the report adds Wilson intervals and a breakdown by mass quintile.
 
 Probes test whether a policy reads its prior: the same episodes again with the prior in the
-observation edited (``shuffle``: another episode's prior, a seeded permutation; ``scale:K``: the
-prior times K; ``invalid``: no prior, ``mass_prior_valid`` 0). A policy whose success does not
-move under them ignores its prior.
+observation edited (``shuffle``: another episode's prior mass, a seeded permutation;
+``scale:K``: the prior mass times K; ``invalid``: no prior, ``mass_prior_valid`` 0 and, in the v1
+envs, ``mass_prior_sigma`` 0). A policy whose success does not move under them ignores its prior.
 """
 
 from __future__ import annotations
@@ -73,8 +73,9 @@ def make_probe(spec: str, normal: list[dict[str, Any]], seed: int):
     unprobed records of the same episodes (their priors are what ``shuffle`` permutes)."""
     kind, _, arg = spec.partition(":")
     if kind == "invalid":
-        return lambda k, obs: obs | {"mass_prior": obs["mass_prior"] * 0, "mass_prior_valid":
-                                     obs["mass_prior_valid"] * 0}  # fmt: skip
+        # What the env observes without a prior: zeros, the v1 sigma included.
+        keys = ("mass_prior", "mass_prior_valid", "mass_prior_sigma")
+        return lambda k, obs: obs | {key: obs[key] * 0 for key in keys if key in obs}
     if kind == "scale":
         try:
             factor = float(arg)

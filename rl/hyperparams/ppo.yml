@@ -1,11 +1,11 @@
 # PPO hyperparameters per env id, in the RL Zoo's format: `masslift rl train` reads them, and
-# `rl_zoo3 train --algo ppo --env masslift.envs:MassLiftGrip-v0 --conf-file rl/hyperparams/ppo.yml`
+# `rl_zoo3 train --algo ppo --env masslift.envs:MassLiftGrip-v1 --conf-file rl/hyperparams/ppo.yml`
 # runs the same settings. `normalize` is VecNormalize's arguments: every observation entry but
 # the 0/1 `mass_prior_valid` flag is normalised, and so is the reward.
 
 # One decision per episode (the grip force): a one-step bandit, so gamma and GAE do not matter.
 # 8 envs x 64 steps = 512 episodes per update, 32 updates: the <= 10 minute budget on 2 cores.
-MassLiftGrip-v0:
+MassLiftGrip-v0: &grip_v0
   policy: MultiInputPolicy
   n_timesteps: 16384
   n_envs: 8
@@ -20,8 +20,13 @@ MassLiftGrip-v0:
   policy_kwargs: "dict(net_arch=[64, 64])"
   normalize: "{'norm_obs': True, 'norm_reward': True, 'norm_obs_keys': ['gripper_pos_m', 'gripper_vel_m_s', 'gripper_yaw_rad', 'gripper_target', 'finger_width_m', 'finger_force_n', 'mass_prior', 'object_pos_m', 'object_quat', 'object_vel_m_s', 'object_angvel_rad_s', 'object_com_m', 'object_dims_m']}"
 
+# MassLiftGrip-v1: the same, with the v1 observation's mass_prior_sigma normalised too.
+MassLiftGrip-v1:
+  <<: *grip_v0
+  normalize: "{'norm_obs': True, 'norm_reward': True, 'norm_obs_keys': ['gripper_pos_m', 'gripper_vel_m_s', 'gripper_yaw_rad', 'gripper_target', 'finger_width_m', 'finger_force_n', 'mass_prior', 'mass_prior_sigma', 'object_pos_m', 'object_quat', 'object_vel_m_s', 'object_angvel_rad_s', 'object_com_m', 'object_dims_m']}"
+
 # Full control (move, yaw, squeeze) for 200 steps: SB3's MuJoCo defaults at 8 envs.
-MassLift-v0:
+MassLift-v0: &lift_v0
   policy: MultiInputPolicy
   n_timesteps: 1800000
   n_envs: 8
@@ -35,3 +40,8 @@ MassLift-v0:
   clip_range: 0.2
   policy_kwargs: "dict(net_arch=[256, 256])"
   normalize: "{'norm_obs': True, 'norm_reward': True, 'norm_obs_keys': ['gripper_pos_m', 'gripper_vel_m_s', 'gripper_yaw_rad', 'gripper_target', 'finger_width_m', 'finger_force_n', 'mass_prior', 'object_pos_m', 'object_quat', 'object_vel_m_s', 'object_angvel_rad_s', 'object_com_m', 'object_dims_m']}"
+
+# MassLift-v1: the same, with the v1 observation's mass_prior_sigma normalised too.
+MassLift-v1:
+  <<: *lift_v0
+  normalize: "{'norm_obs': True, 'norm_reward': True, 'norm_obs_keys': ['gripper_pos_m', 'gripper_vel_m_s', 'gripper_yaw_rad', 'gripper_target', 'finger_width_m', 'finger_force_n', 'mass_prior', 'mass_prior_sigma', 'object_pos_m', 'object_quat', 'object_vel_m_s', 'object_angvel_rad_s', 'object_com_m', 'object_dims_m']}"

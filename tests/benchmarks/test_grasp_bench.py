@@ -1,6 +1,7 @@
 """`bench grasp` on primitives: same episodes for every prior, resume, bad input."""
 
 import json
+import math
 from pathlib import Path
 
 import pytest
@@ -199,3 +200,73 @@ def test_carry_failures_are_told_apart_from_lift_failures():
     carry_table = failure_table({"fixed": {"not placed in time": {"no prior": 2}}})
     assert carry_table.splitlines()[0].endswith("| not placed in time |")
     assert "| fixed | 0 | 0 | 0 | 0 | 2 (2 no prior) |" in carry_table
+
+
+def test_the_constant_prior_carries_the_spread_of_the_training_masses(prim_library, tmp_path):
+    import numpy as np
+
+    split = grasp.select_objects(prim_library, None)
+    masses = [a.mass_kg for a in split.train]
+    assert split.constant_sigma_log == pytest.approx(float(np.std(np.log(masses))), rel=1e-12)
+    ps = parse_priors(["constant", "constant:2", "constant:2:0.5"], [], 0.5, constant_sigma_log=0.7)
+    assert [p.env_spec for p in ps] == ["constant:0.5:0.7", "constant:2.0", "constant:2.0:0.5"]
+    assert [p.label for p in ps] == [
+        "constant 0.5 kg (median)",
+        "constant 2 kg",
+        "constant 2 kg σ=0.5",
+    ]
+    with pytest.raises(ValueError, match="needs a finite non-negative number"):
+        parse_priors(["constant:2:-0.5"], [], 0.5)
+
+
+def test_grip_z_best_is_chosen_per_prior_from_the_grid_on_training_objects(prim_library, tmp_path):
+    cfg = _cfg(prim_library, tmp_path / "z", priors=("oracle", "noisy:0.5"), tune_grip_z=True,
+               tune_episodes=2, episodes=2)  # fmt: skip
+    result = run_grasp_bench(cfg)
+    tuning = result["results"]["grip_z_tuning"]
+    assert list(tuning) == ["noisy σ=0.5"]  # the oracle's sigma is 0: z cannot matter
+    rows = tuning["noisy σ=0.5"]["candidates"]
+    assert [r["z"] for r in rows] == list(grasp.GRIP_Z_GRID) and all(
+        r["episodes"] == 2 for r in rows
+    )
+    z = tuning["noisy σ=0.5"]["z"]
+    best = max(r["success"] for r in rows)
+    # The most successes (a crush is a failure), then fewer crushes, then the smaller z.
+    ties = [r for r in rows if r["success"] == best]
+    fewest = min(r["crushed"] for r in ties)
+    assert z == min(r["z"] for r in ties if r["crushed"] == fewest)
+    label = f"noisy σ=0.5, z={z:g}"
+    assert list(result["results"]["summary"]) == ["oracle", label]
+    # Tuned on the training objects only; evaluated on the test objects with the chosen z.
+    tuned = json.loads((tmp_path / "z" / "tuning" / "noisy_0.5_z_2.5.json").read_text())
+    assert {r["object_id"] for r in tuned["records"]} == {"p0_box", "p2_box"}
+    assert {r["object_id"] for r in result["episodes"][label]} == {"p1_cyl", "p3_cyl"}
+    stored = json.loads((tmp_path / "z" / "grasp.json").read_text())
+    assert stored["results"]["grip_z_tuning"]["noisy σ=0.5"]["z"] == z
+    assert dict(stored["settings"]["priors"][1]["controller"]) == {"grip_z": z}
+    assert (
+        "Risk-aware grip" in result["markdown"] and f"noisy σ=0.5: z = {z:g}" in result["markdown"]
+    )
+    with pytest.raises(ValueError, match="choose one"):
+        _cfg(prim_library, tmp_path / "x", tune_grip_z=True,
+             controller=grasp.ControllerParams(grip_z=1.0))  # fmt: skip
+
+
+def test_a_fixed_grip_z_grips_harder_for_an_unsure_prior(prim_library, tmp_path):
+    plain = run_grasp_bench(_cfg(prim_library, tmp_path / "a", priors=("noisy:0.5",), episodes=2))
+    risky = run_grasp_bench(_cfg(prim_library, tmp_path / "b", priors=("noisy:0.5",), episodes=2,
+                                 controller=grasp.ControllerParams(grip_z=1.0)))  # fmt: skip
+    (a,), (b,) = plain["episodes"].values(), risky["episodes"].values()
+    for r, s in zip(a, b, strict=True):
+        assert r["mass_prior_kg"] == s["mass_prior_kg"] and r["mass_prior_sigma_log"] == 0.5
+        assert s["grip_command_n"] == pytest.approx(min(r["grip_command_n"] * math.exp(0.5), 150.0))
+    assert "z = 1 (σ: the prior's mass_prior_sigma)" in risky["markdown"]
+
+
+def test_bench_grasp_cli_bad_grip_z(prim_library, tmp_path, capsys):
+    from masslift.cli import main
+
+    rc = main(["bench", "grasp", "--objects", str(prim_library), "--grip-z", "high",
+               "--out", str(tmp_path / "g"), "--no-progress"])  # fmt: skip
+    assert rc == 2
+    assert "--grip-z must be a number or best, got 'high'" in capsys.readouterr().err

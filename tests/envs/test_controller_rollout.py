@@ -24,6 +24,37 @@ def test_grip_force_formula():
         ControllerConfig(friction_guess=0.0)
 
 
+def test_grip_z_zero_keeps_the_force_and_a_positive_z_grips_harder_for_an_unsure_prior():
+    plain, z0, z2 = ControllerConfig(), ControllerConfig(grip_z=0.0), ControllerConfig(grip_z=2.0)
+    for mass, offset in ((0.3, 0.0), (1.2, 0.03)):
+        before = plain.grip_force_n(mass, 150.0, offset)
+        for sigma in (0.0, 0.4, math.nan):
+            assert z0.grip_force_n(mass, 150.0, offset, sigma) == before  # exactly today's force
+        assert z2.grip_force_n(mass, 150.0, offset, 0.0) == before  # a certain prior: unchanged
+        assert z2.grip_force_n(mass, 150.0, offset, math.nan) == before  # unknown sigma: too
+        assert z2.grip_force_n(mass, 150.0, offset, 0.4) == pytest.approx(before * math.exp(0.8))
+    assert z2.grip_force_n(None, 150.0, 0.0, 0.4) == 150.0  # no prior: still the maximum
+    with pytest.raises(ValueError, match="grip_z must be a finite number, got nan"):
+        ControllerConfig(grip_z=math.nan)
+
+
+def test_the_controller_reads_sigma_from_v1_observations_and_none_from_v0(two_objects):
+    from masslift.envs.controller import ScriptedLiftController
+    from masslift.envs.lift import MassLiftEnv
+
+    forces = {}
+    for include in (False, True):
+        env = MassLiftEnv(two_objects, prior="noisy:0.5", include_prior_sigma=include)
+        obs, _ = env.reset(seed=3)
+        for z in (0.0, 1.0):
+            policy = ScriptedLiftController(env.config, ControllerConfig(grip_z=z))
+            policy.reset(env.asset)
+            policy(obs)
+            forces[include, z] = policy.grip_force_n
+    assert forces[False, 0.0] == forces[True, 0.0] == forces[False, 1.0]  # v0: no sigma, no z
+    assert forces[True, 1.0] == pytest.approx(forces[True, 0.0] * math.exp(0.5), rel=1e-6)
+
+
 def test_fixed_force_baseline_squeezes_the_same_whatever_the_mass():
     cfg = ControllerConfig(fixed_grip_force_n=12.0)
     assert {cfg.grip_force_n(m, 150.0) for m in (None, 0.01, 1.0, 50.0)} == {12.0}
@@ -55,7 +86,9 @@ def test_episode_plan_pairs_priors_and_cycles_objects():
     assert plan == episode_plan(["c", "b", "a"], 7, seed=3)  # order of the library irrelevant
     assert len({s for _, s, _ in plan}) == 7
     assert len(episode_plan(["a", "b"], 0, seed=0)) == 2  # 0: one per object
-    assert resolve_prior("constant", [1.0, 3.0, 10.0]) == "constant:3.0"
+    # The median, and the masses' spread (std of ln mass) as the constant prior's sigma.
+    spread = float(np.std(np.log([1.0, 3.0, 10.0])))
+    assert resolve_prior("constant", [1.0, 3.0, 10.0]) == f"constant:3.0:{spread!r}"
     assert resolve_prior("noisy:0.1", [1.0]) == "noisy:0.1"
 
 

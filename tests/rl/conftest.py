@@ -15,7 +15,7 @@ OBJECTS = (
 )
 
 TINY = """
-MassLiftGrip-v0:
+MassLiftGrip-v1: &tiny
   policy: MultiInputPolicy
   n_timesteps: 32
   n_envs: 1
@@ -25,6 +25,8 @@ MassLiftGrip-v0:
   learning_rate: 0.001
   policy_kwargs: "dict(net_arch=[16])"
   normalize: "{'norm_obs': True, 'norm_reward': True, 'norm_obs_keys': ['mass_prior', 'finger_force_n']}"
+MassLiftGrip-v0:
+  <<: *tiny
 """
 
 

@@ -99,8 +99,8 @@ def test_bad_input_is_named(library, tiny_hyperparams, tmp_path, capsys):
         RLTrainConfig(objects=library, out=tmp_path, algo="dqn")
     run = tmp_path / "run"
     rl_train.train(_cfg(library, run, tiny_hyperparams, timesteps=16))
-    with pytest.raises(ValueError, match="trained on MassLiftGrip-v0, not MassLift-v0"):
-        evaluate_run(run, tmp_path / "ev", episodes=1, env_id="MassLift-v0")
+    with pytest.raises(ValueError, match="trained on MassLiftGrip-v1, not MassLift-v1"):
+        evaluate_run(run, tmp_path / "ev", episodes=1, env_id="MassLift-v1")
     assert main(["rl", "eval", "--policy", str(tmp_path / "nothing")]) == 2
     assert "no run.json" in capsys.readouterr().err
 
@@ -111,7 +111,7 @@ def test_hyperparameter_strings_are_literals_only():
     with pytest.raises(ValueError, match="not a literal"):
         literal("__import__('os').system('true')", "x")
     for algo in ("ppo", "sac"):
-        for env_id in ("MassLiftGrip-v0", "MassLift-v0"):
+        for env_id in ("MassLiftGrip-v1", "MassLift-v1", "MassLiftGrip-v0", "MassLift-v0"):
             hp = load_hyperparams(algo, env_id)
             assert "mass_prior_valid" not in hp["normalize"]["norm_obs_keys"]
             assert "mass_prior" in hp["normalize"]["norm_obs_keys"]
@@ -135,7 +135,7 @@ def test_bench_grasp_puts_a_learned_policy_beside_the_scripted_priors(library, t
     assert all((a["object_id"], a["seed"]) == (b["object_id"], b["seed"]) for a, b in pairs)
     bad = GraspBenchConfig(objects=library, out=tmp_path / "b2", priors=("oracle",),
                            policies=(run,), task="carry", episodes=2, progress=False)  # fmt: skip
-    with pytest.raises(ValueError, match="acts in MassLiftGrip-v0, not in the carry task"):
+    with pytest.raises(ValueError, match="acts in MassLiftGrip-v1, not in the carry task"):
         run_grasp_bench(bad)
 
 
@@ -184,3 +184,27 @@ def test_curves_average_the_seeds_of_a_condition(library, tiny_hyperparams, tmp_
     assert (tmp_path / "c.png").stat().st_size > 1000 and (tmp_path / "c.json").exists()
     with pytest.raises(ValueError, match="a second run of .* with seed 0"):
         condition_curves([runs[0], runs[0]])
+
+
+def test_the_default_env_is_v1_and_a_v0_run_still_trains_and_evaluates(library, tiny_hyperparams,
+                                                                        tmp_path):  # fmt: skip
+    import numpy as np
+
+    from masslift.rl.config import algo_class
+
+    runs = {}
+    for env_id in ("MassLiftGrip-v1", "MassLiftGrip-v0"):
+        run = tmp_path / env_id
+        kw = {} if env_id.endswith("v1") else {"env_id": env_id}
+        rl_train.train(_cfg(library, run, tiny_hyperparams, timesteps=16, **kw))
+        assert json.loads((run / "run.json").read_text())["env_id"] == env_id
+        report = evaluate_run(run, tmp_path / f"ev_{env_id}", episodes=2, probes=("invalid",))
+        assert report["env_id"] == env_id and report["summary"]["episodes"] == 2
+        runs[env_id] = algo_class("ppo").load(str(run / "final_model.zip"), device="cpu")
+    # Each policy keeps the observation it was trained on: v1 with the prior's sigma, v0 without.
+    assert "mass_prior_sigma" in runs["MassLiftGrip-v1"].observation_space.spaces
+    assert "mass_prior_sigma" not in runs["MassLiftGrip-v0"].observation_space.spaces
+    obs = {"mass_prior": np.ones(1, np.float32), "mass_prior_valid": np.ones(1, np.float32),
+           "mass_prior_sigma": np.full(1, 0.3, np.float32)}  # fmt: skip
+    invalid = make_probe("invalid", [], 0)(0, dict(obs))
+    assert all(invalid[k][0] == 0 for k in obs)  # no prior: zeros, its sigma included
