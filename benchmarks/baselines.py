@@ -30,7 +30,7 @@ space, which the median commutes with) is again the ALDE-optimal choice.
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -153,9 +153,102 @@ class BoxDensityBaseline:
             raise ValueError("BoxDensityBaseline.fit: no training view gave a usable box")
         return cls(density_kg_m3=float(np.exp(np.median(log_rho))), n_fit_views=len(log_rho))
 
+    @classmethod
+    def from_boxes(
+        cls, boxes: Sequence[BoxEstimate], masses_kg: Sequence[float]
+    ) -> BoxDensityBaseline:
+        """The same fit from boxes already measured (``visible_box``) and their masses."""
+        log_rho = [
+            np.log(m) - np.log(b.volume_m3)
+            for b, m in zip(boxes, masses_kg, strict=True)
+            if b.volume_m3 > 0 and m > 0
+        ]
+        if not log_rho:
+            raise ValueError("BoxDensityBaseline.from_boxes: no box with a positive volume")
+        return cls(density_kg_m3=float(np.exp(np.median(log_rho))), n_fit_views=len(log_rho))
+
     def predict(self, depth_m: np.ndarray, K: np.ndarray, mask: np.ndarray) -> float:
         """Mass in kg for one view; ValueError when the view has too few object pixels."""
         volume = visible_box(depth_m, K, mask).volume_m3
         if volume <= 0:
             raise ValueError("BoxDensityBaseline.predict: the fitted box has zero volume")
         return self.density_kg_m3 * volume
+
+
+def _one_hot(values: Sequence[str], vocabulary: Sequence[str]) -> np.ndarray:
+    """``(N, len(vocabulary))`` indicators; a value outside the vocabulary is all zeros (an
+    unseen category falls back to the intercept and the box)."""
+    index = {v: i for i, v in enumerate(vocabulary)}
+    out = np.zeros((len(values), len(vocabulary)))
+    for row, v in enumerate(values):
+        if v in index:
+            out[row, index[v]] = 1.0
+    return out
+
+
+@dataclass(frozen=True)
+class StructuredBaseline:
+    """The log-linear mass model ``ln m = w . [1, ln box extents, category, material]``.
+
+    Recognising *what* an object is (category, material) and measuring *how big* it is (the
+    :func:`visible_box` of its cloud) is most of what a view says about its mass: fitted with
+    the true labels this is the privileged-label ceiling of a recogniser; fed the labels a
+    trained model predicts, it is the structured baseline an end-to-end model must match.
+    ``w`` is a ridge least-squares fit on training views (the ridge keeps rare one-hot columns
+    finite; it is tiny next to the ~1,000 views a fit sees).
+    """
+
+    weights: tuple[float, ...]
+    categories: tuple[str, ...]
+    materials: tuple[str, ...]
+    n_fit_views: int
+    ridge: float = 1e-3
+    name: str = "structured"
+
+    @staticmethod
+    def features(
+        boxes: Sequence[BoxEstimate],
+        categories: Sequence[str],
+        materials: Sequence[str],
+        vocab_categories: Sequence[str],
+        vocab_materials: Sequence[str],
+    ) -> np.ndarray:
+        """The design matrix ``(N, 4 + C + M)``."""
+        dims = np.array([[b.width_m, b.height_m, b.depth_m] for b in boxes], dtype=float)
+        if len(dims) and not np.all(dims > 0):
+            raise ValueError("StructuredBaseline: a box has a zero extent")
+        return np.hstack(
+            [
+                np.ones((len(boxes), 1)),
+                np.log(dims.reshape(-1, 3)),
+                _one_hot(categories, vocab_categories),
+                _one_hot(materials, vocab_materials),
+            ]
+        )
+
+    @classmethod
+    def fit(
+        cls,
+        boxes: Sequence[BoxEstimate],
+        categories: Sequence[str],
+        materials: Sequence[str],
+        mass_kg: Sequence[float],
+        ridge: float = 1e-3,
+    ) -> StructuredBaseline:
+        """Fit on training views: their boxes, true labels and masses."""
+        y = np.log(np.asarray(mass_kg, dtype=float))
+        if y.size < 2 or not np.all(np.isfinite(y)):
+            raise ValueError(f"StructuredBaseline.fit: need >= 2 positive masses, got {y.size}")
+        vocab_c, vocab_m = tuple(sorted(set(categories))), tuple(sorted(set(materials)))
+        X = cls.features(boxes, categories, materials, vocab_c, vocab_m)
+        penalty = ridge * len(y) * np.eye(X.shape[1])
+        penalty[0, 0] = 0.0  # no shrinkage of the intercept
+        w = np.linalg.solve(X.T @ X + penalty, X.T @ y)
+        return cls(tuple(w.tolist()), vocab_c, vocab_m, len(y), ridge)
+
+    def predict_many(
+        self, boxes: Sequence[BoxEstimate], categories: Sequence[str], materials: Sequence[str]
+    ) -> np.ndarray:
+        """Masses in kg ``(N,)`` for views with the given (true or predicted) labels."""
+        X = self.features(boxes, categories, materials, self.categories, self.materials)
+        return np.exp(X @ np.asarray(self.weights))

@@ -57,7 +57,9 @@ def register_bench(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-baselines", action="store_true", help="skip median-mass and bbox-density")
     p.add_argument("--seed", type=int, default=0, help="bootstrap and baseline-fit seed")
     p.add_argument("--batch-size", type=int, default=16, help="views per predict() call")
-    p.add_argument("--fit-views", type=int, default=500, help="training views for bbox-density")
+    p.add_argument(
+        "--fit-views", type=int, default=1500, help="training views for the fitted baselines"
+    )
     p.add_argument("--bootstrap", type=int, default=2000, help="bootstrap resamples for the CIs")
     p.add_argument("--threads", type=int, default=0, help="torch threads (0: all cores)")
     p.add_argument("--no-progress", action="store_true")
@@ -138,6 +140,17 @@ def register_bench(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--test-fraction", type=float, default=0.5)
     p.add_argument("--out", type=Path, required=True, help="folder for the views")
     p.set_defaults(func=_run_export_views)
+
+    p = sub.add_parser(
+        "scaling",
+        help="held-out ALDE of finished train runs against training objects, steps, image size",
+        description="Reads finished `masslift train` runs on one dataset that differ from a base "
+        "run in one axis each (--set max_train_objects=N, --max-steps N, --image-size N) and "
+        "writes scaling.json, scaling.md and scaling.png.",
+    )
+    p.add_argument("--runs", type=Path, nargs="+", required=True, help="run folders")
+    p.add_argument("--out", type=Path, default=Path("results/bench-scaling"))
+    p.set_defaults(func=_run_bench_scaling)
 
     p = sub.add_parser(
         "speed", help="datagen views/s, env steps/s, inference ms, training samples/s, one table"
@@ -258,6 +271,13 @@ def _run_bench_grasp(args: argparse.Namespace) -> int:
     result = run_grasp_bench(cfg)
     print(result["markdown"])
     print(f"wrote {args.out}/grasp.json, grasp.md, success_vs_prior_alde.png, episodes/")
+    return 0
+
+
+def _run_bench_scaling(args: argparse.Namespace) -> int:
+    from masslift.benchmarks.scaling import run_scaling
+
+    print(run_scaling(args.runs, args.out, _command())["markdown"])
     return 0
 
 

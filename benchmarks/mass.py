@@ -10,7 +10,13 @@ row is the ``densenet`` run, when given. Outputs in ``--out``:
   (the others, e.g. views of glass without depth, are counted and listed);
 * ``predictions.csv``: one row per test view with every predictor's mass (empty where a
   predictor failed on that view; the failures are listed in ``mass.json``);
-* ``pred_vs_true.png``, ``cumulative_alde.png``.
+* ``pred_vs_true.png``, ``cumulative_alde.png``, and ``reliability.png`` for runs that predict
+  an uncertainty (their interval coverage and NLL are in the tables too).
+
+The structured baseline (:class:`StructuredBaseline`) appears twice: with the views' true
+category and material (the ceiling of a recogniser plus the measured box) and, for each run with
+label heads, with the labels that run predicts. Runs trained with ``exclude_categories`` get a
+transfer table: ALDE on the categories they trained on and on those they never saw.
 """
 
 from __future__ import annotations
@@ -24,14 +30,22 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from masslift.benchmarks.baselines import BoxDensityBaseline, MedianMassBaseline
+from masslift.benchmarks.baselines import (
+    BoxDensityBaseline,
+    MedianMassBaseline,
+    StructuredBaseline,
+    visible_box,
+)
 from masslift.benchmarks.mass_table import (
     category_table,
     main_table,
     per_category,
     summarize_predictor,
+    transfer_table,
+    uncertainty_row,
+    uncertainty_table,
 )
-from masslift.benchmarks.plots import plot_cumulative_alde, plot_pred_vs_true
+from masslift.benchmarks.plots import plot_cumulative_alde, plot_pred_vs_true, plot_reliability
 from masslift.benchmarks.report import write_report
 from masslift.benchmarks.stats import DEFAULT_RESAMPLES
 from masslift.fileio import atomic_write_text, derive_seed
@@ -48,9 +62,10 @@ class MassBenchConfig:
     seed: int = 0
     # Views per predict() call; bigger batches amortise the per-call overhead of DenseNet.
     batch_size: int = 16
-    # Training views used to fit the box-density baseline (a seeded subset: the median
-    # density is stable long before all views are read, and reading a view costs ~10 ms).
-    fit_views: int = 500
+    # Training views used to fit the box-density and structured baselines (a seeded subset:
+    # the fits are stable long before all views are read, and reading a view costs ~10 ms;
+    # the structured model has ~40 coefficients).
+    fit_views: int = 1500
     n_resamples: int = DEFAULT_RESAMPLES
     progress: bool = True
     command: tuple[str, ...] | None = None
@@ -73,6 +88,10 @@ class _Predictor:
     source: str  # checkpoint path or a description of the fit
     masses: dict[int, float] = field(default_factory=dict)  # view index -> kg
     failures: list[dict[str, str]] = field(default_factory=list)
+    # view index -> {"sigma_log", "category", "material"}, for runs with those heads
+    extras: dict[int, dict[str, Any]] = field(default_factory=dict)
+    family: str = "none"  # the run's uncertainty head
+    excluded: tuple[str, ...] = ()  # categories the run never trained on
 
 
 def _estimator_predictor(run: Path, taken: set[str]) -> _Predictor:
@@ -85,54 +104,129 @@ def _estimator_predictor(run: Path, taken: set[str]) -> _Predictor:
     if name in taken:  # two runs of one variant: tell them apart by folder
         name = f"{name} ({ckpt.parent.name})"
 
-    def predict(items: list[dict[str, Any]]) -> np.ndarray:
-        stack = [np.stack([it[k] for it in items]) for k in ("rgb", "depth_m", "K", "mask")]
-        return np.asarray(est.predict(*stack), dtype=np.float64)  # (B,)
+    predictor = _Predictor(
+        name,
+        "estimator",
+        lambda items: np.empty(0),
+        str(ckpt),
+        family=est.config.model.heads.uncertainty,
+        excluded=est.config.exclude_categories,
+    )
 
-    return _Predictor(name, "estimator", predict, str(ckpt))
+    def predict(items: list[dict[str, Any]], indices: Sequence[int]) -> np.ndarray:
+        stack = [np.stack([it[k] for it in items]) for k in ("rgb", "depth_m", "K", "mask")]
+        details = est.predict_details(*stack)
+        for row, i in enumerate(indices):
+            extra = {
+                k: details[k][row] for k in ("sigma_log", "category", "material") if k in details
+            }
+            if extra:
+                predictor.extras[int(i)] = extra
+        return np.asarray(details["mass_kg"], dtype=np.float64)  # (B,)
+
+    predictor.predict_batch = predict
+    return predictor
 
 
 def _baseline_predictor(model: MedianMassBaseline | BoxDensityBaseline, source: str) -> _Predictor:
-    def predict(items: list[dict[str, Any]]) -> np.ndarray:
+    def predict(items: list[dict[str, Any]], indices: Sequence[int]) -> np.ndarray:
         return np.array([model.predict(it["depth_m"], it["K"], it["mask"]) for it in items])
 
     return _Predictor(model.name, "baseline", predict, source)
 
 
-def fit_baselines(train, fit_views: int, seed: int, progress: bool) -> list[_Predictor]:
-    """The median-mass and box-density baselines fitted on the training split ``train``."""
+STRUCTURED_TRUE = "structured (true labels)"
+
+
+def _structured_predictor(model: StructuredBaseline, boxes: dict[int, Any]) -> _Predictor:
+    """The structured model with the test views' true labels; keeps each view's box in
+    ``boxes`` for the rows fed with a run's predicted labels."""
+
+    def predict(items: list[dict[str, Any]], indices: Sequence[int]) -> np.ndarray:
+        found = [visible_box(it["depth_m"], it["K"], it["mask"]) for it in items]
+        boxes.update(zip((int(i) for i in indices), found, strict=True))
+        labels = [(it["category"], it["material"]) for it in items]
+        return model.predict_many(found, *zip(*labels, strict=True))
+
+    source = (
+        f"ridge fit on {model.n_fit_views} training views: ln m ~ ln box extents + "
+        f"{len(model.categories)} categories + {len(model.materials)} materials"
+    )
+    return _Predictor(STRUCTURED_TRUE, "baseline", predict, source)
+
+
+def fit_baselines(
+    train, fit_views: int, seed: int, progress: bool, exclude: Sequence[str] = ()
+) -> tuple[list[_Predictor], StructuredBaseline, dict[int, Any]]:
+    """The median-mass, box-density and structured baselines fitted on the training split
+    ``train`` (without the ``exclude``d categories, which the runs never saw either); returns
+    the predictors, the structured model and the dict its predictor fills with test boxes."""
     from tqdm import tqdm
 
     objects = train.objects
+    objects = objects[~objects["category"].isin(list(exclude))]
     median = MedianMassBaseline.fit(objects["mass_kg"].to_numpy())
     rng = np.random.default_rng(derive_seed(seed, "box-density-fit"))
-    n = min(fit_views, len(train))
-    picks = np.sort(rng.choice(len(train), size=n, replace=False))
-    views = (
-        (it["depth_m"], it["K"], it["mask"], float(it["mass_kg"]))
-        for it in (train[int(i)] for i in tqdm(picks, desc="fit box density", disable=not progress))
-    )
-    box = BoxDensityBaseline.fit(views)
-    return [
+    allowed = np.flatnonzero(~np.isin(train.views["category"].to_numpy(), list(exclude)))
+    picks = np.sort(rng.choice(allowed, size=min(fit_views, len(allowed)), replace=False))
+    fit = []
+    for i in tqdm(picks, desc="fit baselines", disable=not progress):
+        it = train[int(i)]
+        try:
+            box = visible_box(it["depth_m"], it["K"], it["mask"])
+        except ValueError:
+            continue  # too few object pixels: unpredictable at test time too
+        fit.append((box, it["category"], it["material"], float(it["mass_kg"])))
+    if not fit:
+        raise ValueError("bench mass: no training view gave a usable box for the baselines")
+    boxes_, cats, mats, masses = zip(*fit, strict=True)
+    box = BoxDensityBaseline.from_boxes(boxes_, masses)
+    structured = StructuredBaseline.fit(boxes_, cats, mats, masses)
+    test_boxes: dict[int, Any] = {}
+    predictors = [
         _baseline_predictor(
             median, f"median of {len(objects)} training objects: {median.mass_kg:.4g} kg"
         ),
         _baseline_predictor(
             box, f"{box.n_fit_views} training views: {box.density_kg_m3:.4g} kg/m^3 x box volume"
         ),
+        _structured_predictor(structured, test_boxes),
     ]
+    return predictors, structured, test_boxes
+
+
+def _with_predicted_labels(
+    structured: StructuredBaseline, boxes: dict[int, Any], run: _Predictor
+) -> _Predictor | None:
+    """The structured baseline fed ``run``'s predicted labels (None if it predicts none)."""
+    views = sorted(i for i, e in run.extras.items() if "category" in e and i in boxes)
+    if not views:
+        return None
+    out = _Predictor(
+        f"structured (labels of {run.name})",
+        "baseline",
+        lambda items, indices: np.empty(0),
+        f"{STRUCTURED_TRUE} with the category and material {run.name} predicts",
+    )
+    masses = structured.predict_many(
+        [boxes[i] for i in views],
+        [run.extras[i]["category"] for i in views],
+        [run.extras[i]["material"] for i in views],
+    )
+    out.masses = dict(zip(views, masses.tolist(), strict=True))
+    return out
 
 
 def _run_batch(pred: _Predictor, indices: Sequence[int], items: list[dict[str, Any]]) -> None:
     try:
-        masses = pred.predict_batch(items)
+        masses = pred.predict_batch(items, indices)
         results = list(zip(indices, items, masses, strict=True))
     except ValueError:
         # One bad view fails the whole batch call; retry view by view to isolate it.
         results = []
         for i, it in zip(indices, items, strict=True):
             try:
-                results.append((i, it, float(pred.predict_batch([it])[0])))
+                results.append((i, it, float(pred.predict_batch([it], [i])[0])))
             except ValueError as e:
                 pred.failures.append(
                     {"object_id": str(it["object_id"]), "view": str(it["view"]), "error": str(e)}
@@ -159,10 +253,13 @@ def run_mass_bench(cfg: MassBenchConfig) -> dict[str, Any]:
     predictors: list[_Predictor] = []
     for run in cfg.runs:
         predictors.append(_estimator_predictor(Path(run), {p.name for p in predictors}))
+    excluded = sorted({c for p in predictors for c in p.excluded})
+    structured = test_boxes = None
     if cfg.baselines:
-        predictors += fit_baselines(
-            RGBDDataset(cfg.data, split="train"), cfg.fit_views, cfg.seed, cfg.progress
+        fitted, structured, test_boxes = fit_baselines(
+            RGBDDataset(cfg.data, split="train"), cfg.fit_views, cfg.seed, cfg.progress, excluded
         )
+        predictors += fitted
 
     labels = []
     order = np.arange(len(test))
@@ -179,6 +276,10 @@ def run_mass_bench(cfg: MassBenchConfig) -> dict[str, Any]:
         for p in predictors:
             _run_batch(p, idx, items)
 
+    if structured is not None:
+        runs = [p for p in predictors if p.kind == "estimator"]
+        predictors += [q for r in runs if (q := _with_predicted_labels(structured, test_boxes, r))]
+
     table = pd.DataFrame(labels)
     results: dict[str, Any] = {"summary": {}, "per_category": {}, "predictors": {}}
     series_pred, series_alde = {}, {}
@@ -191,6 +292,9 @@ def run_mass_bench(cfg: MassBenchConfig) -> dict[str, Any]:
             "n_failed": len(p.failures),
             "failures": p.failures,
         }
+        if p.family != "none":
+            sigma = {i: e["sigma_log"] for i, e in p.extras.items()}
+            table[f"sigma_{p.name}"] = pd.Series(sigma, dtype=np.float64).reindex(range(len(table)))
     # Every row of the table is computed on the same views: those all predictors could handle
     # (a view without depth, e.g. of glass, defeats the depth-based models but not the median).
     common = table[list(cols.values())].notna().all(axis=1).to_numpy()
@@ -212,11 +316,31 @@ def run_mass_bench(cfg: MassBenchConfig) -> dict[str, Any]:
         series_alde[p.name] = np.abs(np.log(pred) - np.log(true))
     results["n_common_views"] = int(common.sum())
     results["n_excluded_views"] = int((~common).sum())
+    uncertain = [p for p in predictors if p.family != "none"]
+    results["uncertainty"] = {
+        p.name: uncertainty_row(sub, cols[p.name], f"sigma_{p.name}", p.family) for p in uncertain
+    }
+    results["transfer"] = {"excluded_categories": excluded}
+    if excluded:
+        unseen = sub["category"].isin(excluded).to_numpy()
+        for p in predictors:
+            results["transfer"][p.name] = {
+                part: summarize_predictor(
+                    true[sel], sub[cols[p.name]].to_numpy()[sel], np.asarray(groups)[sel],
+                    cfg.seed, f"{p.name}/{part}", cfg.n_resamples,
+                ) if sel.any() else None
+                for part, sel in (("seen", ~unseen), ("unseen", unseen))
+            }  # fmt: skip
 
     out = Path(cfg.out)
     atomic_write_text(out / "predictions.csv", table.to_csv(index=False, float_format="%.6g"))
     plot_pred_vs_true(out / "pred_vs_true.png", series_pred)
     plot_cumulative_alde(out / "cumulative_alde.png", series_alde)
+    if uncertain:
+        plot_reliability(
+            out / "reliability.png",
+            {p.name: results["uncertainty"][p.name]["reliability"] for p in uncertain},
+        )
     n_obj = sub["object_id"].nunique()
     markdown = (
         f"### Mass estimation on held-out objects ({len(sub)} views of {n_obj} objects)\n\n"
@@ -224,7 +348,11 @@ def run_mass_bench(cfg: MassBenchConfig) -> dict[str, Any]:
         + "\nALDE and q intervals: 95% bootstrap over objects.\n\n"
         + "### Per category: ALDE (q)\n\n"
         + category_table(results["per_category"])
+        + uncertainty_table(results["uncertainty"])
+        + transfer_table(results["transfer"])
     )
+    for row in results["uncertainty"].values():
+        row["reliability"] = [list(map(float, a)) for a in row["reliability"]]
     failed = {n: r["n_failed"] for n, r in results["predictors"].items() if r["n_failed"]}
     if failed:
         first = next(r["failures"][0] for r in results["predictors"].values() if r["failures"])

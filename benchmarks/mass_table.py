@@ -120,3 +120,61 @@ def category_table(by_category: Mapping[str, Mapping[str, Mapping[str, Any]]]) -
         )
     ]
     return markdown_table(header, rows)
+
+
+RELIABILITY_LEVELS = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95)
+
+
+def uncertainty_row(table, pred_col: str, sigma_col: str, family: str) -> dict[str, Any]:
+    """Coverage of the 50% / 90% intervals, NLL and mean sigma of one predictor's rows of
+    ``table`` (a DataFrame with ``mass_kg``), plus its reliability curve (levels, coverage)."""
+    args = (table["mass_kg"].to_numpy(), table[pred_col].to_numpy(), table[sigma_col].to_numpy())
+    row: dict[str, Any] = metrics.uncertainty_summary(*args, family)
+    levels = np.array(RELIABILITY_LEVELS)
+    observed = np.array([metrics.coverage(*args, level, family) for level in levels])
+    row["family"] = family
+    row["reliability"] = (levels, observed)
+    return row
+
+
+def uncertainty_table(rows: Mapping[str, Mapping[str, Any]]) -> str:
+    """Markdown section on interval calibration; empty without uncertain predictors."""
+    if not rows:
+        return ""
+    header = ["model", "family", "coverage 50%", "coverage 90%", "NLL (nats)", "mean sigma"]
+    body = [
+        [n, r["family"], r["coverage_50"], r["coverage_90"], r["nll"], r["mean_sigma_log"]]
+        for n, r in rows.items()
+    ]
+    return (
+        "\n### Uncertainty: coverage of the predicted intervals of ln(mass)\n\n"
+        + markdown_table(header, body)
+        + "\nA calibrated model covers 0.50 and 0.90; see reliability.png.\n"
+    )
+
+
+def transfer_table(transfer: Mapping[str, Any]) -> str:
+    """Markdown section: ALDE on seen vs never-trained categories; empty when none excluded."""
+    excluded = transfer.get("excluded_categories") or []
+    if not excluded:
+        return ""
+    header = [
+        "model",
+        "seen categories ALDE [95% CI]",
+        "held-out categories ALDE [95% CI]",
+        "objects",
+    ]
+    body = []
+    for name, parts in transfer.items():
+        if name == "excluded_categories":
+            continue
+        cells = [
+            "-" if p is None else format_ci(p["alde"], p["alde_lo"], p["alde_hi"])
+            for p in (parts["seen"], parts["unseen"])
+        ]
+        counts = "/".join("0" if p is None else str(p["n_objects"]) for p in parts.values())
+        body.append([name, *cells, counts])
+    return (
+        f"\n### Transfer: categories no run trained on ({', '.join(excluded)})\n\n"
+        + markdown_table(header, body)
+    )

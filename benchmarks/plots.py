@@ -112,6 +112,29 @@ def plot_cumulative_alde(
     return save_figure(fig, path)
 
 
+def plot_reliability(
+    path: str | os.PathLike,
+    series: Mapping[str, tuple[np.ndarray, np.ndarray]],
+    title: str = "Calibration of the predicted mass intervals (held-out objects)",
+) -> Path:
+    """``series``: model name -> (nominal levels ``(L,)``, observed coverage ``(L,)``)."""
+    if not series:
+        raise ValueError("plot_reliability: no series to plot")
+    fig = Figure(figsize=(4.8, 4.4), layout="constrained")
+    ax = fig.subplots()
+    ax.plot([0, 1], [0, 1], color="k", ls="--", lw=0.8, label="perfectly calibrated")
+    for name, (levels, observed) in series.items():
+        ax.plot(levels, observed, marker="o", ms=3, label=name)
+    ax.set_xlim(0.0, 1.0)
+    ax.set_ylim(0.0, 1.0)
+    ax.set_xlabel("nominal coverage of the central interval of ln(mass)")
+    ax.set_ylabel("observed coverage")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="upper left", fontsize=8)
+    ax.set_title(title, fontsize=10)
+    return save_figure(fig, path)
+
+
 MASSLESS = ("none", "fixed")  # baselines that give the controller no mass
 
 

@@ -130,7 +130,7 @@ def bench_train(
                 config.augment,
                 g,
             )
-            _, loss = model(batch.images, batch.points, batch.mass_kg, batch.surface)
+            _, loss = model(**batch.inputs(), **batch.targets())
             optimizer.zero_grad()
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), config.optim.grad_clip)

@@ -136,6 +136,22 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
         default=None,
         help="torch threads per process (default: CPU cores / local processes)",
     )
+    p.add_argument(
+        "--exclude-categories",
+        nargs="+",
+        default=None,
+        metavar="CATEGORY",
+        help="leave these categories out of training (the transfer check reports them)",
+    )
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="override any TrainConfig field, nested with dots (model.heads.uncertainty=laplace); "
+        "VALUE is JSON (true, 0.5, [1, 2]) or else a string; repeatable",
+    )
     p.add_argument("--no-progress", action="store_true")
 
 
@@ -175,11 +191,34 @@ def _density_override(value: str | None) -> dict:
     }
 
 
+def parse_overrides(items: list[str]) -> dict:
+    """``["a.b=1", "c=x"]`` to ``{"a.b": 1, "c": "x"}`` (JSON values, else strings)."""
+    import json
+
+    out = {}
+    for item in items:
+        key, sep, raw = item.partition("=")
+        if not sep or not key:
+            raise ValueError(f"--set {item!r}: expected FIELD=VALUE")
+        try:
+            value = json.loads(raw)
+        except json.JSONDecodeError:
+            value = raw
+        out[key.strip()] = tuple(value) if isinstance(value, list) else value
+    return out
+
+
 def build_train_config(args: argparse.Namespace):
     """The preset with the command line's overrides (the CLI only fills the dataclasses)."""
     from masslift.estimator.config import preset, with_overrides
 
     config = preset(args.preset, args.model)
+    excluded = getattr(args, "exclude_categories", None)
+    config = with_overrides(
+        config,
+        exclude_categories=None if excluded is None else tuple(excluded),
+        **parse_overrides(getattr(args, "overrides", [])),
+    )
     return with_overrides(
         config,
         epochs=args.epochs,
@@ -253,7 +292,10 @@ def run_eval(args: argparse.Namespace) -> int:
         progress=True,
     )
     predictions = predict_cache(model_from_checkpoint(state), cache, config)
-    metrics = write_report(path.parent, args.split, config.model.variant, predictions)
+    family = config.model.heads.uncertainty
+    metrics = write_report(
+        path.parent, args.split, config.model.variant, predictions, family=family
+    )
     if cache.skipped:
         print(
             f"eval: skipped {len(cache.skipped)} unusable views, first: {cache.skipped[0]['error']}"

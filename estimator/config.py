@@ -83,6 +83,15 @@ class TrainConfig:
     checkpoint_every_steps: int = 0
     # Views per forward pass at evaluation.
     eval_batch_size: int = 64
+    # Categories left out of training entirely, so that evaluation can report ALDE on object
+    # kinds the model has never seen (the transfer check).
+    exclude_categories: tuple[str, ...] = ()
+    # Share of the training objects held out (object level, seeded) to calibrate the predicted
+    # sigma after training; views the model trained on would make it overconfident.
+    calibration_fraction: float = 0.0
+    # Train on at most this many training objects (0: all), the first in a seeded order, so
+    # smaller budgets are subsets of larger ones (the scaling study's data axis).
+    max_train_objects: int = 0
     preset: str = "paper"
 
     def __post_init__(self) -> None:
@@ -101,6 +110,10 @@ class TrainConfig:
             raise ValueError(f"bn_recalibration_views={self.bn_recalibration_views} must be >= 0")
         if self.eval_batch_size < 1:
             raise ValueError(f"eval_batch_size={self.eval_batch_size} must be >= 1")
+        if self.max_train_objects < 0:
+            raise ValueError(f"max_train_objects={self.max_train_objects} must be >= 0")
+        if not 0 <= self.calibration_fraction < 1:
+            raise ValueError(f"calibration_fraction={self.calibration_fraction} must be in [0, 1)")
 
 
 # Per point encoder, for the cpu preset: points read, and the step budget that keeps a

@@ -10,7 +10,7 @@ A view that cannot be read or fails validation is recorded in ``skipped`` and le
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -105,9 +105,36 @@ class ViewCache:
     surface_counts: torch.Tensor | None  # (V,) real surface points per view
     labels: dict[str, list[str]]  # LABELS -> one string per view
     skipped: list[dict[str, Any]] = field(default_factory=list)
+    # (V, 2) category and material indices into a model's vocabularies, -1 outside them
+    # (set by with_vocabularies for models with label heads).
+    label_ids: torch.Tensor | None = None
 
     def __len__(self) -> int:
         return int(self.mass_kg.shape[0])
+
+    def with_vocabularies(self, categories: Sequence[str], materials: Sequence[str]) -> ViewCache:
+        """This cache with ``label_ids`` for the given vocabularies (shares the tensors)."""
+        ids = [
+            [vocab.index(v) if v in vocab else -1 for v in self.labels[key]]
+            for key, vocab in (("category", list(categories)), ("material", list(materials)))
+        ]
+        return replace(self, label_ids=torch.tensor(ids, dtype=torch.long).T.reshape(-1, 2))
+
+    def subset(self, keep: np.ndarray) -> ViewCache:
+        """The views where ``keep (V,)`` is True, as a new cache (skipped records kept)."""
+        idx = torch.from_numpy(np.flatnonzero(np.asarray(keep, dtype=bool)))
+        take = lambda t: None if t is None else t[idx]  # noqa: E731
+        return ViewCache(
+            images=self.images[idx],
+            points_m=self.points_m[idx],
+            counts=self.counts[idx],
+            mass_kg=self.mass_kg[idx],
+            surface_m=take(self.surface_m),
+            surface_counts=take(self.surface_counts),
+            labels={k: [v[i] for i in idx.tolist()] for k, v in self.labels.items()},
+            skipped=list(self.skipped),
+            label_ids=take(self.label_ids),
+        )
 
 
 def build_cache(
@@ -158,10 +185,27 @@ class Batch:
     points: torch.Tensor | None  # (B, N, 3) preprocessed clouds; None for RGB-only models
     mass_kg: torch.Tensor  # (B,)
     surface: torch.Tensor | None  # (B, T, 3) reconstruction target in the clouds' frame
+    geometry: torch.Tensor | None = None  # (B, 3) the clouds' ln principal extents, metres
+    labels: torch.Tensor | None = None  # (B, 2) category / material ids, -1 unknown
 
     def to(self, device: torch.device) -> Batch:
         move = lambda t: None if t is None else t.to(device, non_blocking=True)  # noqa: E731
-        return Batch(move(self.images), move(self.points), move(self.mass_kg), move(self.surface))
+        return Batch(
+            move(self.images),
+            move(self.points),
+            move(self.mass_kg),
+            move(self.surface),
+            move(self.geometry),
+            move(self.labels),
+        )
+
+    def inputs(self) -> dict[str, torch.Tensor | None]:
+        """The model's keyword inputs (no targets)."""
+        return {"images": self.images, "points": self.points, "geometry": self.geometry}
+
+    def targets(self) -> dict[str, torch.Tensor | None]:
+        """The model's keyword targets."""
+        return {"mass_kg": self.mass_kg, "surface": self.surface, "labels": self.labels}
 
 
 def make_batch(
@@ -190,7 +234,7 @@ def make_batch(
             [view_seed(seed, ids[i], views[i], purpose) for i in idx.tolist()], m
         )
 
-    points = surface = None
+    points = surface = geometry = None
     if need_points or need_surface:
         cloud = sample_point_cloud(
             cache.points_m[idx],
@@ -200,6 +244,7 @@ def make_batch(
             preprocess.point_scale_m,
         )
         points = cloud.points if need_points else None
+        geometry = cloud.log_extent_m if need_points else None
         if need_surface and cache.surface_m is not None:
             full = cache.surface_m[idx]  # (B, T, 3)
             chosen, _ = choose_points(
@@ -213,7 +258,15 @@ def make_batch(
     images = cache.images[idx]
     if augment is not None:
         images, points, surface = augment_batch(images, points, surface, augment, generator)
-    return Batch(normalize_images(images, preprocess), points, cache.mass_kg[idx].float(), surface)
+    labels = None if cache.label_ids is None else cache.label_ids[idx]
+    return Batch(
+        normalize_images(images, preprocess),
+        points,
+        cache.mass_kg[idx].float(),
+        surface,
+        geometry,
+        labels,
+    )
 
 
 def epoch_batches(

@@ -10,7 +10,7 @@ import torch
 
 from masslift.estimator.config import TrainConfig
 from masslift.estimator.data import LABELS, ViewCache, make_batch
-from masslift.estimator.metrics import format_table, summarize
+from masslift.estimator.metrics import format_table, summarize, uncertainty_summary
 from masslift.estimator.model import MassModel
 from masslift.fileio import atomic_write_json, atomic_write_text
 
@@ -37,26 +37,45 @@ def predict_cache(
                 need_surface=False,
                 seed=config.seed,
             ).to(torch.device(device))
-            pred, _ = model(batch.images, batch.points)
-            rows.append(
-                pd.DataFrame(
-                    {
-                        **{name: [cache.labels[name][i] for i in idx.tolist()] for name in LABELS},
-                        "mass_kg": cache.mass_kg[idx].numpy(),
-                        "pred_mass_kg": pred.mass_kg.double().cpu().numpy(),
-                        "pred_density_kg_m3": pred.density_kg_m3.double().cpu().numpy(),
-                        "pred_volume_m3": pred.volume_m3.double().cpu().numpy(),
-                    }
+            pred, _ = model(**batch.inputs())
+            columns = {
+                **{name: [cache.labels[name][i] for i in idx.tolist()] for name in LABELS},
+                "mass_kg": cache.mass_kg[idx].numpy(),
+                "pred_mass_kg": pred.mass_kg.double().cpu().numpy(),
+                "pred_density_kg_m3": pred.density_kg_m3.double().cpu().numpy(),
+                "pred_volume_m3": pred.volume_m3.double().cpu().numpy(),
+            }
+            if pred.sigma_log is not None:
+                columns["pred_sigma_log"] = pred.sigma_log.double().cpu().numpy()
+            if pred.category_logits is not None:
+                columns["pred_category"] = predicted_labels(
+                    pred.category_logits, config.model.categories
                 )
-            )
+                columns["pred_material"] = predicted_labels(
+                    pred.material_logits, config.model.materials
+                )
+            rows.append(pd.DataFrame(columns))
     finally:
         model.train(was_training)
     return pd.concat(rows, ignore_index=True)
 
 
-def metrics_of(predictions: pd.DataFrame) -> dict[str, float]:
-    """The metric summary of a :func:`predict_cache` table."""
-    return summarize(predictions["mass_kg"].to_numpy(), predictions["pred_mass_kg"].to_numpy())
+def predicted_labels(logits: torch.Tensor, vocabulary: tuple[str, ...]) -> list[str]:
+    """The most likely label of each row of ``logits (B, C)``."""
+    return [vocabulary[i] for i in logits.argmax(dim=1).tolist()]
+
+
+def metrics_of(predictions: pd.DataFrame, family: str = "laplace") -> dict[str, float]:
+    """The metric summary of a :func:`predict_cache` table; with predicted sigmas, their
+    interval coverage and NLL too (``family``: the model's uncertainty head)."""
+    true, pred = predictions["mass_kg"].to_numpy(), predictions["pred_mass_kg"].to_numpy()
+    out = summarize(true, pred)
+    if "pred_sigma_log" in predictions:
+        out |= uncertainty_summary(true, pred, predictions["pred_sigma_log"].to_numpy(), family)
+    for key in ("category", "material"):
+        if f"pred_{key}" in predictions:
+            out[f"{key}_accuracy"] = float((predictions[f"pred_{key}"] == predictions[key]).mean())
+    return out
 
 
 def constant_baseline(train_mass_kg: np.ndarray, test_mass_kg: np.ndarray) -> dict[str, float]:
@@ -73,10 +92,11 @@ def write_report(
     name: str,
     predictions: pd.DataFrame,
     extra_rows: dict | None = None,
+    family: str = "laplace",
 ) -> dict[str, float]:
     """Write ``eval_<split>.json``, ``eval_<split>.md`` and ``predictions_<split>.csv``; return the metrics."""
     out_dir = Path(out_dir)
-    metrics = metrics_of(predictions)
+    metrics = metrics_of(predictions, family)
     rows = {name: metrics, **(extra_rows or {})}
     atomic_write_json(out_dir / f"eval_{split}.json", rows)
     atomic_write_text(out_dir / f"eval_{split}.md", format_table(rows))

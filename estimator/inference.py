@@ -1,8 +1,12 @@
 """Inference API for the environments: mass from one RGB-D view, or from a batch of views.
 
     est = MassEstimator.from_checkpoint("runs/pointnet/final.pt")
-    mass_kg = est.predict(rgb, depth_m, K, mask)            # one view -> float
-    masses = est.predict(rgbs, depths, Ks, masks)          # leading batch dim -> np.ndarray
+    est.predict(rgb, depth_m, K, mask)            # one view -> MassEstimate of floats
+    est.predict(rgbs, depths, Ks, masks)          # leading batch dim -> MassEstimate of (B,)
+    est.predict_views(rgbs, depths, Ks, masks)    # K views of one object, fused -> floats
+
+``MassEstimate.sigma_log`` is the standard deviation of ln(mass) the model predicts (NaN for a
+model without an uncertainty head).
 
 Inputs follow the dataset contract: rgb uint8 (H, W, 3), planar depth in metres float (H, W),
 K (3, 3), mask bool (H, W). Preprocessing is the checkpoint's own (the same functions as in
@@ -19,6 +23,8 @@ import torch
 
 from masslift.estimator.checkpoint import load_checkpoint, model_from_checkpoint
 from masslift.estimator.config import TrainConfig
+from masslift.estimator.evaluate import predicted_labels
+from masslift.estimator.fusion import MassEstimate, fuse_views
 from masslift.estimator.model import MassModel, MassPrediction
 from masslift.estimator.pointcloud import keys_from_seeds, pad_point_sets, sample_point_cloud
 from masslift.estimator.preprocess import normalize_images, prepare_view
@@ -42,24 +48,47 @@ class MassEstimator:
 
     def predict(
         self, rgb: np.ndarray, depth_m: np.ndarray, K: np.ndarray, mask: np.ndarray
-    ) -> float | np.ndarray:
-        """Mass in kg: a float for one view, ``(B,)`` float64 for inputs with a leading batch dim."""
+    ) -> MassEstimate:
+        """Mass in kg and sigma of ln(mass): floats for one view, ``(B,)`` float64 arrays for
+        inputs with a leading batch dim."""
         pred, single = self._run(rgb, depth_m, K, mask)
-        masses = pred.mass_kg.double().cpu().numpy()
+        masses = pred.mass_kg.double().cpu().numpy()  # (B,)
         if not np.all(np.isfinite(masses)):
             raise ValueError(f"model produced a non-finite mass {masses}: the checkpoint is broken")
-        return float(masses[0]) if single else masses
+        sigma = np.full_like(masses, np.nan)
+        if pred.sigma_log is not None:
+            sigma = pred.sigma_log.double().cpu().numpy()
+        if single:
+            return MassEstimate(float(masses[0]), float(sigma[0]))
+        return MassEstimate(masses, sigma)
+
+    def predict_views(
+        self, rgbs: np.ndarray, depths_m: np.ndarray, Ks: np.ndarray, masks: np.ndarray
+    ) -> MassEstimate:
+        """One estimate from K views ``(K, H, W, ...)`` of the same object (``fuse_views``)."""
+        if np.asarray(rgbs).ndim != 4:
+            raise ValueError(f"predict_views needs (K, H, W, 3) rgbs, got {np.shape(rgbs)}")
+        est = self.predict(rgbs, depths_m, Ks, masks)
+        return fuse_views(est.mass_kg, est.sigma_log)
 
     def predict_details(
         self, rgb: np.ndarray, depth_m: np.ndarray, K: np.ndarray, mask: np.ndarray
-    ) -> dict[str, np.ndarray]:
-        """Mass, density and volume, each ``(B,)`` (B = 1 for a single view)."""
+    ) -> dict[str, np.ndarray | list[str]]:
+        """Mass, density, volume (and sigma, predicted category and material where the model
+        has those heads), each ``(B,)`` (B = 1 for a single view)."""
         pred, _ = self._run(rgb, depth_m, K, mask)
-        return {
+        out: dict[str, np.ndarray | list[str]] = {
             "mass_kg": pred.mass_kg.double().cpu().numpy(),
             "density_kg_m3": pred.density_kg_m3.double().cpu().numpy(),
             "volume_m3": pred.volume_m3.double().cpu().numpy(),
         }
+        if pred.sigma_log is not None:
+            out["sigma_log"] = pred.sigma_log.double().cpu().numpy()
+        if pred.category_logits is not None:
+            model = self.config.model
+            out["category"] = predicted_labels(pred.category_logits, model.categories)
+            out["material"] = predicted_labels(pred.material_logits, model.materials)
+        return out
 
     def _run(self, rgb, depth_m, K, mask) -> tuple[MassPrediction, bool]:
         views, single = _as_views(rgb, depth_m, K, mask)
@@ -70,14 +99,15 @@ class MassEstimator:
             images.append(image)
             clouds.append(points)
         batch_images = normalize_images(torch.from_numpy(np.stack(images)), p).to(self.device)
-        points = None
+        points = geometry = None
         if self.model.points is not None:
             padded, counts = pad_point_sets(clouds)
             keys = keys_from_seeds([self.cloud_seed] * len(clouds), padded.shape[1])
             cloud = sample_point_cloud(padded, counts, keys, p.n_points, p.point_scale_m)
             points = cloud.points.to(self.device)
+            geometry = cloud.log_extent_m.to(self.device)
         with torch.inference_mode():
-            pred, _ = self.model(batch_images, points)
+            pred, _ = self.model(batch_images, points, geometry=geometry)
         return pred, single
 
 

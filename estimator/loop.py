@@ -16,6 +16,7 @@ from masslift.estimator.config import TrainConfig, learning_rate
 from masslift.estimator.data import ViewCache, epoch_batches, make_batch
 from masslift.estimator.distributed import DistEnv, gather_objects, mean_across, state_checksum
 from masslift.estimator.evaluate import constant_baseline, metrics_of, predict_cache, write_report
+from masslift.estimator.metrics import calibration_scale
 from masslift.estimator.model import MassModel, recalibrate_batchnorm
 from masslift.fileio import atomic_write_text, derive_seed
 
@@ -30,6 +31,7 @@ class Trainer:
     net: torch.nn.Module  # the DDP wrapper, or the model itself in a single process
     optimizer: torch.optim.Optimizer
     caches: list[ViewCache]  # one per training source
+    calibration: list[ViewCache]  # held-out training objects for the sigma calibration
     test_cache: ViewCache | None
     out: Path
     history: list[dict[str, Any]] = field(default_factory=list)
@@ -90,7 +92,7 @@ class Trainer:
         ).to(self.env.device)
         for group in self.optimizer.param_groups:
             group["lr"] = learning_rate(step, self.total_steps, cfg.optim)
-        pred, loss = self.net(batch.images, batch.points, batch.mass_kg, batch.surface)
+        pred, loss = self.net(**batch.inputs(), **batch.targets())
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(self.model.parameters(), cfg.optim.grad_clip)
@@ -148,7 +150,8 @@ class Trainer:
     def test_metrics(self) -> dict[str, float]:
         if self.test_cache is None:
             return {}
-        return metrics_of(predict_cache(self.model, self.test_cache, self.config, self.env.device))
+        predictions = predict_cache(self.model, self.test_cache, self.config, self.env.device)
+        return metrics_of(predictions, self.config.model.heads.uncertainty)
 
     def recalibrate(self) -> None:
         """BatchNorm statistics from up to ``bn_recalibration_views`` training views."""
@@ -173,15 +176,34 @@ class Trainer:
                         need_surface=False,
                         seed=cfg.seed,
                     ).to(self.env.device)
-                    yield batch.images, batch.points
+                    yield batch.inputs()
 
         recalibrate_batchnorm(self.model, inputs())
 
+    def calibrate_sigma(self) -> dict[str, float]:
+        """Scale the predicted sigma so that its 90% intervals cover 90% of the calibration
+        views (held-out training objects); returns the fit, for the report."""
+        heads = self.model.heads
+        heads.sigma_scale.fill_(1.0)
+        frames = [
+            predict_cache(self.model, c, self.config, self.env.device) for c in self.calibration
+        ]
+        table = pd.concat(frames, ignore_index=True)
+        args = (table["mass_kg"], table["pred_mass_kg"], table["pred_sigma_log"])
+        family = self.config.model.heads.uncertainty
+        scale = calibration_scale(*(a.to_numpy() for a in args), 0.9, family)
+        heads.sigma_scale.fill_(scale)
+        return {"sigma_scale": scale, "calibration_views": len(table)}
+
     def finish(self, step: int) -> dict[str, Any] | None:
-        """Final model: BatchNorm recalibration, rank agreement check, test metrics, final.pt."""
+        """Final model: BatchNorm recalibration, sigma calibration, rank agreement check, test
+        metrics, final.pt."""
         env = self.env
         if self.config.bn_recalibration_views:
             self.recalibrate()
+        calibration = {}
+        if self.model.heads.scale is not None and self.calibration:
+            calibration = self.calibrate_sigma()
         checksums = None
         if env.world > 1:
             # DDP syncs gradients, not BatchNorm statistics: make every rank hold rank 0's model.
@@ -196,7 +218,17 @@ class Trainer:
             train_mass = torch.cat([c.mass_kg for c in self.caches]).numpy()
             baseline = constant_baseline(train_mass, predictions["mass_kg"].to_numpy())
             extra = {"constant (train median)": baseline}
-            metrics = write_report(self.out, "test", self.config.model.variant, predictions, extra)
+            metrics = write_report(
+                self.out,
+                "test",
+                self.config.model.variant,
+                predictions,
+                extra,
+                family=self.config.model.heads.uncertainty,
+            )
+            seen = {i for c in self.caches for i in c.labels["object_id"]}
+            size = {"train_objects": len(seen), "train_views": sum(len(c) for c in self.caches)}
+            metrics = {**metrics, **calibration, **size, "steps": step}
         distributed = {"world_size": env.world, "rank_checksums": checksums}
         self.save("final.pt", step, self.config.epochs, metrics, distributed)
         if env.world > 1:

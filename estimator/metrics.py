@@ -12,6 +12,9 @@ per-batch MnRE/q and its N + 1), and add the median ALDE and r^2 of log mass.
 
 from __future__ import annotations
 
+import math
+from statistics import NormalDist
+
 import numpy as np
 
 METRIC_NAMES = ("alde", "ape", "mnre", "q", "median_alde", "r2_log", "n")
@@ -94,3 +97,79 @@ def format_table(rows: dict[str, dict[str, float]]) -> str:
             f"{m['median_alde']:.3f} | {m['r2_log']:.3f} | {int(m['n'])} |"
         )
     return "\n".join(lines) + "\n"
+
+
+# --- Uncertainty: sigma is the standard deviation of ln(mass) the model predicts. -----------
+
+FAMILIES = ("laplace", "gaussian")
+
+
+def _check_family(family: str) -> None:
+    if family not in FAMILIES:
+        raise ValueError(f"family={family!r}: expected one of {FAMILIES}")
+
+
+def interval_halfwidth(level: float, family: str) -> float:
+    """Half-width, in units of sigma, of the central ``level`` interval of ln(mass).
+
+    Laplace with scale b = sigma / sqrt(2): P(|e| <= t b) = 1 - exp(-t). Gaussian: the
+    (1 + level) / 2 quantile of the standard normal."""
+    _check_family(family)
+    if not 0 < level < 1:
+        raise ValueError(f"level={level} must be in (0, 1)")
+    if family == "laplace":
+        return -math.log1p(-level) / math.sqrt(2.0)
+    return NormalDist().inv_cdf(0.5 + level / 2.0)
+
+
+def coverage(
+    true_kg: np.ndarray, pred_kg: np.ndarray, sigma_log: np.ndarray, level: float, family: str
+) -> float:
+    """Share of samples whose true mass lies in the predicted central ``level`` interval."""
+    errors = alde(true_kg, pred_kg)
+    s = _check_sigma(sigma_log, errors.shape)
+    return float(np.mean(errors <= interval_halfwidth(level, family) * s))
+
+
+def nll(true_kg: np.ndarray, pred_kg: np.ndarray, sigma_log: np.ndarray, family: str) -> float:
+    """Mean negative log-likelihood of ln(true mass) under the predicted distribution (nats)."""
+    _check_family(family)
+    errors = alde(true_kg, pred_kg)
+    s = _check_sigma(sigma_log, errors.shape)
+    if family == "laplace":
+        b = s / math.sqrt(2.0)
+        return float(np.mean(errors / b + np.log(2.0 * b)))
+    return float(np.mean(0.5 * (errors / s) ** 2 + np.log(s) + 0.5 * math.log(2.0 * math.pi)))
+
+
+def _check_sigma(sigma_log: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    s = np.asarray(sigma_log, dtype=np.float64)
+    if s.shape != shape:
+        raise ValueError(f"sigma_log has shape {s.shape}, the masses {shape}")
+    if not np.all(np.isfinite(s) & (s > 0)):
+        bad = int(np.flatnonzero(~(np.isfinite(s) & (s > 0)))[0])
+        raise ValueError(f"sigma_log must be finite and > 0, sample {bad} is {s[bad]}")
+    return s
+
+
+def calibration_scale(
+    true_kg: np.ndarray, pred_kg: np.ndarray, sigma_log: np.ndarray, level: float, family: str
+) -> float:
+    """The factor c for which the ``level`` intervals of ``c * sigma`` cover exactly ``level``
+    of these samples (held-out views: split-conformal calibration of the scale)."""
+    errors = alde(true_kg, pred_kg)
+    s = _check_sigma(sigma_log, errors.shape)
+    ratio = np.quantile(errors / s, level)
+    return float(max(ratio, 1e-6) / interval_halfwidth(level, family))
+
+
+def uncertainty_summary(
+    true_kg: np.ndarray, pred_kg: np.ndarray, sigma_log: np.ndarray, family: str
+) -> dict[str, float]:
+    """Coverage of the 50% and 90% intervals, NLL, and the mean predicted sigma."""
+    return {
+        "coverage_50": coverage(true_kg, pred_kg, sigma_log, 0.5, family),
+        "coverage_90": coverage(true_kg, pred_kg, sigma_log, 0.9, family),
+        "nll": nll(true_kg, pred_kg, sigma_log, family),
+        "mean_sigma_log": float(np.mean(sigma_log)),
+    }

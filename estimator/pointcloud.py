@@ -71,6 +71,9 @@ class SampledCloud:
     points: torch.Tensor  # (B, n_points, 3) centred, divided by scale_m, padded with zeros
     centroid_m: torch.Tensor  # (B, 3) camera-frame mean of the kept points, metres
     n_valid: torch.Tensor  # (B,) number of real (not padding) points
+    # (B, 3) ln of the kept points' standard deviations along their principal axes, largest
+    # first, in ln metres: the object's visible size, which every later step keeps.
+    log_extent_m: torch.Tensor
 
 
 def sample_point_cloud(
@@ -93,7 +96,26 @@ def sample_point_cloud(
     centred = torch.where(keep, chosen - centroid.unsqueeze(1), torch.zeros_like(chosen))
     out = torch.zeros(batch, n_points, 3, dtype=points_m.dtype)
     out[:, : chosen.shape[1]] = centred / scale_m
-    return SampledCloud(points=out, centroid_m=centroid, n_valid=n_valid)
+    return SampledCloud(
+        points=out,
+        centroid_m=centroid,
+        n_valid=n_valid,
+        log_extent_m=principal_log_std(centred, n_valid),
+    )
+
+
+# Floor on a principal standard deviation: a flat face seen head-on has ~0 relief, and the
+# Kinect's 1 mm depth quantisation is the size below which nothing is measured anyway.
+MIN_EXTENT_M = 1e-3
+
+
+def principal_log_std(centred_m: torch.Tensor, n_valid: torch.Tensor) -> torch.Tensor:
+    """``(B, 3)`` ln standard deviations along the principal axes, largest first, of centred
+    clouds ``(B, M, 3)`` whose padding rows are zero (they add nothing to the sums)."""
+    x = centred_m.double()
+    cov = x.transpose(1, 2) @ x / n_valid.clamp(min=1).to(x.dtype).view(-1, 1, 1)  # (B, 3, 3)
+    variances = torch.linalg.eigvalsh(cov).flip(-1).clamp(min=MIN_EXTENT_M**2)  # (B, 3)
+    return (0.5 * variances.log()).to(centred_m.dtype)
 
 
 def choose_points(

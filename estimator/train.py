@@ -31,7 +31,8 @@ from masslift.estimator.data import ViewCache, build_cache
 from masslift.estimator.density_fit import dataset_objects, fit_density_activation, object_densities
 from masslift.estimator.distributed import DistEnv, init_distributed
 from masslift.estimator.loop import Trainer
-from masslift.estimator.model import MassModel, build_model, seeded_torch
+from masslift.estimator.model import BOX_LN_SIDE_PER_STD, MassModel, build_model, seeded_torch
+from masslift.estimator.pointcloud import keys_from_generator, sample_point_cloud
 from masslift.fileio import atomic_write_json, derive_seed
 
 
@@ -52,8 +53,11 @@ def fit_density_on(config: TrainConfig, sources: list[TrainSource]) -> TrainConf
     return with_overrides(config, **{"model.heads.density": fitted})
 
 
-def init_heads_on(model: MassModel, sources: list[TrainSource], caches: list[ViewCache]) -> None:
-    """Start the heads at the training split's median density and median view mass."""
+def init_heads_on(
+    model: MassModel, sources: list[TrainSource], caches: list[ViewCache], config: TrainConfig
+) -> None:
+    """Start the heads at the training split's median density, median view mass and, for a
+    model that measures its cloud, the median measured box."""
     tables = [dataset_objects(s.dataset) for s in sources if hasattr(s.dataset, "objects")]
     if tables:
         density = float(np.median(object_densities(pd.concat(tables, ignore_index=True), "solid")))
@@ -61,7 +65,75 @@ def init_heads_on(model: MassModel, sources: list[TrainSource], caches: list[Vie
         act = model.config.heads.density
         density = float(np.exp(act.log_density(act.c + 0.5)))
     mass = float(torch.cat([c.mass_kg for c in caches]).median())
-    model.heads.init_outputs(density, mass)
+    box = None
+    if model.config.geometry:
+        p = config.preprocess
+        g = torch.Generator().manual_seed(derive_seed(config.seed, "init-box"))
+        log_box = torch.cat(
+            [
+                sample_point_cloud(
+                    c.points_m,
+                    c.counts,
+                    keys_from_generator(c.points_m.shape[:2], g),
+                    p.n_points,
+                    1.0,
+                ).log_extent_m.sum(1)
+                for c in caches
+            ]
+        )
+        box = float((log_box.median() + 3 * BOX_LN_SIDE_PER_STD).exp())
+    model.heads.init_outputs(density, mass, box_m3=box)
+
+
+def split_training_caches(
+    config: TrainConfig, caches: list[ViewCache]
+) -> tuple[list[ViewCache], list[ViewCache]]:
+    """Drop ``exclude_categories`` and hold out ``calibration_fraction`` of the remaining
+    objects (seeded, object-level, like datagen's split): ``(training, calibration)``."""
+    train, calibration = [], []
+    chosen = None
+    if config.max_train_objects:
+        # The first N training objects in a seeded order: smaller budgets are subsets of larger.
+        ids = {i for c in caches for i in c.labels["object_id"]}
+        candidates = [
+            i for i in ids if _unit(config.seed, "calibration", i) >= config.calibration_fraction
+        ]
+        chosen = set(
+            sorted(candidates, key=lambda i: derive_seed(config.seed, "subset", i))[
+                : config.max_train_objects
+            ]
+        )
+    for c in caches:
+        ids = np.asarray(c.labels["object_id"])
+        kept = ~np.isin(np.asarray(c.labels["category"]), list(config.exclude_categories))
+        unit = np.array([_unit(config.seed, "calibration", i) for i in ids])
+        held = kept & (unit < config.calibration_fraction)
+        used = kept & ~held
+        if chosen is not None:
+            used &= np.isin(ids, list(chosen))
+        train.append(c.subset(used))
+        if held.any():
+            calibration.append(c.subset(held))
+    if not any(len(c) >= 2 for c in train):
+        raise ValueError(
+            f"no training views left after excluding {list(config.exclude_categories)} and "
+            f"holding out {config.calibration_fraction:.0%} for calibration"
+        )
+    return [c for c in train if len(c)], calibration
+
+
+def _unit(*parts: object) -> float:
+    """A uniform number in [0, 1) from ``derive_seed``'s 63 bits."""
+    return derive_seed(*parts) / 2**63
+
+
+def with_vocabularies(config: TrainConfig, caches: list[ViewCache]) -> TrainConfig:
+    """``config`` with the label heads' vocabularies set to the training views' labels."""
+    if config.model.label_weight <= 0:
+        return config
+    cats = tuple(sorted({v for c in caches for v in c.labels["category"]}))
+    mats = tuple(sorted({v for c in caches for v in c.labels["material"]}))
+    return with_overrides(config, **{"model.categories": cats, "model.materials": mats})
 
 
 def _resume_state(config: TrainConfig, out: Path) -> tuple[TrainConfig, dict | None]:
@@ -73,6 +145,14 @@ def _resume_state(config: TrainConfig, out: Path) -> tuple[TrainConfig, dict | N
     saved: TrainConfig = state["config"]
     if config.density_source == "data":  # the fit is part of the run, not of the request
         config = with_overrides(config, **{"model.heads.density": saved.model.heads.density})
+    if config.model.label_weight > 0:  # so are the label vocabularies
+        config = with_overrides(
+            config,
+            **{
+                "model.categories": saved.model.categories,
+                "model.materials": saved.model.materials,
+            },
+        )
     if saved != config:
         a, b = to_dict(saved), to_dict(config)
         diff = sorted(k for k in a if a[k] != b[k])
@@ -91,8 +171,9 @@ def _caches(
     workers: int,
     progress: bool,
     out: Path,
-) -> tuple[list[ViewCache], ViewCache | None]:
-    """Read the training sources (every rank) and the test split (rank 0); log skipped views."""
+) -> tuple[list[ViewCache], list[ViewCache], ViewCache | None]:
+    """Read the training sources (every rank) and the test split (rank 0); log skipped views.
+    Returns the training caches, the calibration caches and the test cache."""
     show = progress and env.is_main
     started = time.perf_counter()
     caches = [
@@ -130,7 +211,8 @@ def _caches(
             print(
                 f"train: skipped {n} unusable views (see {out / 'skipped.json'})", file=sys.stderr
             )
-    return caches, test_cache
+    caches, calibration = split_training_caches(config, caches)
+    return caches, calibration, test_cache
 
 
 def train(
@@ -159,9 +241,16 @@ def train(
     config, state = _resume_state(config, out)
     if state is None and config.density_source == "data":
         config = fit_density_on(config, sources)
+    caches, calibration, test_cache = _caches(
+        config, sources, test_dataset, env, workers, progress, out
+    )
+    if state is None:
+        config = with_vocabularies(config, caches)
+    if config.model.label_heads:
+        vocab = (config.model.categories, config.model.materials)
+        caches = [c.with_vocabularies(*vocab) for c in caches]
     if env.is_main:
         atomic_write_json(out / "config.json", to_dict(config))
-    caches, test_cache = _caches(config, sources, test_dataset, env, workers, progress, out)
 
     model = build_model(
         config.model, seed=derive_seed(config.seed, "init"), load_weights=state is None
@@ -169,7 +258,7 @@ def train(
     if state is not None:
         model.load_state_dict(state["model"])
     elif config.init_heads_from_data:
-        init_heads_on(model, sources, caches)
+        init_heads_on(model, sources, caches, config)
     model.to(env.device)
     # A reconstruction model leaves its decoder unused on batches without complete clouds.
     partial = config.model.reconstruction and not all(s.complete_clouds for s in sources)
@@ -186,6 +275,7 @@ def train(
         net=net,
         optimizer=optimizer,
         caches=caches,
+        calibration=calibration,
         test_cache=test_cache,
         out=out,
         history=list(state["history"]) if state else [],

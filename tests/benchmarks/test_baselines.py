@@ -5,7 +5,9 @@ import pytest
 
 from masslift.benchmarks.baselines import (
     BoxDensityBaseline,
+    BoxEstimate,
     MedianMassBaseline,
+    StructuredBaseline,
     visible_box,
 )
 
@@ -131,3 +133,31 @@ def test_box_density_fit_absorbs_shape_bias():
     assert b.predict(depth, K, mask) == pytest.approx(rho * 4 / 3 * np.pi * r**3, rel=0.1)
     with pytest.raises(ValueError, match="no training view"):
         BoxDensityBaseline.fit([])
+
+
+def _box(w, h, d):
+    return BoxEstimate(width_m=w, height_m=h, depth_m=d, relief_m=d / 2, n_points=100)
+
+
+def test_structured_baseline_recovers_an_exact_log_linear_law():
+    rng = np.random.default_rng(0)
+    density = {"wood": 600.0, "steel": 7800.0}
+    fill = {"box": 1.0, "cup": 0.1}
+    boxes, cats, mats, masses = [], [], [], []
+    for _ in range(200):
+        w, h, d = rng.uniform(0.02, 0.3, size=3)
+        c, m = rng.choice(list(fill)), rng.choice(list(density))
+        boxes.append(_box(w, h, d))
+        cats.append(c)
+        mats.append(m)
+        masses.append(density[m] * fill[c] * w * h * d)
+    model = StructuredBaseline.fit(boxes, cats, mats, masses, ridge=1e-9)
+    test = [_box(0.1, 0.05, 0.2), _box(0.2, 0.2, 0.02)]
+    pred = model.predict_many(test, ["cup", "box"], ["steel", "wood"])
+    np.testing.assert_allclose(pred, [7800 * 0.1 * 0.001, 600 * 1.0 * 0.0008], rtol=1e-5)
+    # An unseen category falls back to the intercept (no crash, a finite mass).
+    unseen = model.predict_many(test[:1], ["vase"], ["steel"])
+    assert np.isfinite(unseen).all() and unseen[0] > 0
+    assert model.categories == ("box", "cup") and model.n_fit_views == 200
+    with pytest.raises(ValueError, match="zero extent"):
+        model.predict_many([_box(0.1, 0.0, 0.1)], ["box"], ["wood"])

@@ -24,7 +24,7 @@ def test_bench_mass_outputs(tiny_dataset, tiny_checkpoint, tmp_path):
         n_resamples=50, progress=False,
     )  # fmt: skip
     result = run_mass_bench(cfg)
-    names = ["densenet+pointnet", "median-mass", "bbox-density"]
+    names = ["densenet+pointnet", "median-mass", "bbox-density", "structured (true labels)"]
     assert list(result["results"]["summary"]) == names
     for f in ("mass.json", "mass.md", "predictions.csv", "pred_vs_true.png", "cumulative_alde.png"):
         assert (out / f).is_file(), f
@@ -34,7 +34,7 @@ def test_bench_mass_outputs(tiny_dataset, tiny_checkpoint, tmp_path):
     # The estimator row is exactly what the inference API predicts, view by view.
     est = MassEstimator.from_checkpoint(tiny_checkpoint)
     item = test[0]
-    direct = est.predict(item["rgb"], item["depth_m"], item["K"], item["mask"])
+    direct = est.predict(item["rgb"], item["depth_m"], item["K"], item["mask"]).mass_kg
     assert table["pred_densenet+pointnet"][0] == pytest.approx(direct, rel=1e-5)
     # The median baseline predicts the (geometric) median of the training objects' masses.
     train_mass = RGBDDataset(tiny_dataset, split="train").objects["mass_kg"].to_numpy()
@@ -47,7 +47,7 @@ def test_bench_mass_outputs(tiny_dataset, tiny_checkpoint, tmp_path):
 
 
 def test_run_batch_isolates_failing_views():
-    def predict(items):
+    def predict(items, indices):
         if any(it["bad"] for it in items):
             raise ValueError("empty mask")
         return np.array([it["m"] for it in items])
@@ -94,3 +94,49 @@ def test_views_a_predictor_fails_on_leave_every_row(tiny_dataset, tmp_path, monk
     assert res["predictors"]["bbox-density"]["failures"][0]["error"] == "only 3 object pixels"
     md = (tmp_path / "mass.md").read_text()
     assert f"{n_bad} of {len(test)} test views are left out of every row" in md
+
+
+def test_bench_mass_reports_uncertainty_predicted_labels_and_transfer(tiny_dataset, tmp_path):
+    import torch
+
+    from masslift.datagen.reader import RGBDDataset
+    from masslift.estimator.checkpoint import save_checkpoint
+    from masslift.estimator.config import preset, with_overrides
+    from masslift.estimator.model import build_model
+
+    test_category = RGBDDataset(tiny_dataset, split="test").objects["category"].iloc[0]
+    torch.set_num_threads(2)
+    config = with_overrides(
+        preset("cpu", "densenet+pointnet"),
+        exclude_categories=(test_category,),
+        **{
+            "preprocess.image_size": 32,
+            "preprocess.n_points": 128,
+            "model.geometry": True,
+            "model.label_weight": 0.5,
+            "model.categories": ("box", "cylinder"),
+            "model.materials": ("custom",),
+            "model.heads.uncertainty": "laplace",
+        },
+    )
+    path = tmp_path / "run" / "final.pt"
+    save_checkpoint(path, build_model(config.model, seed=0, load_weights=False), config, 0, 0)
+    cfg = MassBenchConfig(
+        data=tiny_dataset, out=tmp_path / "m", runs=(path.parent,), fit_views=12,
+        n_resamples=20, progress=False,
+    )  # fmt: skip
+    res = run_mass_bench(cfg)["results"]
+    name = "densenet+pointnet"
+    assert f"structured (labels of {name})" in res["summary"]
+    u = res["uncertainty"][name]
+    assert 0 <= u["coverage_50"] <= u["coverage_90"] <= 1 and np.isfinite(u["nll"])
+    assert len(u["reliability"][0]) == len(u["reliability"][1])
+    assert res["transfer"]["excluded_categories"] == [test_category]
+    # Every test view is of the excluded category: all "unseen", none "seen".
+    assert res["transfer"][name]["seen"] is None
+    assert res["transfer"][name]["unseen"]["n"] == res["n_common_views"]
+    md = (tmp_path / "m" / "mass.md").read_text()
+    assert "coverage 90%" in md and "Transfer: categories no run trained on" in md
+    assert (tmp_path / "m" / "reliability.png").is_file()
+    table = pd.read_csv(tmp_path / "m" / "predictions.csv")
+    assert (table[f"sigma_{name}"] > 0).all()

@@ -94,7 +94,11 @@ def test_mass_protocol_scores_the_robot_views_of_the_test_objects(tiny, tmp_path
 
     result = protocol.run_mass_protocol("t1", [], tmp_path / "m", workers=1, progress=False)
     res = result["results"]
-    assert res["official"] and set(res["headline"]) == {"median-mass", "bbox-density"}
+    assert res["official"] and set(res["headline"]) == {
+        "median-mass",
+        "bbox-density",
+        "structured (true labels)",
+    }
     assert all(v["alde"] > 0 for v in res["headline"].values())
     data = RGBDDataset(tmp_path / "m" / "data" / "tiny", split="all")
     test = sorted(data.objects.loc[data.objects["split"] == "test", "object_id"])

@@ -24,8 +24,10 @@ def view(synthetic):
 
 
 def test_single_and_batched_predictions_agree(estimator, view, synthetic):
-    mass = estimator.predict(*view)
+    est = estimator.predict(*view)
+    mass = est.mass_kg
     assert isinstance(mass, float) and np.isfinite(mass) and mass > 0
+    assert np.isnan(est.sigma_log)  # this model has no uncertainty head
     other = synthetic(n_objects=2)[6]
     batch = [
         np.stack([a, b])
@@ -33,15 +35,15 @@ def test_single_and_batched_predictions_agree(estimator, view, synthetic):
             view, (other["rgb"], other["depth_m"], other["K"], other["mask"]), strict=True
         )
     ]
-    masses = estimator.predict(*batch)
+    masses = estimator.predict(*batch).mass_kg
     assert masses.shape == (2,) and masses.dtype == np.float64
     assert masses[0] == pytest.approx(mass, rel=1e-5)
-    assert masses[1] == pytest.approx(estimator.predict(*batch_item(batch, 1)), rel=1e-5)
+    assert masses[1] == pytest.approx(estimator.predict(*batch_item(batch, 1)).mass_kg, rel=1e-5)
     # One K for the whole batch is accepted too.
     np.testing.assert_allclose(
-        estimator.predict(batch[0], batch[1], view[2], batch[3]), masses, rtol=1e-5
+        estimator.predict(batch[0], batch[1], view[2], batch[3]).mass_kg, masses, rtol=1e-5
     )
-    assert estimator.predict(*view) == mass  # deterministic
+    assert estimator.predict(*view).mass_kg == mass  # deterministic
     details = estimator.predict_details(*view)
     assert details["mass_kg"][0] == pytest.approx(
         details["density_kg_m3"][0] * details["volume_m3"][0], rel=1e-4
@@ -58,7 +60,7 @@ def test_predictions_unchanged_after_save_and_load(estimator, view, tmp_path):
         tmp_path / "final.pt", estimator.model, estimator.config, step=0, epoch=0
     )
     loaded = MassEstimator.from_checkpoint(path)
-    assert loaded.predict(*view) == before
+    assert loaded.predict(*view).mass_kg == before.mass_kg
     assert loaded.config == estimator.config
     state = load_checkpoint(path)
     assert state["preprocess"]["image_size"] == 32 and state["variant"] == "densenet+pointnet"
