@@ -125,6 +125,13 @@ def register_bench(sub: argparse._SubParsersAction) -> None:
         "a number for every prior, or best: each prior's z of 0, 0.5, ..., 2.5 with the most "
         "successes on the training objects (crushes count as failures; --tune-episodes each)",
     )
+    p.add_argument(
+        "--prior-views",
+        type=int,
+        default=1,
+        metavar="K",
+        help="robot views an estimator prior fuses (the rig, then swung +-30, +-60 deg)",
+    )
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=_run_bench_grasp)
 
@@ -219,8 +226,8 @@ def _run_bench_grasp(args: argparse.Namespace) -> int:
 
         if args.objects is not None or args.data is not None:
             raise ValueError("--protocol fixes the objects: leave out --objects and --data")
-        if args.grip_z is not None:
-            raise ValueError("--protocol fixes the controller: leave out --grip-z")
+        if args.grip_z is not None or args.prior_views != 1:
+            raise ValueError("--protocol fixes the task: leave out --grip-z and --prior-views")
         result = run_protocol(
             args.protocol,
             priors=[] if args.priors is None else args.priors,
@@ -261,6 +268,7 @@ def _run_bench_grasp(args: argparse.Namespace) -> int:
         test_fraction=args.test_fraction,
         tune_episodes=args.tune_episodes,
         tune_grip_z=tune_grip_z,
+        prior_views=args.prior_views,
         workers=_workers(args.workers),
         controller=ControllerParams(
             args.safety_factor, args.friction_guess, args.lift_accel, grip_z

@@ -116,6 +116,8 @@ class GraspBenchConfig:
     tune_episodes: int = 0  # per candidate force of fixed:best, on training objects; 0: episodes
     # Pick each prior's grip z from GRIP_Z_GRID on the training objects (``--grip-z best``).
     tune_grip_z: bool = False
+    # Robot views a view-based prior fuses (the env's prior_views; others ignore it).
+    prior_views: int = 1
     workers: int = 2
     controller: ControllerParams = field(default_factory=ControllerParams)
     progress: bool = True
@@ -128,6 +130,12 @@ class GraspBenchConfig:
             raise ValueError(f"bench grasp: workers must be >= 1, got {self.workers}")
         if not self.priors and not self.runs:
             raise ValueError("bench grasp: no priors given")
+        if self.prior_views < 1:
+            raise ValueError(f"bench grasp: prior_views must be >= 1, got {self.prior_views}")
+
+    def env_options(self) -> dict[str, int]:
+        """Env config fields of this run; empty at the defaults (old fingerprints hold)."""
+        return {} if self.prior_views == 1 else {"prior_views": self.prior_views}
         if not 0 < self.test_fraction < 1:
             raise ValueError(
                 f"bench grasp: test_fraction must be in (0, 1), got {self.test_fraction}"
@@ -371,6 +379,7 @@ def run_episodes(
     controller: dict[str, float],
     task: str = "lift",
     policy: str | None = None,
+    env_options: dict[str, Any] | None = None,
 ) -> list[dict[str, Any]]:
     """Worker: ``masslift.envs.rollout.run_chunk`` for ``(k, seed, object_id)`` episodes of
     ``task`` with one prior (an episode that raises becomes a record with its error), or the
@@ -378,7 +387,7 @@ def run_episodes(
     from masslift.envs.rollout import run_chunk
 
     if policy is None:
-        records = run_chunk(object_dirs, env_spec, episodes, controller, None, task)
+        records = run_chunk(object_dirs, env_spec, episodes, controller, None, task, env_options)
     else:
         from masslift.rl.evaluate import policy_records
 
@@ -388,7 +397,12 @@ def run_episodes(
 
 
 def _fingerprint(
-    prior: PriorSpec, plan: list, assets: Sequence[Any], controller: dict, task: str
+    prior: PriorSpec,
+    plan: list,
+    assets: Sequence[Any],
+    controller: dict,
+    task: str,
+    env_options: dict | None = None,
 ) -> str:
     payload = {
         "task": task,
@@ -397,6 +411,8 @@ def _fingerprint(
         "objects": {a.id: sha256_file(a.folder / "object.json") for a in assets},
         "controller": controller,
     }
+    if env_options:
+        payload["env"] = env_options
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
 
 
@@ -435,7 +451,7 @@ def _run_priors(
     todo: list[tuple[PriorSpec, str, dict[str, float]]] = []
     for p in priors:
         controller = base | dict(p.controller)
-        fp = _fingerprint(p, plan, assets, controller, cfg.task)
+        fp = _fingerprint(p, plan, assets, controller, cfg.task, cfg.env_options())
         path = store / f"{_slug(p.label)}.json"
         if path.is_file():
             saved = read_json(path)
@@ -467,7 +483,9 @@ def _run_priors(
 
     if cfg.workers == 1 or len(chunks) == 1:
         for p, fp, controller, chunk in chunks:  # in-process: no start-up cost, same records
-            recs = run_episodes(object_dirs, p.env_spec, chunk, controller, cfg.task, p.policy)
+            recs = run_episodes(
+                object_dirs, p.env_spec, chunk, controller, cfg.task, p.policy, cfg.env_options()
+            )
             finish(p, fp, recs)
     elif chunks:
         # spawn, not fork: forked children would inherit the parent's OpenGL/EGL and torch
@@ -475,7 +493,14 @@ def _run_priors(
         with ProcessPoolExecutor(max_workers=cfg.workers, mp_context=get_context("spawn")) as pool:
             futures = {
                 pool.submit(
-                    run_episodes, object_dirs, p.env_spec, chunk, controller, cfg.task, p.policy
+                    run_episodes,
+                    object_dirs,
+                    p.env_spec,
+                    chunk,
+                    controller,
+                    cfg.task,
+                    p.policy,
+                    cfg.env_options(),
                 ): (p, fp)
                 for p, fp, controller, chunk in chunks
             }

@@ -186,16 +186,17 @@ def run_chunk(
     controller: dict[str, Any],
     max_steps: int | None = None,
     task: str = "lift",
+    env_options: dict[str, Any] | None = None,
 ) -> list[dict[str, Any]]:
     """Worker: run ``episodes`` of ``task`` with one env (``controller``: overrides of the
-    task's controller defaults; ``max_steps``: the task's time limit if None); failures become
-    records with an ``error``."""
+    task's controller defaults; ``max_steps``: the task's time limit if None; ``env_options``:
+    env config fields such as ``prior_views``); failures become records with an ``error``."""
     env_cls, policy_cls, defaults, limit = task_parts(task)
     if prior.startswith("estimator:"):
         import torch
 
         torch.set_num_threads(1)  # one process per core; inference must not oversubscribe
-    env = env_cls(objects=list(object_dirs), prior=prior)
+    env = env_cls(objects=list(object_dirs), prior=prior, **(env_options or {}))
     policy = policy_cls(env.config, defaults(**controller))
     return run_plan(env, policy, episodes, limit if max_steps is None else max_steps)
 

@@ -270,3 +270,15 @@ def test_bench_grasp_cli_bad_grip_z(prim_library, tmp_path, capsys):
                "--out", str(tmp_path / "g"), "--no-progress"])  # fmt: skip
     assert rc == 2
     assert "--grip-z must be a number or best, got 'high'" in capsys.readouterr().err
+
+
+def test_prior_views_fuse_more_robot_views_and_are_part_of_the_fingerprint(prim_library, tmp_path):
+    example = Path(__file__).parents[2] / "docs" / "examples" / "box_density.py"
+    priors = (f"python:{example}:make",)
+    one = run_grasp_bench(_cfg(prim_library, tmp_path / "g", priors=priors))
+    three = run_grasp_bench(_cfg(prim_library, tmp_path / "g", priors=priors, prior_views=3))
+    label = f"python {example}:make"
+    a, b = (r["results"]["summary"][label]["prior_alde"]["mean"] for r in (one, three))
+    assert a != b  # the same episodes, other views: other estimates (not the stored records)
+    with pytest.raises(ValueError, match="prior_views"):
+        _cfg(prim_library, tmp_path / "x", priors=priors, prior_views=0)
