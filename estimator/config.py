@@ -153,7 +153,12 @@ def preset(name: str, variant: str) -> TrainConfig:
         foldingnet=FoldingNetConfig(grid_size=16),
         # Litres and softplus: the volume head starts at the right scale and has no dead zone
         # (with ReLU, views landing below zero were off by 10^3 to 10^5 in a short run).
-        heads=HeadConfig(volume_unit_m3=1e-3, volume_activation="softplus"),
+        # Laplace sigma: its NLL is ALDE / b + ln 2b, the error the mass is trained on.
+        heads=HeadConfig(volume_unit_m3=1e-3, volume_activation="softplus", uncertainty="laplace"),
+        # Size from the cloud's measured extents, and category / material supervision: a
+        # network from scratch learns neither in a few hundred steps (benchmarks/RESULTS.md).
+        geometry=encoder is not None,
+        label_weight=0.5,
     )
     return TrainConfig(
         model=model,
@@ -175,6 +180,9 @@ def preset(name: str, variant: str) -> TrainConfig:
         # A short run at a high learning rate leaves the running statistics behind the weights.
         bn_recalibration_views=1024,
         eval_every=0,
+        # 15% of the training objects calibrate sigma: enough views (~600 of 4,000) for the
+        # 90% quantile of the errors to be stable.
+        calibration_fraction=0.15,
         preset="cpu",
     )
 

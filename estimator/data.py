@@ -137,6 +137,37 @@ class ViewCache:
         )
 
 
+def concat_caches(caches: Sequence[ViewCache]) -> ViewCache:
+    """One cache of all views of ``caches`` (clouds and surfaces re-padded to the largest)."""
+    if not caches:
+        raise ValueError("concat_caches: no caches")
+    if len(caches) == 1:
+        return caches[0]
+
+    def padded(tensors: list[torch.Tensor]) -> torch.Tensor:  # (V_i, M_i, 3) -> (V, M, 3)
+        width = max(t.shape[1] for t in tensors)
+        return torch.cat(
+            [torch.nn.functional.pad(t, (0, 0, 0, width - t.shape[1])) for t in tensors]
+        )
+
+    surfaces = [c.surface_m for c in caches]
+    with_surface = all(t is not None for t in surfaces)
+    if not with_surface and any(t is not None for t in surfaces):
+        raise ValueError("concat_caches: only some caches have complete surfaces")
+    ids = [c.label_ids for c in caches]
+    return ViewCache(
+        images=torch.cat([c.images for c in caches]),
+        points_m=padded([c.points_m for c in caches]),
+        counts=torch.cat([c.counts for c in caches]),
+        mass_kg=torch.cat([c.mass_kg for c in caches]),
+        surface_m=padded(surfaces) if with_surface else None,
+        surface_counts=torch.cat([c.surface_counts for c in caches]) if with_surface else None,
+        labels={k: [v for c in caches for v in c.labels[k]] for k in caches[0].labels},
+        skipped=[s for c in caches for s in c.skipped],
+        label_ids=torch.cat(ids) if all(t is not None for t in ids) else None,
+    )
+
+
 def build_cache(
     dataset: Dataset,
     preprocess: PreprocessConfig,

@@ -235,11 +235,7 @@ def recalibrate_batchnorm(
 
     The running averages kept during training lag behind weights that are still moving (a
     short, high-learning-rate CPU run ends with eval-mode outputs far from train-mode ones).
-    Dropout stays on during the pass: the heads' second BatchNorm sits after a Dropout, and
-    the layers after it were trained on inputs normalised by a variance that includes the
-    Dropout noise. Statistics without it rescale the signal at inference and biased every
-    prediction (a cpu-preset run: mean ln(pred / true) -0.63 and ALDE 1.13 on held-out views
-    with Dropout off here, -0.07 and 0.90 with it on; benchmarks/RESULTS.md).
+    Dropout is off during the pass, so the statistics match what the layers see at inference.
     """
     norms = [m for m in model.modules() if isinstance(m, nn.modules.batchnorm._BatchNorm)]
     was_training = model.training
@@ -248,6 +244,9 @@ def recalibrate_batchnorm(
         m.reset_running_stats()
         m.momentum = None  # cumulative average instead of an exponential one
     model.train()
+    for m in model.modules():
+        if isinstance(m, nn.Dropout):
+            m.eval()
     n = 0
     try:
         for kwargs in inputs:

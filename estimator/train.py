@@ -27,7 +27,7 @@ from torch.utils.data import Dataset
 
 from masslift.estimator.checkpoint import load_checkpoint
 from masslift.estimator.config import TrainConfig, to_dict, with_overrides
-from masslift.estimator.data import ViewCache, build_cache
+from masslift.estimator.data import ViewCache, build_cache, concat_caches
 from masslift.estimator.density_fit import dataset_objects, fit_density_activation, object_densities
 from masslift.estimator.distributed import DistEnv, init_distributed
 from masslift.estimator.loop import Trainer
@@ -212,7 +212,23 @@ def _caches(
                 f"train: skipped {n} unusable views (see {out / 'skipped.json'})", file=sys.stderr
             )
     caches, calibration = split_training_caches(config, caches)
-    return caches, calibration, test_cache
+    return pool_sources(caches), calibration, test_cache
+
+
+def pool_sources(caches: list[ViewCache]) -> list[ViewCache]:
+    """Sources with the same targets merged into one cache, so that every batch mixes them.
+
+    In training mode BatchNorm normalises a batch by its own statistics. Batches drawn from
+    one source at a time (object renders, tabletop renders) were each normalised by their
+    source's statistics, while inference uses one set over all sources: held-out predictions
+    of cpu-preset runs were biased by -0.63 and +1.34 in ln mass (ALDE 1.13 and 1.45), and by
+    -0.08 and +0.27 (ALDE 0.89 and 0.87) once the statistics came from one source
+    (benchmarks/RESULTS.md). Sources with and without complete clouds stay apart: only the
+    former carry the reconstruction loss."""
+    groups: dict[bool, list[ViewCache]] = {}
+    for c in caches:
+        groups.setdefault(c.surface_m is not None, []).append(c)
+    return [concat_caches(g) for g in groups.values()]
 
 
 def train(

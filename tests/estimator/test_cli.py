@@ -31,6 +31,8 @@ SMALL = [
     "4",
     "--threads",
     "1",
+    "--set",
+    "calibration_fraction=0",  # every training object trains: the step counts rely on it
 ]
 
 
@@ -194,6 +196,7 @@ def test_train_on_object_and_tabletop_renders_of_the_same_objects(dataset, tmp_p
     assert main([*argv, "--out", str(run), "--no-progress", *SMALL]) == 0
     capsys.readouterr()
     final = load_checkpoint(run / "final.pt")
-    # 18 object views -> 5 batches of <= 4, 3 x 5 tabletop views -> 4; the first set's test.
-    assert final["step"] == 9 and final["metrics"]["n"] == 6
+    # 18 object + 3 x 5 tabletop views pooled -> 8 batches of 4 (a last view of one is
+    # dropped); the first set's test split.
+    assert final["step"] == 8 and final["metrics"]["n"] == 6
     assert set(json.loads((run / "skipped.json").read_text())) == {"data", "data2", "test"}

@@ -27,7 +27,7 @@ def test_single_and_batched_predictions_agree(estimator, view, synthetic):
     est = estimator.predict(*view)
     mass = est.mass_kg
     assert isinstance(mass, float) and np.isfinite(mass) and mass > 0
-    assert np.isnan(est.sigma_log)  # this model has no uncertainty head
+    assert est.sigma_log > 0  # the cpu preset predicts sigma of ln(mass)
     other = synthetic(n_objects=2)[6]
     batch = [
         np.stack([a, b])

@@ -143,25 +143,3 @@ def test_build_model_is_deterministic_and_leaves_global_rng_alone():
     sa, sb, sc = a.state_dict(), b.state_dict(), c.state_dict()
     assert all(torch.equal(sa[k], sb[k]) for k in sa)
     assert not all(torch.equal(sa[k], sc[k]) for k in sa)
-
-
-def test_recalibration_keeps_dropout_noise_in_the_head_statistics(small_models):
-    # The head's second BatchNorm follows a Dropout; the layers after it were trained on
-    # inputs normalised with the noise included, so recalibration must see the noise too.
-    model = small_models["densenet+pointnet"]
-    images, points = _inputs(b=16, seed=5)
-    dropout, linear, bn = model.heads.density[3], model.heads.density[4], model.heads.density[5]
-    seen = {}
-
-    def record(key, value):
-        seen.setdefault(key, value)  # returns None: the hook leaves the output alone
-
-    hooks = [
-        dropout.register_forward_hook(lambda m, a, out: record("active", m.training)),
-        linear.register_forward_hook(lambda m, a, out: record("out", out.detach())),
-    ]
-    recalibrate_batchnorm(model, [{"images": images, "points": points}])
-    for h in hooks:
-        h.remove()
-    assert seen["active"], "Dropout must be on during recalibration"
-    torch.testing.assert_close(bn.running_var, seen["out"].var(dim=0), rtol=1e-4, atol=1e-6)

@@ -24,6 +24,7 @@ def tiny_config(variant: str, **overrides):
         "epochs": 2,
         "eval_batch_size": 8,
         "bn_recalibration_views": 8,
+        "calibration_fraction": 0.0,  # every object trains: the step counts below rely on it
         "preprocess.image_size": 32,
         "preprocess.n_points": 64,
         "preprocess.cache_points": 128,
@@ -233,3 +234,22 @@ def test_step_budget_stops_training_early(synthetic, tmp_path):
     assert float(weights["heads.density.1.running_mean"].abs().sum()) > 0
     # Re-running a finished run trains nothing more.
     assert train(config, [TrainSource(data)], None, tmp_path, progress=False)["steps"] == 4
+
+
+def test_sources_with_the_same_targets_share_batches(synthetic):
+    from masslift.estimator.train import pool_sources
+
+    config = tiny_config("densenet+pointnet")
+    p = config.preprocess
+    a = build_cache(synthetic(n_objects=4, views=VIEWS2, split="train"), p, 0, True)
+    b = build_cache(synthetic(n_objects=6, views=VIEWS2, split="train", seed=1), p, 0, True)
+    c = build_cache(synthetic(n_objects=4, views=VIEWS2, split="train", seed=2), p, 0, False)
+    pooled = pool_sources([a, b, c])
+    # One cache per kind of target: BatchNorm then sees both renders in every batch, the
+    # statistics inference uses.
+    assert [len(x) for x in pooled] == [len(a) + len(b), len(c)]
+    merged = pooled[0]
+    assert merged.points_m.shape[1] == max(a.points_m.shape[1], b.points_m.shape[1])
+    assert merged.labels["object_id"] == a.labels["object_id"] + b.labels["object_id"]
+    torch.testing.assert_close(merged.points_m[len(a) :, : b.points_m.shape[1]], b.points_m)
+    assert merged.surface_m is not None and pooled[1].surface_m is None
