@@ -91,7 +91,7 @@ class _Predictor:
     # view index -> {"sigma_log", "category", "material"}, for runs with those heads
     extras: dict[int, dict[str, Any]] = field(default_factory=dict)
     family: str = "none"  # the run's uncertainty head
-    excluded: tuple[str, ...] = ()  # categories the run never trained on
+    excluded: tuple[str, ...] = ()  # categories it never saw (a run's, or the baselines' fit)
 
 
 def _estimator_predictor(run: Path, taken: set[str]) -> _Predictor:
@@ -207,6 +207,7 @@ def _with_predicted_labels(
         "baseline",
         lambda items, indices: np.empty(0),
         f"{STRUCTURED_TRUE} with the category and material {run.name} predicts",
+        excluded=run.excluded,
     )
     masses = structured.predict_many(
         [boxes[i] for i in views],
@@ -259,6 +260,8 @@ def run_mass_bench(cfg: MassBenchConfig) -> dict[str, Any]:
         fitted, structured, test_boxes = fit_baselines(
             RGBDDataset(cfg.data, split="train"), cfg.fit_views, cfg.seed, cfg.progress, excluded
         )
+        for p in fitted:
+            p.excluded = tuple(excluded)
         predictors += fitted
 
     labels = []
@@ -323,7 +326,9 @@ def run_mass_bench(cfg: MassBenchConfig) -> dict[str, Any]:
     results["transfer"] = {"excluded_categories": excluded}
     if excluded:
         unseen = sub["category"].isin(excluded).to_numpy()
-        for p in predictors:
+        # Only predictors that never saw any of these categories: for a run trained on them
+        # the "held-out" column would not be held out.
+        for p in (p for p in predictors if set(excluded) <= set(p.excluded)):
             results["transfer"][p.name] = {
                 part: summarize_predictor(
                     true[sel], sub[cols[p.name]].to_numpy()[sel], np.asarray(groups)[sel],

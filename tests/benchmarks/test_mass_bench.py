@@ -96,7 +96,9 @@ def test_views_a_predictor_fails_on_leave_every_row(tiny_dataset, tmp_path, monk
     assert f"{n_bad} of {len(test)} test views are left out of every row" in md
 
 
-def test_bench_mass_reports_uncertainty_predicted_labels_and_transfer(tiny_dataset, tmp_path):
+def test_bench_mass_reports_uncertainty_predicted_labels_and_transfer(
+    tiny_dataset, tiny_checkpoint, tmp_path
+):
     import torch
 
     from masslift.datagen.reader import RGBDDataset
@@ -122,10 +124,13 @@ def test_bench_mass_reports_uncertainty_predicted_labels_and_transfer(tiny_datas
     path = tmp_path / "run" / "final.pt"
     save_checkpoint(path, build_model(config.model, seed=0, load_weights=False), config, 0, 0)
     cfg = MassBenchConfig(
-        data=tiny_dataset, out=tmp_path / "m", runs=(path.parent,), fit_views=12,
-        n_resamples=20, progress=False,
+        data=tiny_dataset, out=tmp_path / "m", runs=(path.parent, tiny_checkpoint.parent),
+        fit_views=12, n_resamples=20, progress=False,
     )  # fmt: skip
     res = run_mass_bench(cfg)["results"]
+    # A run that trained on every category has no held-out column to fill.
+    assert "densenet+pointnet (run)" in res["summary"]
+    assert "densenet+pointnet (run)" not in res["transfer"]
     name = "densenet+pointnet"
     assert f"structured (labels of {name})" in res["summary"]
     u = res["uncertainty"][name]
