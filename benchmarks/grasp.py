@@ -132,10 +132,6 @@ class GraspBenchConfig:
             raise ValueError("bench grasp: no priors given")
         if self.prior_views < 1:
             raise ValueError(f"bench grasp: prior_views must be >= 1, got {self.prior_views}")
-
-    def env_options(self) -> dict[str, int]:
-        """Env config fields of this run; empty at the defaults (old fingerprints hold)."""
-        return {} if self.prior_views == 1 else {"prior_views": self.prior_views}
         if not 0 < self.test_fraction < 1:
             raise ValueError(
                 f"bench grasp: test_fraction must be in (0, 1), got {self.test_fraction}"
@@ -149,6 +145,10 @@ class GraspBenchConfig:
             raise ValueError(f"bench grasp: grip_z must be a finite number, got {z!r}")
         if z is not None and self.tune_grip_z:
             raise ValueError(f"bench grasp: grip_z {z!r} given and tune_grip_z: choose one")
+
+    def env_options(self) -> dict[str, int]:
+        """Env config fields of this run; empty at the defaults (old fingerprints hold)."""
+        return {} if self.prior_views == 1 else {"prior_views": self.prior_views}
 
 
 def _slug(label: str) -> str:
