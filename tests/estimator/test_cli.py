@@ -200,3 +200,18 @@ def test_train_on_object_and_tabletop_renders_of_the_same_objects(dataset, tmp_p
     # dropped); the first set's test split.
     assert final["step"] == 8 and final["metrics"]["n"] == 6
     assert set(json.loads((run / "skipped.json").read_text())) == {"data", "data2", "test"}
+
+
+def test_set_overrides_parse_json_values_and_reject_bad_items():
+    from masslift.estimator.cli import parse_overrides
+
+    got = parse_overrides(["model.heads.uncertainty=gaussian", "max_steps=5", "model.geometry=true",
+                           "exclude_categories=[\"mug\", \"vase\"]"])  # fmt: skip
+    assert got == {
+        "model.heads.uncertainty": "gaussian",
+        "max_steps": 5,
+        "model.geometry": True,
+        "exclude_categories": ("mug", "vase"),
+    }
+    with pytest.raises(ValueError, match="FIELD=VALUE"):
+        parse_overrides(["no_equals_sign"])
