@@ -41,23 +41,28 @@ def predict_cache(
             columns = {
                 **{name: [cache.labels[name][i] for i in idx.tolist()] for name in LABELS},
                 "mass_kg": cache.mass_kg[idx].numpy(),
-                "pred_mass_kg": pred.mass_kg.double().cpu().numpy(),
-                "pred_density_kg_m3": pred.density_kg_m3.double().cpu().numpy(),
-                "pred_volume_m3": pred.volume_m3.double().cpu().numpy(),
+                **{f"pred_{k}": v for k, v in prediction_columns(pred, config).items()},
             }
-            if pred.sigma_log is not None:
-                columns["pred_sigma_log"] = pred.sigma_log.double().cpu().numpy()
-            if pred.category_logits is not None:
-                columns["pred_category"] = predicted_labels(
-                    pred.category_logits, config.model.categories
-                )
-                columns["pred_material"] = predicted_labels(
-                    pred.material_logits, config.model.materials
-                )
             rows.append(pd.DataFrame(columns))
     finally:
         model.train(was_training)
     return pd.concat(rows, ignore_index=True)
+
+
+def prediction_columns(pred, config: TrainConfig) -> dict[str, np.ndarray | list[str]]:
+    """Per-view outputs of a ``MassPrediction`` as numpy columns: ``mass_kg``, ``density_kg_m3``,
+    ``volume_m3``, and ``sigma_log`` / ``category`` / ``material`` where the model has the heads."""
+    out: dict[str, np.ndarray | list[str]] = {
+        "mass_kg": pred.mass_kg.double().cpu().numpy(),
+        "density_kg_m3": pred.density_kg_m3.double().cpu().numpy(),
+        "volume_m3": pred.volume_m3.double().cpu().numpy(),
+    }
+    if pred.sigma_log is not None:
+        out["sigma_log"] = pred.sigma_log.double().cpu().numpy()
+    if pred.category_logits is not None:
+        out["category"] = predicted_labels(pred.category_logits, config.model.categories)
+        out["material"] = predicted_labels(pred.material_logits, config.model.materials)
+    return out
 
 
 def predicted_labels(logits: torch.Tensor, vocabulary: tuple[str, ...]) -> list[str]:

@@ -23,7 +23,7 @@ import torch
 
 from masslift.estimator.checkpoint import load_checkpoint, model_from_checkpoint
 from masslift.estimator.config import TrainConfig
-from masslift.estimator.evaluate import predicted_labels
+from masslift.estimator.evaluate import prediction_columns
 from masslift.estimator.fusion import MassEstimate, fuse_views
 from masslift.estimator.model import MassModel, MassPrediction
 from masslift.estimator.pointcloud import keys_from_seeds, pad_point_sets, sample_point_cloud
@@ -77,18 +77,7 @@ class MassEstimator:
         """Mass, density, volume (and sigma, predicted category and material where the model
         has those heads), each ``(B,)`` (B = 1 for a single view)."""
         pred, _ = self._run(rgb, depth_m, K, mask)
-        out: dict[str, np.ndarray | list[str]] = {
-            "mass_kg": pred.mass_kg.double().cpu().numpy(),
-            "density_kg_m3": pred.density_kg_m3.double().cpu().numpy(),
-            "volume_m3": pred.volume_m3.double().cpu().numpy(),
-        }
-        if pred.sigma_log is not None:
-            out["sigma_log"] = pred.sigma_log.double().cpu().numpy()
-        if pred.category_logits is not None:
-            model = self.config.model
-            out["category"] = predicted_labels(pred.category_logits, model.categories)
-            out["material"] = predicted_labels(pred.material_logits, model.materials)
-        return out
+        return prediction_columns(pred, self.config)
 
     def _run(self, rgb, depth_m, K, mask) -> tuple[MassPrediction, bool]:
         views, single = _as_views(rgb, depth_m, K, mask)
