@@ -4,7 +4,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 LOCK := requirements/lock.txt
-EXTRAS := dev,ray,rl
+EXTRAS := dev,ray,rl,depth
 LATEST := .venv-latest
 # The newest builds pyproject allows that lie on this project's machines (pip takes them from
 # local disk there); named here so that the drift check does not pull a CUDA build from PyPI.

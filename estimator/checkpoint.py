@@ -53,13 +53,27 @@ def save_checkpoint(
             "torchvision": torchvision.__version__,
         },
     }
+    return write_state(path, state)
+
+
+def load_checkpoint(path: str | Path) -> dict[str, Any]:
+    """Read and check a checkpoint written by :func:`save_checkpoint` (tensors on the CPU)."""
+    state = read_state(path, FORMAT, _REQUIRED, "masslift estimator")
+    state["config"] = from_dict(TrainConfig, state["config"], where=f"{path}: config")
+    return state
+
+
+def write_state(path: str | Path, state: dict[str, Any]) -> Path:
+    """``torch.save`` of ``state`` to ``path`` atomically (tmp file + rename: a crash never
+    leaves half a file)."""
     buffer = io.BytesIO()
     torch.save(state, buffer)
     return atomic_write_bytes(path, buffer.getvalue())
 
 
-def load_checkpoint(path: str | Path) -> dict[str, Any]:
-    """Read and check a checkpoint written by :func:`save_checkpoint` (tensors on the CPU)."""
+def read_state(path: str | Path, fmt: str, required: tuple[str, ...], kind: str) -> dict[str, Any]:
+    """A ``write_state`` file's dict (tensors on the CPU), checked to be of format ``fmt`` with
+    the ``required`` keys; errors name the file and say it is not a ``kind`` checkpoint."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: checkpoint not found")
@@ -67,12 +81,11 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
         state = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:  # torch raises many kinds for a damaged or foreign file
         raise ValueError(f"{path}: not a readable checkpoint ({type(e).__name__}: {e})") from None
-    if not isinstance(state, dict) or state.get("format") != FORMAT:
-        raise ValueError(f"{path}: not a masslift estimator checkpoint (format {FORMAT} expected)")
-    missing = [k for k in _REQUIRED if k not in state]
+    if not isinstance(state, dict) or state.get("format") != fmt:
+        raise ValueError(f"{path}: not a {kind} checkpoint (format {fmt} expected)")
+    missing = [k for k in required if k not in state]
     if missing:
         raise ValueError(f"{path}: checkpoint lacks {missing}")
-    state["config"] = from_dict(TrainConfig, state["config"], where=f"{path}: config")
     return state
 
 

@@ -23,12 +23,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run_train)
 
     p = sub.add_parser("eval", help="evaluate a trained run on a dataset split")
-    p.add_argument("--run", required=True, help="run folder written by `masslift train`")
-    p.add_argument("--data", required=True, help="dataset root (datagen output)")
-    p.add_argument("--split", default="test", choices=("train", "test", "all"))
-    p.add_argument(
-        "--checkpoint", default=None, help="file in RUN (default final.pt, else checkpoint.pt)"
-    )
+    add_eval_arguments(p, "masslift train")
     p.add_argument("--workers", type=int, default=0, help="DataLoader workers reading the views")
     p.set_defaults(func=run_eval)
 
@@ -75,6 +70,16 @@ def register_bench(sub: argparse._SubParsersAction) -> None:
         help="training views to project epoch time for (300 objects x 14 views x 0.9)",
     )
     p.set_defaults(func=run_bench_train)
+
+
+def add_eval_arguments(p: argparse.ArgumentParser, trained_by: str) -> None:
+    """--run, --data, --split, --checkpoint: a run of ``trained_by`` on a dataset split."""
+    p.add_argument("--run", required=True, help=f"run folder written by `{trained_by}`")
+    p.add_argument("--data", required=True, help="dataset root (datagen output)")
+    p.add_argument("--split", default="test", choices=("train", "test", "all"))
+    p.add_argument(
+        "--checkpoint", default=None, help="file in RUN (default final.pt, else checkpoint.pt)"
+    )
 
 
 def add_train_arguments(p: argparse.ArgumentParser) -> None:

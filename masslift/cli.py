@@ -18,6 +18,7 @@ _COMMAND_MODULES = (
     "masslift.assets.cli",
     "masslift.datagen.cli",
     "masslift.estimator.cli",
+    "masslift.estimator.depth.cli",
     "masslift.envs.cli",
     "masslift.rl.cli",
     "masslift.benchmarks.cli",
