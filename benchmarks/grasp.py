@@ -302,7 +302,13 @@ def parse_priors(
 
 
 POLICY_ENVS = {
-    "lift": ("MassLiftGrip-v1", "MassLift-v1", "MassLiftGrip-v0", "MassLift-v0"),
+    "lift": (
+        "MassLiftGrip-v1",
+        "MassLiftGripAdjust-v1",
+        "MassLift-v1",
+        "MassLiftGrip-v0",
+        "MassLift-v0",
+    ),
     "carry": (),
 }
 

@@ -5,7 +5,9 @@
   ``registration.py``), its ``evaluate()`` outcome dict, and
   ``masslift.envs.carry.MassCarryEnv`` (``MassCarry-v1``: carry 30 cm, set down within 5 s),
   both thin task files over ``masslift.envs.grasp.GraspTaskEnv``, and
-  ``masslift.envs.grip.MassLiftGripEnv`` (``MassLiftGrip-v1``: one action, the grip force);
+  ``masslift.envs.grip.MassLiftGripEnv`` (``MassLiftGrip-v1``: one action, the grip force) and
+  ``masslift.envs.grip_adjust.MassLiftGripAdjustEnv`` (``MassLiftGripAdjust-v1``: the grip
+  force, changed every few control steps of the lift);
 - ``masslift.envs.priors``: ``MassPrior`` (``estimate(ctx)`` -> ``MassEstimate``: mass and
   ``sigma_log``), ``OraclePrior``, ``NoisyOraclePrior``, ``ConstantPrior``, ``EstimatorPrior``,
   ``NoPrior``, ``make_prior(spec)``;

@@ -22,6 +22,17 @@ def _controller_args(p: argparse.ArgumentParser) -> None:
     )  # fmt: skip
 
 
+def video_args(p: argparse.ArgumentParser) -> None:
+    """``--video`` and ``--video-episodes`` (``masslift rollout``, ``masslift rl eval``)."""
+    g = p.add_argument_group("video (MUJOCO_GL=egl renders headless)")
+    g.add_argument(
+        "--video", type=Path, metavar="PATH",
+        help="also film the first episodes into PATH (.mp4, or .gif), annotated with the prior, "
+        "the true mass, the grip force and the outcome",
+    )  # fmt: skip
+    g.add_argument("--video-episodes", type=int, default=3, metavar="N", help="default 3")
+
+
 def _controller_config(args, task: str = "lift"):
     from masslift.envs.rollout import task_parts
 
@@ -60,6 +71,7 @@ def register(subparsers) -> None:
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     _controller_args(p)
+    video_args(p)
     p.set_defaults(func=_rollout)
 
     v = subparsers.add_parser(
@@ -100,6 +112,8 @@ def _rollout(args) -> int:
         workers=args.workers,
         out=args.out,
         controller=_controller_config(args, args.task),
+        video=args.video,
+        video_episodes=args.video_episodes,
     )
     with tqdm(desc="rollout", unit="ep", disable=args.no_progress) as bar:
 
@@ -113,6 +127,8 @@ def _rollout(args) -> int:
         print(json.dumps({k: v for k, v in summary.items() if k != "records"}, indent=2))
         return 0
     print(f"prior {summary['prior']}: {summary['episodes']} episodes, {summary['errors']} errors")
+    if "video" in summary:
+        print(f"video of the first episodes: {summary['video']}")
     print(
         f"success {summary['success_rate']:.1%}  slipped {summary['slipped_rate']:.1%}  "
         f"crushed {summary['crushed_rate']:.1%}  outcomes {summary['outcomes']}"

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from typing import Any
 
 import mujoco
@@ -98,6 +99,15 @@ class GraspTaskEnv(MujocoSceneEnv):
         self._rest_z_m = 0.0
         self._prior: MassEstimate | None = None  # sigma_log NaN: the prior gave none
         self._grip_command = 0.0
+        # Called with evaluate()'s dict and True after reset, False after every control step:
+        # a video recorder (video.py) sees each control step, also the many that one step()
+        # of a grip task runs inside. Not part of the env's state; never pickled.
+        self.control_observer: Callable[[dict[str, Any], bool], None] | None = None
+
+    @property
+    def grip_command_n(self) -> float:
+        """The finger force limit commanded now (N); 0 while the command opens the fingers."""
+        return max(self._grip_command, 0.0) * self.config.max_grip_force_n
 
     def _init_kwargs(self) -> dict[str, Any]:
         return {
@@ -183,6 +193,8 @@ class GraspTaskEnv(MujocoSceneEnv):
         )
         self._prior = self._checked_prior(self.prior.estimate(ctx))
         ev = self.evaluate()
+        if self.control_observer is not None:
+            self.control_observer(ev, True)
         if self.render_mode == "human":
             self.render()
         return self._get_obs(), self._get_info(ev, {})
@@ -239,6 +251,8 @@ class GraspTaskEnv(MujocoSceneEnv):
             or (ev["crushed"] and cfg.terminate_on_crush)
             or ev["fell"]
         )
+        if self.control_observer is not None:
+            self.control_observer(ev, False)
         if self.render_mode == "human":
             self.render()
         return self._get_obs(), reward, terminated, False, self._get_info(ev, terms)

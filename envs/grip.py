@@ -60,6 +60,8 @@ class MassLiftGripEnv(MassLiftEnv):
         self._policy = ScriptedLiftController(self.config, self.controller_config)
         self._obs: dict[str, np.ndarray] | None = None
         self._steps = 0
+        # Control steps one decision runs: here the whole scripted episode, one decision.
+        self._decision_steps = INNER_STEPS
 
     def _init_kwargs(self) -> dict[str, Any]:
         return super()._init_kwargs() | {"controller": self.controller_config}
@@ -80,7 +82,7 @@ class MassLiftGripEnv(MassLiftEnv):
             self._steps += 1
             if terminated:
                 break
-        self._obs = obs
+        self._keep_decision_obs(obs)
         return obs, info
 
     def step(self, action):
@@ -90,16 +92,41 @@ class MassLiftGripEnv(MassLiftEnv):
         if self._obs is None:
             raise RuntimeError("call reset() before step()")
         self._policy.grip_force_n = self.force_n(a)
-        obs, terminated = self._obs, False
-        while not terminated and self._steps < INNER_STEPS:
-            obs, _, terminated, _, info = super().step(self._policy(obs))
-            self._steps += 1
+        obs, over = self._run_controller(self._decision_steps)
         ev = self.evaluate()
-        terms = {"success": float(ev["success"]), "crush": -float(ev["crushed"])}
-        info = dict(ev) | {f"reward_{k}": v for k, v in terms.items()}
+        reward, terms = self._get_rew(ev)
+        info = self._get_info(ev, terms)
         info["grip_force_n_chosen"] = self._policy.grip_force_n
-        self._obs = None
-        return obs, sum(terms.values()), True, False, info
+        self._keep_decision_obs(None if over else obs)
+        return obs, reward, over, False, info
+
+    def _run_controller(self, max_steps: int) -> tuple[dict[str, np.ndarray], bool]:
+        """The scripted controller from the decision observation for at most ``max_steps``
+        control steps: (the last observation, whether the episode is over). It is over on
+        termination, at the scripted episode's ``INNER_STEPS`` and when ``_settled``."""
+        obs, over = self._obs, False
+        for _ in range(max_steps):
+            if over or self._steps >= INNER_STEPS:
+                break
+            obs, _, terminated, _, _ = super().step(self._policy(obs))
+            self._steps += 1
+            over = terminated or self._settled()
+        return obs, over or self._steps >= INNER_STEPS
+
+    def _settled(self) -> bool:
+        """Subclass hook: the outcome is final before the scripted episode ends. The one
+        decision of MassLiftGrip runs the scripted episode to its end whatever happens."""
+        return False
+
+    def _keep_decision_obs(self, obs: dict[str, np.ndarray] | None) -> None:
+        """The observation the next decision continues from, as a copy: a caller that edits the
+        returned arrays in place (a normaliser) must not steer the scripted controller."""
+        self._obs = None if obs is None else {k: v.copy() for k, v in obs.items()}
+
+    def _get_rew(self, ev: dict[str, Any]) -> tuple[float, dict[str, float]]:
+        """(total, terms): 1 on success, -1 once crushed (both end the episode)."""
+        terms = {"success": float(ev["success"]), "crush": -float(ev["crushed"])}
+        return sum(terms.values()), terms
 
     def _get_task_state(self) -> dict[str, Any]:
         obs = None if self._obs is None else {k: v.copy() for k, v in self._obs.items()}

@@ -12,14 +12,17 @@ prior import is needed. Ids:
 | ``MassLiftRGBD640-v1`` | the same at the sensor's 640 x 480 |
 | ``MassCarry-v1`` | carry the object 30 cm and set it down within 5 s (``carry.py``) |
 | ``MassLiftGrip-v1`` | one action, the grip force; the scripted controller lifts (``grip.py``) |
+| ``MassLiftGripAdjust-v1`` | the grip force, changed during the lift (``grip_adjust.py``) |
 
-Each has a ``-v0`` twin: the same task with the v0 observation, without ``mass_prior_sigma``
-(``include_prior_sigma=False``), for policies trained on v0; the task files' Version History
-says what changed. Every id takes ``objects=`` (default: the procedural library, built on first
-use), ``prior=`` (default ``"oracle"``), ``obs_mode=``, ``render_mode=`` and any ``LiftConfig``
-field as keyword arguments (``prior_views=``, ...; ``CarryConfig`` fields for MassCarry). Lift
-episodes are limited to 8 s (200 steps at 25 Hz), carry episodes to its 5 s time limit (125
-steps); a grip episode ends after its one step.
+Each but MassLiftGripAdjust has a ``-v0`` twin: the same task with the v0 observation, without
+``mass_prior_sigma`` (``include_prior_sigma=False``), for policies trained on v0; the task
+files' Version History says what changed. Every id takes ``objects=`` (default: the procedural
+library, built on first use), ``prior=`` (default ``"oracle"``), ``obs_mode=``,
+``render_mode=`` and any ``LiftConfig`` field as keyword arguments (``prior_views=``, ...;
+``CarryConfig`` fields for MassCarry). Lift episodes are limited to 8 s (200 steps at 25 Hz),
+carry episodes to its 5 s time limit (125 steps); a grip episode ends after its one step, a
+grip-adjust episode by itself (within the scripted lift's 200 control steps).
+MassLiftGripAdjust also takes ``adjust_every_steps=``.
 """
 
 from __future__ import annotations
@@ -41,14 +44,19 @@ _VARIANTS = {
     "MassCarry": (CARRY_ENTRY_POINT, CARRY_MAX_EPISODE_STEPS, {}),
     # One decision: the grip force; the scripted controller runs the lift inside the step.
     "MassLiftGrip": ("masslift.envs.grip:MassLiftGripEnv", None, {}),  # ends itself
+    # The grip force again every few control steps of the scripted lift; ends itself too.
+    "MassLiftGripAdjust": ("masslift.envs.grip_adjust:MassLiftGripAdjustEnv", None, {}),
 }  # fmt: skip
 # Keyword arguments of each version: v1 adds mass_prior_sigma to the observation.
 _VERSIONS = {"v0": {"include_prior_sigma": False}, "v1": {"include_prior_sigma": True}}
+# Variants that came after v1 start there: no policy was ever trained on their v0 observation.
+_FIRST_VERSION = {"MassLiftGripAdjust": "v1"}
 # id -> (entry point, time limit in steps, keyword arguments)
 ENV_IDS = {
     f"{name}-{version}": (entry_point, steps, kwargs | version_kwargs)
     for version, version_kwargs in _VERSIONS.items()
     for name, (entry_point, steps, kwargs) in _VARIANTS.items()
+    if list(_VERSIONS).index(version) >= list(_VERSIONS).index(_FIRST_VERSION.get(name, "v0"))
 }
 TASK_IDS = {"lift": "MassLift-v1", "carry": "MassCarry-v1"}  # what bench grasp --task runs
 

@@ -69,6 +69,9 @@ class RolloutConfig:
     controller: ControllerConfig | None = None  # None: the task's defaults
     max_steps: int | None = None  # None: the task's registered time limit
     chunk: int = CHUNK  # episodes per task and per stored file
+    # A .mp4 or .gif of the first video_episodes episodes (run again, rendered: video.py).
+    video: Path | None = None
+    video_episodes: int = 3
 
     def __post_init__(self) -> None:
         if self.episodes < 0:
@@ -79,6 +82,12 @@ class RolloutConfig:
             raise ValueError(f"rollout: max_steps and chunk must be >= 1, got {self}")
         if self.task not in TASKS:
             raise ValueError(f"rollout: task {self.task!r} not in {TASKS}")
+        if self.video_episodes < 1:
+            raise ValueError(f"rollout: video_episodes must be >= 1, got {self.video_episodes}")
+        if self.video is not None:
+            from masslift.envs.video import check_video_path
+
+            check_video_path(self.video)  # before the first episode, not after the last
 
 
 def episode_plan(object_ids: Sequence[str], episodes: int, seed: int) -> list[tuple[int, int, str]]:
@@ -179,6 +188,25 @@ def run_episode(
     return record
 
 
+def task_setup(
+    object_dirs: Sequence[str],
+    prior: str,
+    controller: dict[str, Any],
+    task: str = "lift",
+    env_options: dict[str, Any] | None = None,
+):
+    """(env, scripted controller, the task's time limit in steps) for ``task`` on
+    ``object_dirs`` with ``prior`` (``controller``: overrides of the task's controller defaults;
+    ``env_options``: env keyword arguments such as ``prior_views`` or ``render_mode``)."""
+    env_cls, policy_cls, defaults, limit = task_parts(task)
+    if prior.startswith("estimator:"):
+        import torch
+
+        torch.set_num_threads(1)  # one process per core; inference must not oversubscribe
+    env = env_cls(objects=list(object_dirs), prior=prior, **(env_options or {}))
+    return env, policy_cls(env.config, defaults(**controller)), limit
+
+
 def run_chunk(
     object_dirs: Sequence[str],
     prior: str,
@@ -188,16 +216,9 @@ def run_chunk(
     task: str = "lift",
     env_options: dict[str, Any] | None = None,
 ) -> list[dict[str, Any]]:
-    """Worker: run ``episodes`` of ``task`` with one env (``controller``: overrides of the
-    task's controller defaults; ``max_steps``: the task's time limit if None; ``env_options``:
-    env config fields such as ``prior_views``); failures become records with an ``error``."""
-    env_cls, policy_cls, defaults, limit = task_parts(task)
-    if prior.startswith("estimator:"):
-        import torch
-
-        torch.set_num_threads(1)  # one process per core; inference must not oversubscribe
-    env = env_cls(objects=list(object_dirs), prior=prior, **(env_options or {}))
-    policy = policy_cls(env.config, defaults(**controller))
+    """Worker: run ``episodes`` of ``task`` with one env (``task_setup``; ``max_steps``: the
+    task's time limit if None); failures become records with an ``error``."""
+    env, policy, limit = task_setup(object_dirs, prior, controller, task, env_options)
     return run_plan(env, policy, episodes, limit if max_steps is None else max_steps)
 
 
@@ -217,6 +238,15 @@ def run_plan(env, policy, episodes, max_steps: int) -> list[dict[str, Any]]:
     return records
 
 
+def outcome(record: dict[str, Any]) -> str:
+    """What an episode (an ``evaluate()`` dict or its record) came to, the first that holds of
+    success, crushed, slipped, fell; "other" for none of them."""
+    for key in ("success", "crushed", "slipped", "fell"):
+        if record[key]:
+            return key
+    return "other"
+
+
 def summarize(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
     """Counts and rates over episodes (failed episodes counted apart), overall and per category."""
     ok = [r for r in records if "error" not in r]
@@ -231,18 +261,14 @@ def summarize(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
         categories[cat] = {"episodes": len(rows)} | {
             k: rate(k, rows) for k in ("success", "slipped", "crushed")
         }
-    outcome = Counter(
-        "success" if r["success"] else "crushed" if r["crushed"] else
-        "slipped" if r["slipped"] else "fell" if r["fell"] else "other"
-        for r in ok
-    )  # fmt: skip
+    outcomes = Counter(outcome(r) for r in ok)
     return {
         "episodes": n,
         "errors": len(records) - n,
         "success_rate": rate("success", ok),
         "slipped_rate": rate("slipped", ok),
         "crushed_rate": rate("crushed", ok),
-        "outcomes": dict(sorted(outcome.items())),
+        "outcomes": dict(sorted(outcomes.items())),
         "per_category": categories,
     }
 
@@ -332,6 +358,12 @@ def run_rollouts(
         "wall_time_s": time.perf_counter() - t0,
         "records": records,
     }
+    if cfg.video is not None:
+        from masslift.envs.video import RENDER_OPTIONS, record_plan
+
+        env, policy, _ = task_setup(dirs, env_prior, controller, cfg.task, RENDER_OPTIONS)
+        record_plan(env, policy, plan[: cfg.video_episodes], cfg.max_steps, cfg.video)
+        summary["video"] = str(cfg.video)
     if cfg.out is not None:
         atomic_write_json(cfg.out / "rollout.json", summary)
     return summary

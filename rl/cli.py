@@ -1,10 +1,12 @@
-"""``masslift rl train`` and ``masslift rl eval``."""
+"""``masslift rl train``, ``masslift rl eval`` and ``masslift rl curves``."""
 
 from __future__ import annotations
 
 import argparse
 import json
 from pathlib import Path
+
+from masslift.envs.cli import video_args
 
 PRIOR_HELP = (
     "oracle | none | noisy:SIGMA | constant[:KG[:SIGMA]] | estimator:RUN (as the env's prior=)"
@@ -44,8 +46,12 @@ def register(subparsers) -> None:
         "--probes", nargs="*", default=[], metavar="PROBE",
         help="also run with the prior edited: shuffle, scale:K, invalid (does it read the prior?)",
     )  # fmt: skip
+    video_args(e)
     e.set_defaults(func=_eval)
-    c = sub.add_parser("curves", help="held-out success vs env steps over seeds (PNG + JSON)")
+    c = sub.add_parser(
+        "curves",
+        help="held-out success vs env steps and vs training time, over seeds (PNG + JSON)",
+    )
     c.add_argument("--runs", type=Path, nargs="+", required=True, help="rl train run folders")
     c.add_argument("--out", type=Path, required=True, help="the PNG (its .json beside it)")
     c.set_defaults(func=_curves)
@@ -86,7 +92,15 @@ def _eval(args: argparse.Namespace) -> int:
 
     out = args.out or args.policy / "eval_report"
     report = evaluate_run(
-        args.policy, out, args.episodes, args.seed, args.env, args.prior, tuple(args.probes)
+        args.policy,
+        out,
+        args.episodes,
+        args.seed,
+        args.env,
+        args.prior,
+        tuple(args.probes),
+        args.video,
+        args.video_episodes,
     )
     print((out / "eval.md").read_text(), end="")
     return 0 if report["summary"]["episodes"] else 1

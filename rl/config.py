@@ -19,7 +19,9 @@ import yaml
 
 ALGOS = ("ppo", "sac")
 # The ids with hyperparameters; the v0 ids (no mass_prior_sigma) train and load as before.
-ENV_IDS = ("MassLiftGrip-v1", "MassLift-v1", "MassLiftGrip-v0", "MassLift-v0")
+ENV_IDS = (
+    "MassLiftGrip-v1", "MassLiftGripAdjust-v1", "MassLift-v1", "MassLiftGrip-v0", "MassLift-v0",
+)  # fmt: skip
 # Keys of a Zoo entry that are not arguments of the algorithm's constructor.
 _RUN_KEYS = ("n_timesteps", "n_envs", "normalize", "policy")
 

@@ -1,13 +1,21 @@
-"""``masslift rl curves``: held-out success against env steps, mean and 95% t-interval over the
-seeds of each condition (runs grouped by env id and prior), as a PNG and a JSON of the points.
+"""``masslift rl curves``: held-out success against env steps and against training time, mean
+and 95% t-interval over the seeds of each condition (runs grouped by env id and prior), as a
+PNG with two panels and a JSON of the points.
 
 The points are the runs' EvalCallback evaluations (``train.eval_history``): deterministic
-actions on the held-out objects. A condition's curve uses the steps that all its seeds
-evaluated at; one seed gives a line without a band.
+actions on the held-out objects. Against env steps a condition's curve uses the steps that all
+its seeds evaluated at. Against training time (``train_s``: seconds of ``learn()`` without the
+evaluations, the starts of a resumed run added up; ``train.training_clock``) the seeds evaluated
+at different moments, so the curve is taken at every moment one of them evaluated, within the
+span all of them cover, each seed counting its latest evaluation by then: what it would deliver
+if stopped there. That panel compares conditions whose steps cost different time (a grip step
+that runs a whole lift against one that runs five control steps). One seed gives a line without
+a band; a condition whose logs lack the time is left out of that panel and named in the JSON.
 """
 
 from __future__ import annotations
 
+import bisect
 import math
 from pathlib import Path
 from typing import Any
@@ -15,57 +23,105 @@ from typing import Any
 from masslift.fileio import atomic_write_json, read_json
 
 
-def condition_curves(runs: list[Path]) -> dict[str, list[dict[str, Any]]]:
-    """``{"<env id>, prior <prior>": [{"timesteps", "mean", "lo", "hi", "seeds"}, ...]}``."""
-    from masslift.benchmarks.stats import t_interval
+def _histories(runs: list[Path]) -> dict[str, dict[int, list[dict[str, Any]]]]:
+    """``{"<env id>, prior <prior>": {seed: eval_history rows}}``, conditions sorted."""
     from masslift.rl.train import eval_history
 
-    groups: dict[str, dict[int, dict[int, float]]] = {}
+    groups: dict[str, dict[int, list[dict[str, Any]]]] = {}
     for run in runs:
         info = read_json(Path(run) / "run.json")
         label = f"{info['env_id']}, prior {info['prior']}"
-        history = {e["timesteps"]: e["success_rate"] for e in eval_history(Path(run))}
+        history = eval_history(Path(run))
         if not history:
             raise ValueError(f"{run}: no held-out evaluations yet")
         seeds = groups.setdefault(label, {})
         if info["seed"] in seeds:
             raise ValueError(f"{run}: a second run of {label} with seed {info['seed']}")
         seeds[info["seed"]] = history
+    return dict(sorted(groups.items()))
+
+
+def _point(x_key: str, x: float, rates: list[float]) -> dict[str, Any]:
+    from masslift.benchmarks.stats import t_interval
+
+    mean, lo, hi = t_interval(rates)
+    return {x_key: x, "mean": mean, "lo": None if math.isnan(lo) else lo,
+            "hi": None if math.isnan(hi) else hi, "seeds": len(rates)}  # fmt: skip
+
+
+def condition_curves(runs: list[Path]) -> dict[str, list[dict[str, Any]]]:
+    """``{"<env id>, prior <prior>": [{"timesteps", "mean", "lo", "hi", "seeds", "train_s"},
+    ...]}``, ``train_s`` the seeds' mean training seconds at those steps (None if unknown)."""
     curves = {}
-    for label, seeds in sorted(groups.items()):
-        steps = sorted(set.intersection(*(set(h) for h in seeds.values())))
+    for label, seeds in _histories(runs).items():
+        by_step = [{e["timesteps"]: e for e in h} for h in seeds.values()]
+        steps = sorted(set.intersection(*(set(h) for h in by_step)))
         points = []
         for t in steps:
-            mean, lo, hi = t_interval([h[t] for h in seeds.values()])
-            points.append({"timesteps": t, "mean": mean, "lo": None if math.isnan(lo) else lo,
-                           "hi": None if math.isnan(hi) else hi, "seeds": len(seeds)})  # fmt: skip
+            point = _point("timesteps", t, [h[t]["success_rate"] for h in by_step])
+            times = [h[t]["train_s"] for h in by_step]
+            point["train_s"] = None if None in times else sum(times) / len(times)
+            points.append(point)
         curves[label] = points
     return curves
 
 
-def write_curves(runs: list[Path], out: Path) -> Path:
-    """``out`` (a PNG) and ``out`` with ``.json``: the curves of :func:`condition_curves`."""
-    from matplotlib.figure import Figure
+def time_curves(runs: list[Path]) -> tuple[dict[str, list[dict[str, Any]]], list[str]]:
+    """(``{label: [{"train_s", "mean", "lo", "hi", "seeds"}, ...]}``, the labels left out for
+    lack of training times), as the module docstring says."""
+    curves, untimed = {}, []
+    for label, seeds in _histories(runs).items():
+        if any(e["train_s"] is None for h in seeds.values() for e in h):
+            untimed.append(label)
+            continue
+        series = [sorted((e["train_s"], e["success_rate"]) for e in h) for h in seeds.values()]
+        first, last = max(s[0][0] for s in series), min(s[-1][0] for s in series)
+        grid = sorted({t for s in series for t, _ in s if first <= t <= last})
+        times = [[t for t, _ in s] for s in series]
+        curves[label] = [
+            _point("train_s", t, [s[bisect.bisect_right(ts, t) - 1][1]
+                                  for s, ts in zip(series, times, strict=True)])
+            for t in grid
+        ]  # fmt: skip
+    return curves, untimed
 
-    from masslift.benchmarks.plots import save_figure
 
-    curves = condition_curves(runs)
-    fig = Figure(figsize=(6.4, 4.2))
-    ax = fig.add_subplot()
+def _plot(ax, curves: dict[str, list[dict[str, Any]]], x_key: str) -> None:
     for label, points in curves.items():
-        x = [p["timesteps"] for p in points]
-        n = points[0]["seeds"] if points else 0
+        x = [p[x_key] for p in points]
+        n = max((p["seeds"] for p in points), default=0)
         (line,) = ax.plot(x, [p["mean"] for p in points], marker="o", ms=3,
                           label=f"{label} ({n} seed{'s' if n > 1 else ''})")  # fmt: skip
         if n > 1:
             ax.fill_between(x, [p["lo"] for p in points], [p["hi"] for p in points],
                             color=line.get_color(), alpha=0.2)  # fmt: skip
-    ax.set_xlabel("env steps")
     ax.set_ylabel("held-out success (deterministic)")
     ax.set_ylim(0, 1.02)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="lower right")
-    ax.set_title("Learning curves: mean and 95% t-interval over seeds", fontsize=10)
+    if curves:
+        ax.legend(fontsize=7, loc="lower right")
+
+
+def write_curves(runs: list[Path], out: Path) -> Path:
+    """``out`` (a PNG: success vs env steps, and vs training seconds) and ``out`` with
+    ``.json``: ``{"by_env_steps": condition_curves, "by_train_s": time_curves,
+    "untimed": [labels]}``."""
+    from matplotlib.figure import Figure
+
+    from masslift.benchmarks.plots import save_figure
+
+    by_steps = condition_curves(runs)
+    by_time, untimed = time_curves(runs)
+    fig = Figure(figsize=(11.0, 4.2))
+    steps_ax, time_ax = fig.subplots(1, 2, sharey=True)
+    _plot(steps_ax, by_steps, "timesteps")
+    steps_ax.set_xlabel("env steps")
+    _plot(time_ax, by_time, "train_s")
+    time_ax.set_xlabel("training time (s, evaluations excluded)")
+    if untimed:
+        time_ax.set_title(f"no training times: {', '.join(untimed)}", fontsize=7)
+    fig.suptitle("Learning curves: mean and 95% t-interval over seeds", fontsize=10)
     out = save_figure(fig, out)
-    atomic_write_json(out.with_suffix(".json"), curves)
+    points = {"by_env_steps": by_steps, "by_train_s": by_time, "untimed": untimed}
+    atomic_write_json(out.with_suffix(".json"), points)
     return out

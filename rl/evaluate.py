@@ -107,22 +107,31 @@ def policy_records(
     prior: str,
     episodes: list[tuple[int, int, str]],
     probe=None,
+    video: Path | None = None,
 ) -> list[dict[str, Any]]:
     """``run``'s policy on ``(k, seed, object_id)`` episodes of its env with ``prior``: rollout
-    records, an episode that raises recorded with its ``error`` (as ``run_chunk`` does)."""
+    records, an episode that raises recorded with its ``error`` (as ``run_chunk`` does). With
+    ``video`` (a .mp4 or .gif) the episodes are rendered and filmed into it (``video.py``)."""
     import gymnasium
 
     import masslift.envs  # noqa: F401 - registers the ids
+    from masslift.envs.grip import INNER_STEPS
     from masslift.envs.registration import ENV_IDS
     from masslift.envs.rollout import run_plan
+    from masslift.envs.video import RENDER_OPTIONS, record_plan
     from masslift.rl.train import MODEL_CACHE_MAX
 
     env_id = run_info(run)["env_id"]
     env = gymnasium.make(env_id, objects=list(object_dirs), prior=prior, disable_env_checker=True,
-                         model_cache_size=min(len(object_dirs), MODEL_CACHE_MAX))  # fmt: skip
+                         model_cache_size=min(len(object_dirs), MODEL_CACHE_MAX),
+                         **(RENDER_OPTIONS if video is not None else {}))  # fmt: skip
     base = env.unwrapped
-    max_steps = ENV_IDS[env_id][1] or 1  # the grip task ends after its one step
-    return run_plan(base, LearnedPolicy(run, base, probe), episodes, max_steps)
+    # The grip tasks end themselves (after one step, or within the scripted lift's steps).
+    max_steps = ENV_IDS[env_id][1] or INNER_STEPS
+    policy = LearnedPolicy(run, base, probe)
+    if video is not None:
+        return record_plan(base, policy, episodes, max_steps, video)
+    return run_plan(base, policy, episodes, max_steps)
 
 
 def run_info(run: Path) -> dict[str, Any]:
@@ -141,11 +150,15 @@ def evaluate_run(
     env_id: str | None = None,
     prior: str | None = None,
     probes: tuple[str, ...] = (),
+    video: Path | None = None,
+    video_episodes: int = 3,
 ) -> dict[str, Any]:
     """Run ``episodes`` held-out episodes of ``run``'s policy, and again under each of
-    ``probes``; writes ``eval.json``/``eval.md``."""
+    ``probes``; writes ``eval.json``/``eval.md``. With ``video`` (.mp4 or .gif) the first
+    ``video_episodes`` of them run once more, rendered, and are filmed into it."""
     from masslift.benchmarks.stats import bootstrap_ci, rate_summary
     from masslift.envs.rollout import episode_plan, summarize
+    from masslift.envs.video import check_video_path
 
     run = Path(run)
     info = run_info(run)
@@ -160,6 +173,10 @@ def evaluate_run(
     prior = prior or info["prior"]
     for spec in probes:
         make_probe(spec, [], seed)  # a bad probe fails before any episode
+    if video is not None:
+        check_video_path(video)  # so does a bad video path
+        if video_episodes < 1:
+            raise ValueError(f"rl eval: video_episodes must be >= 1, got {video_episodes}")
     plan = episode_plan(test_ids, episodes, seed)
     records = policy_records(run, dirs, prior, plan)
     summary = summarize(records)
@@ -174,8 +191,12 @@ def evaluate_run(
         lo, hi = bootstrap_ci(diffs, np.random.default_rng(derive_seed(seed, "probe", spec)))
         probed[spec] = {"success": float(np.mean([r["success"] for r in recs if "error" not in r])),
                         "diff": float(np.mean(diffs)), "lo": lo, "hi": hi, "n": len(diffs)}  # fmt: skip
+    if video is not None:
+        policy_records(run, dirs, prior, plan[:video_episodes], video=video)
     report = {"run": str(run), "env_id": info["env_id"], "prior": prior, "seed": seed,
               "summary": summary, "probes": probed, "records": records}  # fmt: skip
+    if video is not None:
+        report["video"] = str(video)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_json(out / "eval.json", report)
@@ -221,6 +242,8 @@ def format_report(report: dict[str, Any]) -> str:
             f"| {lo:.3g}-{hi:.3g} | {row['episodes']} | {row['success']:.2f} | "
             f"{row['slipped']:.2f} | {row['crushed']:.2f} |"
         )
+    if report.get("video"):
+        lines += ["", f"video of the first episodes: {report['video']}"]
     if report.get("probes"):
         lines += ["", "| probe (prior edited) | success | minus unprobed [95% paired bootstrap] |",
                   "|---|---:|---:|"]  # fmt: skip

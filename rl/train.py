@@ -3,7 +3,8 @@
 A run folder holds ``run.json`` (what the run is: env id, prior, algorithm, hyperparameters,
 the object split, versions), ``checkpoints/`` (policy and VecNormalize statistics every
 ``checkpoint_every_steps``), ``monitor/`` (one Monitor CSV per env, success included),
-``logs/`` (CSV and TensorBoard) and ``eval/`` (EvalCallback's ``evaluations.npz``: the
+``logs/`` (CSV and TensorBoard; with every evaluation ``time/train_s``, the seconds this start
+has trained, its evaluations left out) and ``eval/`` (EvalCallback's ``evaluations.npz``: the
 held-out objects, deterministic actions), each one folder per start of the run (``from_<steps>``),
 ``best/`` and, when done,
 ``final_model.zip`` + ``vecnormalize.pkl`` + ``train.json``. Running the same command again
@@ -15,10 +16,13 @@ at evaluation.
 
 from __future__ import annotations
 
+import csv
+import math
 import os
 import re
 import time
 import zipfile
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -41,6 +45,31 @@ class SuccessInfo(gymnasium.Wrapper):
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
         return obs, reward, terminated, truncated, info | {SUCCESS_KEY: bool(info["success"])}
+
+
+def timed_eval_callback(*args, **kwargs):
+    """SB3's EvalCallback that also logs ``time/train_s`` with each evaluation (progress.csv):
+    seconds since this start's ``learn()`` began, less the evaluations' own time, so that a
+    curve over wall-clock time does not depend on how often or how long one evaluates."""
+    from stable_baselines3.common.callbacks import EvalCallback
+
+    class TimedEvalCallback(EvalCallback):
+        def _on_training_start(self) -> None:
+            super()._on_training_start()
+            self._t0_s, self._eval_s = time.perf_counter(), 0.0
+
+        def _on_step(self) -> bool:
+            if not (self.eval_freq > 0 and self.n_calls % self.eval_freq == 0):
+                return super()._on_step()  # EvalCallback's own test: no evaluation now
+            start = time.perf_counter()
+            # Recorded before EvalCallback dumps its row, so it lands in that row.
+            self.logger.record("time/train_s", start - self._t0_s - self._eval_s)
+            try:
+                return super()._on_step()
+            finally:
+                self._eval_s += time.perf_counter() - start
+
+    return TimedEvalCallback(*args, **kwargs)
 
 
 def _env_maker(env_id: str, object_dirs: list[str], prior: str, monitor_file: str | None):
@@ -152,7 +181,7 @@ def _check_same_run(path: Path, record: dict[str, Any]) -> None:
 def train(cfg: RLTrainConfig) -> dict[str, Any]:
     """Train (or resume) the run of ``cfg``; returns what ``train.json`` records."""
     import torch
-    from stable_baselines3.common.callbacks import CheckpointCallback, EvalCallback
+    from stable_baselines3.common.callbacks import CheckpointCallback
     from stable_baselines3.common.logger import configure
     from stable_baselines3.common.utils import set_random_seed
     from stable_baselines3.common.vec_env import VecNormalize
@@ -203,7 +232,7 @@ def train(cfg: RLTrainConfig) -> dict[str, Any]:
             name_prefix="model",
             save_vecnormalize=normalize is not None,
         ),
-        EvalCallback(
+        timed_eval_callback(
             eval_env,
             n_eval_episodes=cfg.eval_episodes,
             eval_freq=max(cfg.eval_every_steps // n_envs, 1),
@@ -248,14 +277,62 @@ def _save_final(model, venv, out: Path) -> None:
 
 def eval_history(run: Path) -> list[dict[str, Any]]:
     """The held-out evaluations of every start of the run, in step order: env steps, mean
-    reward and success rate of each."""
-    rows = []
-    for path in (run / "eval").glob("from_*/evaluations.npz"):
+    reward, success rate and ``train_s`` of each (training seconds up to it, the earlier starts'
+    included: :func:`training_clock`; None where the logs do not tell). A start's evaluations
+    after the checkpoint the next start resumed from are left out: that training was lost."""
+    starts = sorted({int(p.name.removeprefix("from_")) for folder in ("eval", "logs")
+                     for p in (run / folder).glob("from_*") if p.name[5:].isdigit()})  # fmt: skip
+    rows, clock = [], None
+    for start, end in zip(starts, [*starts[1:], math.inf], strict=True):
+        clock = training_clock(run / "logs" / f"from_{start}" / "progress.csv", start, clock)
+        path = run / "eval" / f"from_{start}" / "evaluations.npz"
+        if not path.is_file():
+            continue
         with np.load(path) as ev:
             successes = ev["successes"] if "successes" in ev.files else None
             for i, (t, r) in enumerate(zip(ev["timesteps"], ev["results"], strict=True)):
+                if t > end:
+                    continue
                 rate = None if successes is None else float(np.mean(successes[i]))
-                rows.append(
-                    {"timesteps": int(t), "mean_reward": float(np.mean(r)), "success_rate": rate}
-                )
+                train_s = clock(int(t))
+                rows.append({"timesteps": int(t), "mean_reward": float(np.mean(r)),
+                             "success_rate": rate,
+                             "train_s": None if math.isnan(train_s) else train_s})  # fmt: skip
     return sorted(rows, key=lambda row: row["timesteps"])
+
+
+def training_clock(
+    progress_csv: Path, start: int, previous: Callable[[int], float] | None = None
+) -> Callable[[int], float]:
+    """Env steps -> training seconds of the start of a run that began at ``start`` steps, from
+    its ``progress.csv``: the earlier starts' seconds up to ``start`` (``previous``, the clock
+    of the start before it) plus this start's, linear between its logged points and at its mean
+    rate after the last. The points are the evaluations' ``time/train_s``; runs from before it
+    was logged have only SB3's ``time/time_elapsed`` (whole seconds, evaluations included). NaN
+    without any."""
+    offset = 0.0 if previous is None else previous(start)
+    exact, coarse = [], []
+    if progress_csv.is_file():
+        with open(progress_csv, newline="") as f:
+            for row in csv.DictReader(f):
+                steps = row.get("time/total_timesteps")
+                if not steps:
+                    continue
+                if row.get("time/train_s"):
+                    exact.append((int(float(steps)), float(row["time/train_s"])))
+                elif row.get("time/time_elapsed"):
+                    coarse.append((int(float(steps)), float(row["time/time_elapsed"])))
+    points = sorted(exact or coarse)
+    if not points:
+        return lambda steps: math.nan
+    steps_at = np.array([start] + [p[0] for p in points], dtype=float)
+    seconds = np.array([0.0] + [p[1] for p in points])
+    span = steps_at[-1] - start
+    rate = seconds[-1] / span if span > 0 else math.nan  # s per env step
+
+    def clock(steps: int) -> float:
+        if steps <= steps_at[-1]:
+            return offset + float(np.interp(steps, steps_at, seconds))
+        return offset + float(seconds[-1] + (steps - steps_at[-1]) * rate)
+
+    return clock

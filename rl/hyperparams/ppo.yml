@@ -21,9 +21,21 @@ MassLiftGrip-v0: &grip_v0
   normalize: "{'norm_obs': True, 'norm_reward': True, 'norm_obs_keys': ['gripper_pos_m', 'gripper_vel_m_s', 'gripper_yaw_rad', 'gripper_target', 'finger_width_m', 'finger_force_n', 'mass_prior', 'object_pos_m', 'object_quat', 'object_vel_m_s', 'object_angvel_rad_s', 'object_com_m', 'object_dims_m']}"
 
 # MassLiftGrip-v1: the same, with the v1 observation's mass_prior_sigma normalised too.
-MassLiftGrip-v1:
+MassLiftGrip-v1: &grip_v1
   <<: *grip_v0
   normalize: "{'norm_obs': True, 'norm_reward': True, 'norm_obs_keys': ['gripper_pos_m', 'gripper_vel_m_s', 'gripper_yaw_rad', 'gripper_target', 'finger_width_m', 'finger_force_n', 'mass_prior', 'mass_prior_sigma', 'object_pos_m', 'object_quat', 'object_vel_m_s', 'object_angvel_rad_s', 'object_com_m', 'object_dims_m']}"
+
+# MassLiftGripAdjust-v1: the grip force at contact and again every 5 control steps of the lift
+# and hold, up to ~28 decisions per episode (16 in a lift that succeeds) with the reward at the
+# end, so gamma and GAE matter now (0.99 and 0.95: the hold's 50 control steps are 10
+# decisions). 8 envs x 256 steps = 2048 decisions (100-200 episodes) per update, 32 updates as
+# MassLiftGrip. Measured on 2 shared cores, evaluations included: 69 decisions/s with 8 envs,
+# 108 with 2, i.e. 10-16 minutes.
+MassLiftGripAdjust-v1:
+  <<: *grip_v1
+  n_timesteps: 65536
+  n_steps: 256
+  batch_size: 256
 
 # Full control (move, yaw, squeeze) for 200 steps: SB3's MuJoCo defaults at 8 envs.
 MassLift-v0: &lift_v0

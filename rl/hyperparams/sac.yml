@@ -15,9 +15,16 @@ MassLiftGrip-v0: &grip_v0
   normalize: "{'norm_obs': True, 'norm_reward': True, 'norm_obs_keys': ['gripper_pos_m', 'gripper_vel_m_s', 'gripper_yaw_rad', 'gripper_target', 'finger_width_m', 'finger_force_n', 'mass_prior', 'object_pos_m', 'object_quat', 'object_vel_m_s', 'object_angvel_rad_s', 'object_com_m', 'object_dims_m']}"
 
 # MassLiftGrip-v1: the same, with the v1 observation's mass_prior_sigma normalised too.
-MassLiftGrip-v1:
+MassLiftGrip-v1: &grip_v1
   <<: *grip_v0
   normalize: "{'norm_obs': True, 'norm_reward': True, 'norm_obs_keys': ['gripper_pos_m', 'gripper_vel_m_s', 'gripper_yaw_rad', 'gripper_target', 'finger_width_m', 'finger_force_n', 'mass_prior', 'mass_prior_sigma', 'object_pos_m', 'object_quat', 'object_vel_m_s', 'object_angvel_rad_s', 'object_com_m', 'object_dims_m']}"
+
+# MassLiftGripAdjust-v1: MassLiftGrip-v1's settings over up to ~28 decisions an episode, with
+# the reward at the end (see ppo.yml). A first guess, not tuned: SAC's gradient step per
+# decision bounds its speed (40 decisions/s with 1 env over the first 1200 on 2 shared cores).
+MassLiftGripAdjust-v1:
+  <<: *grip_v1
+  n_timesteps: 30000
 
 MassLift-v0: &lift_v0
   policy: MultiInputPolicy

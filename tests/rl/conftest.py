@@ -27,6 +27,8 @@ MassLiftGrip-v1: &tiny
   normalize: "{'norm_obs': True, 'norm_reward': True, 'norm_obs_keys': ['mass_prior', 'finger_force_n']}"
 MassLiftGrip-v0:
   <<: *tiny
+MassLiftGripAdjust-v1:
+  <<: *tiny
 """
 
 

@@ -10,7 +10,7 @@ import torch
 
 from masslift.cli import main
 from masslift.rl import train as rl_train
-from masslift.rl.config import RLTrainConfig, literal, load_hyperparams
+from masslift.rl.config import ENV_IDS, RLTrainConfig, literal, load_hyperparams
 from masslift.rl.evaluate import evaluate_run, make_probe
 
 
@@ -111,7 +111,7 @@ def test_hyperparameter_strings_are_literals_only():
     with pytest.raises(ValueError, match="not a literal"):
         literal("__import__('os').system('true')", "x")
     for algo in ("ppo", "sac"):
-        for env_id in ("MassLiftGrip-v1", "MassLift-v1", "MassLiftGrip-v0", "MassLift-v0"):
+        for env_id in ENV_IDS:
             hp = load_hyperparams(algo, env_id)
             assert "mass_prior_valid" not in hp["normalize"]["norm_obs_keys"]
             assert "mass_prior" in hp["normalize"]["norm_obs_keys"]
@@ -180,8 +180,10 @@ def test_curves_average_the_seeds_of_a_condition(library, tiny_hyperparams, tmp_
     assert [p["timesteps"] for p in points] == [16, 32] and all(p["seeds"] == 2 for p in points)
     rates = [[e["success_rate"] for e in rl_train.eval_history(r)] for r in runs]
     assert points[1]["mean"] == pytest.approx((rates[0][1] + rates[1][1]) / 2)
+    assert 0 < points[0]["train_s"] < points[1]["train_s"]  # logged with each evaluation
     assert main(["rl", "curves", "--runs", *map(str, runs), "--out", str(tmp_path / "c.png")]) == 0
     assert (tmp_path / "c.png").stat().st_size > 1000 and (tmp_path / "c.json").exists()
+    assert len(json.loads((tmp_path / "c.json").read_text())["by_train_s"]) == 1
     with pytest.raises(ValueError, match="a second run of .* with seed 0"):
         condition_curves([runs[0], runs[0]])
 
@@ -208,3 +210,106 @@ def test_the_default_env_is_v1_and_a_v0_run_still_trains_and_evaluates(library, 
            "mass_prior_sigma": np.full(1, 0.3, np.float32)}  # fmt: skip
     invalid = make_probe("invalid", [], 0)(0, dict(obs))
     assert all(invalid[k][0] == 0 for k in obs)  # no prior: zeros, its sigma included
+
+
+def _fake_run(root, env_id, prior, seed, starts):
+    """A run folder as rl train leaves it: ``starts`` maps each start's step to its evaluations
+    ``[(timesteps, success rate), ...]`` and its progress.csv rows ``{column: value}``."""
+    import numpy as np
+
+    root.mkdir()
+    (root / "run.json").write_text(json.dumps({"env_id": env_id, "prior": prior, "seed": seed}))
+    for start, (evals, rows) in starts.items():
+        folder = root / "eval" / f"from_{start}"
+        folder.mkdir(parents=True)
+        successes = [[k < round(10 * rate) for k in range(10)] for _, rate in evals]
+        np.savez(folder / "evaluations.npz", timesteps=[t for t, _ in evals],
+                 results=np.zeros((len(evals), 10)), ep_lengths=np.ones((len(evals), 10)),
+                 successes=successes)  # fmt: skip
+        if rows is not None:
+            logs = root / "logs" / f"from_{start}"
+            logs.mkdir(parents=True)
+            columns = sorted({k for row in rows for k in row})
+            lines = [",".join(columns)] + [
+                ",".join(str(row.get(c, "")) for c in columns) for row in rows
+            ]
+            (logs / "progress.csv").write_text("\n".join(lines) + "\n")
+    return root
+
+
+def test_curves_over_training_time_on_fake_runs(tmp_path):
+    from masslift.rl.curves import condition_curves, time_curves
+
+    def timed(*points):  # eval rows with the logged training seconds
+        return [
+            {"time/total_timesteps": t, "time/train_s": s, "eval/success_rate": 0}
+            for t, s in points
+        ]
+
+    a0 = _fake_run(
+        tmp_path / "a0",
+        "MassLiftGrip-v1",
+        "oracle",
+        0,
+        {0: ([(100, 0.2), (200, 0.5), (300, 0.8)], timed((100, 10), (200, 20), (300, 30)))},
+    )
+    # Killed after its evaluation at 300 and resumed from the checkpoint at 200: that evaluation
+    # is lost, and the second start's seconds add to the first's at 200 steps.
+    a1 = _fake_run(tmp_path / "a1", "MassLiftGrip-v1", "oracle", 1, {
+        0: ([(100, 0.4), (200, 0.7), (300, 0.0)], timed((100, 12), (200, 24), (300, 36))),
+        200: ([(300, 0.6)], timed((300, 9))),
+    })  # fmt: skip
+    # From before time/train_s: SB3's whole seconds per PPO iteration, interpolated.
+    iterations = [{"time/total_timesteps": t, "time/time_elapsed": s}
+                  for t, s in ((128, 5), (256, 10), (384, 15))]  # fmt: skip
+    evaluations = [{"time/total_timesteps": t, "eval/success_rate": 0.1} for t in (200, 400)]
+    b0 = _fake_run(tmp_path / "b0", "MassLiftGripAdjust-v1", "none", 0,
+                   {0: ([(200, 0.5), (400, 0.9)], iterations + evaluations)})  # fmt: skip
+    c0 = _fake_run(tmp_path / "c0", "MassLift-v1", "oracle", 0, {0: ([(100, 0.1)], None)})
+    history = rl_train.eval_history(a1)
+    assert [(e["timesteps"], e["success_rate"], e["train_s"]) for e in history] == [
+        (100, 0.4, 12.0), (200, 0.7, 24.0), (300, 0.6, 33.0)]  # fmt: skip
+    steps = condition_curves([a0, a1, b0])
+    grip = steps["MassLiftGrip-v1, prior oracle"]
+    assert [(p["timesteps"], p["mean"], p["train_s"]) for p in grip] == [
+        (100, pytest.approx(0.3), 11.0), (200, pytest.approx(0.6), 22.0),
+        (300, pytest.approx(0.7), 31.5)]  # fmt: skip
+    assert grip[0]["lo"] < 0.3 < grip[0]["hi"] and grip[0]["seeds"] == 2
+    curves, untimed = time_curves([a0, a1, b0, c0])
+    assert untimed == ["MassLift-v1, prior oracle"]
+    # Every moment one seed evaluated, within the span both cover; each seed's latest by then.
+    grip = curves["MassLiftGrip-v1, prior oracle"]
+    assert [p["train_s"] for p in grip] == [12.0, 20.0, 24.0, 30.0]
+    assert [p["mean"] for p in grip] == pytest.approx([0.3, 0.45, 0.6, 0.75])
+    (first, last) = curves["MassLiftGripAdjust-v1, prior none"]
+    assert first["train_s"] == pytest.approx(5 + 72 / 128 * 5) and first["lo"] is None
+    assert last["train_s"] == pytest.approx(15 + 16 * 15 / 384)  # the mean rate after the last
+    out = tmp_path / "curves.png"
+    argv = ["rl", "curves", "--runs", *map(str, (a0, a1, b0, c0)), "--out", str(out)]
+    assert main(argv) == 0
+    stored = json.loads(out.with_suffix(".json").read_text())
+    assert set(stored) == {"by_env_steps", "by_train_s", "untimed"} and out.stat().st_size > 1000
+    assert stored["untimed"] == untimed and len(stored["by_env_steps"]) == 3
+
+
+def test_the_adjust_variant_trains_evaluates_and_films(library, tiny_hyperparams, tmp_path, capsys):
+    import imageio.v3 as iio
+
+    run = tmp_path / "run"
+    argv = ["rl", "train", "--objects", str(library), "--out", str(run), "--env",
+            "MassLiftGripAdjust-v1", "--hyperparams", str(tiny_hyperparams), "--eval-every", "16",
+            "--eval-episodes", "2"]  # fmt: skip
+    assert main(argv) == 0
+    assert json.loads((run / "train.json").read_text())["timesteps"] == 32
+    video = tmp_path / "eval.gif"
+    argv = ["rl", "eval", "--policy", str(run), "--episodes", "3", "--video", str(video),
+            "--video-episodes", "1"]  # fmt: skip
+    assert main(argv) == 0
+    assert "video of the first episodes" in capsys.readouterr().out
+    report = json.loads((run / "eval_report" / "eval.json").read_text())
+    assert report["summary"]["episodes"] == 3 and report["video"] == str(video)
+    assert all(r["steps"] >= 1 and r["grip_command_n"] > 0 for r in report["records"])
+    frames = iio.imread(video, index=None)
+    assert frames.shape[0] > 1 and frames.shape[1:] == (240, 320, 3)
+    assert main(["rl", "eval", "--policy", str(run), "--video", str(tmp_path / "a.webm")]) == 2
+    assert "unknown format '.webm'" in capsys.readouterr().err
