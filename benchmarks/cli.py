@@ -53,6 +53,14 @@ def register_bench(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--runs", type=Path, nargs="*", default=[], help="run folders or checkpoints to evaluate"
     )
+    p.add_argument(
+        "--predicted-depth",
+        type=Path,
+        default=None,
+        metavar="DEPTH_RUN",
+        help="a metric `masslift depth train` run: also score each true-depth run on its "
+        "predicted depth (RGB only)",
+    )
     p.add_argument("--out", type=Path, default=Path("results/bench-mass"))
     p.add_argument("--no-baselines", action="store_true", help="skip median-mass and bbox-density")
     p.add_argument("--seed", type=int, default=0, help="bootstrap and baseline-fit seed")
@@ -204,6 +212,7 @@ def _run_bench_mass(args: argparse.Namespace) -> int:
         data=args.data,
         out=args.out,
         runs=tuple(args.runs),
+        predicted_depth=args.predicted_depth,
         baselines=not args.no_baselines,
         seed=args.seed,
         batch_size=args.batch_size,

@@ -67,6 +67,9 @@ class MassBenchConfig:
     # the structured model has ~40 coefficients).
     fit_views: int = 1500
     n_resamples: int = DEFAULT_RESAMPLES
+    # A metric `masslift depth train` run: every true-depth run is also scored on its
+    # predicted depth (a row "VARIANT (predicted depth)").
+    predicted_depth: Path | None = None
     progress: bool = True
     command: tuple[str, ...] | None = None
 
@@ -94,13 +97,17 @@ class _Predictor:
     excluded: tuple[str, ...] = ()  # categories it never saw (a run's, or the baselines' fit)
 
 
-def _estimator_predictor(run: Path, taken: set[str]) -> _Predictor:
+def _estimator_predictor(run: Path, taken: set[str], depth_source: str | None = None) -> _Predictor:
+    """A run's predictor; with ``depth_source`` ("predicted:RUN") it sees that depth instead
+    of its own (a true-depth model on predicted depth: the RGB-only row)."""
     from masslift.estimator.inference import MassEstimator
     from masslift.estimator.runs import resolve_checkpoint
 
     ckpt = resolve_checkpoint(run)
-    est = MassEstimator.from_checkpoint(ckpt)
+    est = MassEstimator.from_checkpoint(ckpt, depth_source=depth_source)
     name = est.config.model.variant
+    if est.config.depth_source != "true" or depth_source is not None:
+        name += " (predicted depth)"
     if name in taken:  # two runs of one variant: tell them apart by folder
         name = f"{name} ({ckpt.parent.name})"
 
@@ -254,6 +261,10 @@ def run_mass_bench(cfg: MassBenchConfig) -> dict[str, Any]:
     predictors: list[_Predictor] = []
     for run in cfg.runs:
         predictors.append(_estimator_predictor(Path(run), {p.name for p in predictors}))
+        if cfg.predicted_depth is not None and "(predicted depth)" not in predictors[-1].name:
+            source = f"predicted:{cfg.predicted_depth.resolve()}"
+            taken = {p.name for p in predictors}
+            predictors.append(_estimator_predictor(Path(run), taken, source))
     excluded = sorted({c for p in predictors for c in p.excluded})
     structured = test_boxes = None
     if cfg.baselines:

@@ -24,6 +24,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("eval", help="evaluate a trained run on a dataset split")
     add_eval_arguments(p, "masslift train")
+    p.add_argument(
+        "--depth-source",
+        default=None,
+        help="'true' or 'predicted:RUN' instead of the run's own (report eval_SPLIT_depth-...)",
+    )
     p.add_argument("--workers", type=int, default=0, help="DataLoader workers reading the views")
     p.set_defaults(func=run_eval)
 
@@ -53,14 +58,14 @@ def register_bench(sub: argparse._SubParsersAction) -> None:
         choices=VARIANT_CHOICES,
         help="variant for random weights (ignored with --run)",
     )
-    p.add_argument("--preset", default="cpu", choices=("paper", "cpu"))
+    p.add_argument("--preset", default="cpu", choices=("paper", "cpu", "standard"))
     p.add_argument("--repeats", type=int, default=30)
     p.add_argument("--threads", type=int, default=2)
     p.set_defaults(func=run_bench_infer)
 
     p = sub.add_parser("train", help="training samples/s per variant at a preset")
     p.add_argument("--models", nargs="+", default=list(VARIANT_CHOICES), choices=VARIANT_CHOICES)
-    p.add_argument("--preset", default="cpu", choices=("paper", "cpu"))
+    p.add_argument("--preset", default="cpu", choices=("paper", "cpu", "standard"))
     p.add_argument("--steps", type=int, default=3, help="timed steps per variant (after 1 warm-up)")
     p.add_argument("--threads", type=int, default=2)
     p.add_argument(
@@ -98,12 +103,26 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
         help="optional second dataset without complete clouds (mass loss only), "
         "its batches interleaved at random with --data's",
     )
+    p.add_argument(
+        "--data-rgb",
+        default=None,
+        help="optional RGB-only set (a folder with labels.csv, or image2mass files: see "
+        "--rgb-format) trained on the predicted depth of --depth-source, mass loss only",
+    )
+    p.add_argument("--rgb-format", choices=("csv", "image2mass"), default="csv")
+    p.add_argument(
+        "--depth-source",
+        default=None,
+        help="'true' (the views' depth, default) or 'predicted:RUN': clouds from a metric "
+        "`masslift depth train` run on the RGB, in training and at inference (RGB-only)",
+    )
     p.add_argument("--model", required=True, choices=VARIANT_CHOICES)
     p.add_argument(
         "--preset",
         default="cpu",
-        choices=("paper", "cpu"),
-        help="paper: 224 px, 25 epochs, seed schedule; cpu: sized for 2 cores (default)",
+        choices=("paper", "cpu", "standard"),
+        help="paper: 224 px, 25 epochs, seed schedule; cpu: sized for 2 cores, ~10 minutes "
+        "(default); standard: cpu trained 10x longer, <= 60 minutes on 2 cores",
     )
     p.add_argument("--out", required=True, help="run folder; an existing one is resumed")
     p.add_argument("--epochs", type=int, default=None)
@@ -237,6 +256,7 @@ def build_train_config(args: argparse.Namespace):
             "preprocess.n_points": args.n_points,
             "optim.lr_max": args.lr_max,
             "model.rgb.weights": args.rgb_weights,
+            "depth_source": _absolute_depth_source(args.depth_source),
         },
         **_density_override(args.density),
     )
@@ -248,22 +268,35 @@ def run_train(args: argparse.Namespace) -> int:
 
     _set_threads(args.threads)
     config = build_train_config(args)
+    depth = _depth_reader(config.depth_source)
     sources = [
-        TrainSource(_open_dataset(root, "train"), complete_clouds=True, name=_source_name(i))
+        TrainSource(depth(_open_dataset(root, "train")), complete_clouds=True, name=_source_name(i))
         for i, root in enumerate(args.data)
     ]
     if args.data_partial:
         sources.append(
             TrainSource(
-                _open_dataset(args.data_partial, "train"),
+                depth(_open_dataset(args.data_partial, "train")),
                 complete_clouds=False,
                 name="data-partial",
+            )
+        )
+    if args.data_rgb:
+        if config.depth_source == "true":
+            raise ValueError(
+                f"--data-rgb {args.data_rgb}: RGB-only images need --depth-source predicted:RUN"
+            )
+        sources.append(
+            TrainSource(
+                depth(_open_rgb_only(args.data_rgb, args.rgb_format)),
+                complete_clouds=False,
+                name="data-rgb",
             )
         )
     result = train(
         config,
         sources,
-        _open_dataset(args.data[0], "test"),
+        depth(_open_dataset(args.data[0], "test")),
         args.out,
         workers=args.workers,
         progress=not args.no_progress,
@@ -271,6 +304,34 @@ def run_train(args: argparse.Namespace) -> int:
     if result["metrics"] is not None:
         print(format_table({args.model: result["metrics"]}), end="")
     return 0
+
+
+def _absolute_depth_source(value: str | None) -> str | None:
+    """``predicted:RUN`` with RUN made absolute, so the checkpoint finds it from any folder."""
+    from masslift.estimator.depth.source import check_depth_source, depth_run
+
+    if value is None:
+        return None
+    run = depth_run(check_depth_source(value, "--depth-source"))
+    return value if run is None else f"predicted:{run.resolve()}"
+
+
+def _depth_reader(depth_source: str):
+    """Dataset -> the same with the depth ``depth_source`` gives (itself for true depth)."""
+    from masslift.estimator.depth.source import PredictedDepthViews, metric_predictor
+
+    predictor = metric_predictor(depth_source)
+    if predictor is None:
+        return lambda dataset: dataset
+    return lambda dataset: PredictedDepthViews(dataset, predictor)
+
+
+def _open_rgb_only(path: str, layout: str):
+    from masslift.estimator.rgb_only import RGBOnlyDataset
+
+    if layout == "image2mass":
+        return RGBOnlyDataset.from_image2mass(path)
+    return RGBOnlyDataset.from_csv(path)
 
 
 def _source_name(i: int) -> str:
@@ -288,8 +349,14 @@ def run_eval(args: argparse.Namespace) -> int:
     path = resolve_checkpoint(args.run, args.checkpoint)
     state = load_checkpoint(path)
     config = state["config"]
+    depth_source = _absolute_depth_source(args.depth_source) or config.depth_source
+    name = (
+        args.split
+        if depth_source == config.depth_source
+        else f"{args.split}_depth-" + ("true" if depth_source == "true" else "predicted")
+    )
     cache = build_cache(
-        _open_dataset(args.data, args.split),
+        _depth_reader(depth_source)(_open_dataset(args.data, args.split)),
         config.preprocess,
         config.seed,
         with_surface=False,
@@ -298,15 +365,13 @@ def run_eval(args: argparse.Namespace) -> int:
     )
     predictions = predict_cache(model_from_checkpoint(state), cache, config)
     family = config.model.heads.uncertainty
-    metrics = write_report(
-        path.parent, args.split, config.model.variant, predictions, family=family
-    )
+    metrics = write_report(path.parent, name, config.model.variant, predictions, family=family)
     if cache.skipped:
         print(
             f"eval: skipped {len(cache.skipped)} unusable views, first: {cache.skipped[0]['error']}"
         )
     print(format_table({config.model.variant: metrics}), end="")
-    print(f"wrote {path.parent}/eval_{args.split}.json, .md and predictions_{args.split}.csv")
+    print(f"wrote {path.parent}/eval_{name}.json, .md and predictions_{name}.csv")
     return 0
 
 

@@ -1,10 +1,13 @@
-"""Training configuration, the ``paper`` and ``cpu`` presets, and dict round-trips for checkpoints.
+"""Training configuration, the ``paper``, ``cpu`` and ``standard`` presets, and dict round-trips.
 
 The ``cpu`` preset is sized from throughput measured on the project's 2-core machine
 (``masslift bench train``): DenseNet-121 trains ~8x faster at 64 px than at 224 px (measured side
 by side), so images shrink to 64 px; PointNet's cost is linear in points, DGCNN's and
 PointTransformer's in points x neighbours, so they read fewer points; FoldingNet folds a
 16 x 16 grid; and each variant gets a step budget so that large datasets stay near 10 minutes.
+``standard`` is ``cpu`` trained 10x longer (<= 60 minutes on 2 cores): the scaling study
+(benchmarks/RESULTS.md) found steps to be the axis that pays on this machine; 96 px images
+cost ~2.5x per step for no gain in training error at equal steps.
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ from masslift.estimator.model import ModelConfig
 from masslift.estimator.point_transformer import PointTransformerConfig
 from masslift.estimator.preprocess import PreprocessConfig
 
-PRESETS = ("paper", "cpu")
+PRESETS = ("paper", "cpu", "standard")
 DENSITY_SOURCES = ("config", "data")
 
 
@@ -92,6 +95,9 @@ class TrainConfig:
     # Train on at most this many training objects (0: all), the first in a seeded order, so
     # smaller budgets are subsets of larger ones (the scaling study's data axis).
     max_train_objects: int = 0
+    # "true": the views' own depth. "predicted:RUN": clouds back-projected from a metric depth
+    # run's prediction on the RGB, in training and at inference (estimator/depth/source.py).
+    depth_source: str = "true"
     preset: str = "paper"
 
     def __post_init__(self) -> None:
@@ -114,6 +120,9 @@ class TrainConfig:
             raise ValueError(f"max_train_objects={self.max_train_objects} must be >= 0")
         if not 0 <= self.calibration_fraction < 1:
             raise ValueError(f"calibration_fraction={self.calibration_fraction} must be in [0, 1)")
+        from masslift.estimator.depth.source import check_depth_source
+
+        check_depth_source(self.depth_source)
 
 
 # Per point encoder, for the cpu preset: points read, and the step budget that keeps a
@@ -127,16 +136,25 @@ CPU_POINT_BUDGET = {
     "pointtransformer": (256, 300),  # 20.6 samples/s; attention scales with points x k
 }
 CPU_FOLDINGNET_STEPS = 270  # 18.5 samples/s: the two folds' 512 x 512 layers per output point
+# standard = cpu x 10 steps: densenet+pointnet's 3,900 take ~50 minutes plus reading the
+# views on the 2-core box (0.72 s a step at batch 32, benchmarks/RESULTS.md).
+STANDARD_STEP_FACTOR = 10
 
 
 def preset(name: str, variant: str) -> TrainConfig:
-    """The ``paper`` or ``cpu`` configuration for one variant.
+    """The ``paper``, ``cpu`` or ``standard`` configuration for one variant.
 
     ``paper``: DenseNet-121 at 224 px, 1024 points, Adam with the seed schedule, 25 epochs.
     ``cpu``: sized for two CPU cores (see the comments below and the module docstring).
+    ``standard``: ``cpu`` with ``STANDARD_STEP_FACTOR`` times its steps (and the epochs to
+    hold them), the best this project reaches in an hour on two cores.
     """
     if name == "paper":
         return TrainConfig(model=ModelConfig(variant=variant), preset="paper")
+    if name == "standard":
+        cpu = preset("cpu", variant)
+        steps = cpu.max_steps * STANDARD_STEP_FACTOR
+        return replace(cpu, max_steps=steps, epochs=cpu.epochs * STANDARD_STEP_FACTOR, preset=name)
     if name != "cpu":
         raise ValueError(f"preset={name!r}: expected one of {PRESETS}")
     encoder = ModelConfig(variant=variant).point_encoder

@@ -33,24 +33,41 @@ from masslift.estimator.preprocess import normalize_images, prepare_view
 class MassEstimator:
     """A trained model plus its preprocessing, ready to predict masses."""
 
-    def __init__(self, model: MassModel, config: TrainConfig, device: str | torch.device = "cpu"):
+    def __init__(
+        self,
+        model: MassModel,
+        config: TrainConfig,
+        device: str | torch.device = "cpu",
+        depth=None,
+    ):
         self.device = torch.device(device)
         self.model = model.to(self.device).eval()
         self.config = config
         # One fixed seed for every view: the same view always gets the same point subset.
         self.cloud_seed = config.seed
+        # A DepthPredictor (estimator/depth/source.py): depth comes from the RGB, never the input.
+        self.depth = depth
 
     @classmethod
-    def from_checkpoint(cls, path: str | Path, device: str | torch.device = "cpu") -> MassEstimator:
-        """Load ``final.pt`` / ``checkpoint.pt`` written by ``masslift train``."""
+    def from_checkpoint(
+        cls, path: str | Path, device: str | torch.device = "cpu", depth_source: str | None = None
+    ) -> MassEstimator:
+        """Load ``final.pt`` / ``checkpoint.pt`` written by ``masslift train``, with the depth
+        model of its ``depth_source`` (or of ``depth_source``, e.g. ``"predicted:RUN"`` to run
+        a true-depth model on predicted depth) attached."""
+        from masslift.estimator.depth.source import metric_predictor
+
         state = load_checkpoint(path)
-        return cls(model_from_checkpoint(state, device), state["config"], device)
+        config = state["config"]
+        depth = metric_predictor(depth_source or config.depth_source, str(device))
+        return cls(model_from_checkpoint(state, device), config, device, depth)
 
     def predict(
-        self, rgb: np.ndarray, depth_m: np.ndarray, K: np.ndarray, mask: np.ndarray
+        self, rgb: np.ndarray, depth_m: np.ndarray | None, K: np.ndarray, mask: np.ndarray
     ) -> MassEstimate:
         """Mass in kg and sigma of ln(mass): floats for one view, ``(B,)`` float64 arrays for
-        inputs with a leading batch dim."""
+        inputs with a leading batch dim. With a depth model attached ``depth_m`` is ignored
+        (None is fine): an RGB-only camera."""
         pred, single = self._run(rgb, depth_m, K, mask)
         masses = pred.mass_kg.double().cpu().numpy()  # (B,)
         if not np.all(np.isfinite(masses)):
@@ -80,10 +97,16 @@ class MassEstimator:
         return prediction_columns(pred, self.config)
 
     def _run(self, rgb, depth_m, K, mask) -> tuple[MassPrediction, bool]:
+        if self.depth is None and depth_m is None:
+            raise ValueError("depth_m is None, but this estimator has no depth model attached")
+        if self.depth is not None:
+            depth_m = np.zeros(np.shape(mask), np.float32)  # (B, H, W) or (H, W): predicted below
         views, single = _as_views(rgb, depth_m, K, mask)
         p = self.config.preprocess
         images, clouds = [], []
         for i, (r, d, k, m) in enumerate(views):
+            if self.depth is not None:
+                d = self.depth.predict(r, m, name=f"view {i}")
             image, points = prepare_view(r, d, k, m, p, name=f"view {i}")
             images.append(image)
             clouds.append(points)

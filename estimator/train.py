@@ -47,8 +47,10 @@ class TrainSource:
 
 
 def fit_density_on(config: TrainConfig, sources: list[TrainSource]) -> TrainConfig:
-    """``config`` with the density activation refitted to the training objects' densities."""
-    objects = pd.concat([dataset_objects(s.dataset) for s in sources], ignore_index=True)
+    """``config`` with the density activation refitted to the training objects' densities
+    (of the sources with a per-object table: RGB-only sets have no volumes)."""
+    with_table = [s for s in sources if hasattr(s.dataset, "objects")] or sources[:1]
+    objects = pd.concat([dataset_objects(s.dataset) for s in with_table], ignore_index=True)
     fitted = fit_density_activation(object_densities(objects, "solid"))
     return with_overrides(config, **{"model.heads.density": fitted})
 

@@ -213,3 +213,27 @@ def synthetic():
         return cache[key]
 
     return make
+
+
+# Four primitives (3 train objects, 1 test object) x 6 canonical views, rendered by datagen.
+DATAGEN_OBJECTS = (
+    ("box_a", "box", (0.12, 0.08, 0.2), 700.0),
+    ("cyl_a", "cylinder", (0.04, 0.15), 1200.0),
+    ("box_b", "box", (0.05, 0.05, 0.1), 300.0),
+    ("cyl_b", "cylinder", (0.06, 0.1), 2500.0),
+)
+
+
+@pytest.fixture(scope="session")
+def datagen_dataset(tmp_path_factory):
+    """A real (tiny) dataset written by ``masslift datagen``; tests only read it."""
+    from masslift.assets.primitives import write_primitive
+    from masslift.datagen.generate import DatagenConfig
+    from masslift.datagen.run import RunOptions, generate_dataset
+
+    root = tmp_path_factory.mktemp("datagen_dataset")
+    for object_id, shape, size, density in DATAGEN_OBJECTS:
+        write_primitive(root / "objects" / object_id, shape, size, density)
+    config = DatagenConfig(view_set="canonical", test_fraction=0.25)
+    generate_dataset(root / "objects", root / "data", config, RunOptions(workers=1, progress=False))
+    return root / "data"

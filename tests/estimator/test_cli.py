@@ -7,19 +7,12 @@ import sys
 
 import pytest
 
-from masslift.assets.primitives import write_primitive
 from masslift.cli import build_parser, main
 from masslift.datagen.generate import DatagenConfig
 from masslift.datagen.run import RunOptions, generate_dataset
 from masslift.estimator.checkpoint import load_checkpoint
 from masslift.estimator.cli import build_train_config
 
-OBJECTS = (
-    ("box_a", "box", (0.12, 0.08, 0.2), 700.0),
-    ("cyl_a", "cylinder", (0.04, 0.15), 1200.0),
-    ("box_b", "box", (0.05, 0.05, 0.1), 300.0),
-    ("cyl_b", "cylinder", (0.06, 0.1), 2500.0),
-)
 SMALL = [
     "--epochs",
     "1",
@@ -37,14 +30,9 @@ SMALL = [
 
 
 @pytest.fixture(scope="module")
-def dataset(tmp_path_factory):
+def dataset(datagen_dataset):
     """4 primitives x 6 canonical views (3 train objects, 1 test object), rendered by datagen."""
-    root = tmp_path_factory.mktemp("estimator_cli")
-    for object_id, shape, size, density in OBJECTS:
-        write_primitive(root / "objects" / object_id, shape, size, density)
-    config = DatagenConfig(view_set="canonical", test_fraction=0.25)
-    generate_dataset(root / "objects", root / "data", config, RunOptions(workers=1, progress=False))
-    return root / "data"
+    return datagen_dataset
 
 
 def test_train_eval_and_fit_density_commands(dataset, tmp_path, capsys):

@@ -253,3 +253,17 @@ def test_sources_with_the_same_targets_share_batches(synthetic):
     assert merged.labels["object_id"] == a.labels["object_id"] + b.labels["object_id"]
     torch.testing.assert_close(merged.points_m[len(a) :, : b.points_m.shape[1]], b.points_m)
     assert merged.surface_m is not None and pooled[1].surface_m is None
+
+
+@pytest.mark.parametrize("variant", ["densenet", "densenet+pointnet", "densenet+dgcnn"])
+def test_the_standard_preset_is_cpu_trained_ten_times_longer(variant):
+    from dataclasses import replace
+
+    from masslift.estimator.config import STANDARD_STEP_FACTOR
+
+    cpu, standard = preset("cpu", variant), preset("standard", variant)
+    assert STANDARD_STEP_FACTOR == 10 and standard.preset == "standard"
+    assert standard.max_steps == 10 * cpu.max_steps and standard.epochs == 10 * cpu.epochs
+    assert replace(standard, max_steps=cpu.max_steps, epochs=cpu.epochs, preset="cpu") == cpu
+    with pytest.raises(ValueError, match="expected one of"):
+        preset("huge", variant)

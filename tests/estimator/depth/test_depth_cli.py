@@ -6,19 +6,10 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from masslift.assets.primitives import write_primitive
 from masslift.cli import main
-from masslift.datagen.generate import DatagenConfig
 from masslift.datagen.reader import RGBDDataset
-from masslift.datagen.run import RunOptions, generate_dataset
 from masslift.estimator.depth.predict import white_background_mask
 
-OBJECTS = (
-    ("box_a", "box", (0.12, 0.08, 0.2), 700.0),
-    ("cyl_a", "cylinder", (0.04, 0.15), 1200.0),
-    ("box_b", "box", (0.05, 0.05, 0.1), 300.0),
-    ("cyl_b", "cylinder", (0.06, 0.1), 2500.0),
-)
 TINY = [
     "--set",
     "hidden_sizes=[8, 16, 24, 32]",
@@ -43,14 +34,9 @@ TINY = [
 
 
 @pytest.fixture(scope="module")
-def dataset(tmp_path_factory):
+def dataset(datagen_dataset):
     """4 primitives x 6 canonical views (3 train objects, 1 test object), rendered by datagen."""
-    root = tmp_path_factory.mktemp("depth_cli")
-    for object_id, shape, size, density in OBJECTS:
-        write_primitive(root / "objects" / object_id, shape, size, density)
-    config = DatagenConfig(view_set="canonical", test_fraction=0.25)
-    generate_dataset(root / "objects", root / "data", config, RunOptions(workers=1, progress=False))
-    return root / "data"
+    return datagen_dataset
 
 
 @pytest.fixture(scope="module")
