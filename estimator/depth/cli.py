@@ -47,7 +47,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=None,
         metavar="PATH_OR_HUB_ID",
         help="start from a GLPN model: a save_pretrained folder or a hub id (needs network "
-        "unless cached); the paper preset's default is vinvino02/glpn-nyu",
+        "unless cached); the paper fine-tuned vinvino02/glpn-nyu (default: random weights)",
     )
     p.add_argument("--out", required=True, help="run folder; an existing one is resumed")
     p.add_argument("--seed", type=int, default=None)

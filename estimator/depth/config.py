@@ -128,12 +128,13 @@ def preset(name: str, target: str = "metric") -> DepthConfig:
     common = {"target": target, "max_depth": MAX_DEPTH[target], "preset": name}
     if name == "paper":
         return DepthConfig(
-            # The published fine-tuning: the GLPDepth NYU-v2 checkpoint (MiT-b4), full
-            # 640 x 480 frames, Adam at a constant 3e-5, batch 12, 5 epochs of 3 views per
-            # object (~2,000 steps an epoch on 8,053 training objects). Its random 448 x 576
-            # training crops are not reproduced: whole frames train.
+            # The published fine-tuning's sizes: MiT-b4, full 640 x 480 frames, Adam at a
+            # constant 3e-5, batch 12, 5 epochs of 3 views per object (~2,000 steps an epoch on
+            # 8,053 training objects). Its random 448 x 576 training crops are not reproduced:
+            # whole frames train. It started from GLPDepth's NYU-v2 checkpoint; nothing is
+            # downloaded here, so that is `--init vinvino02/glpn-nyu` (or a local copy) and the
+            # default is random weights. Unit inputs (x / 255), as that checkpoint was trained.
             input_norm="unit",
-            init="vinvino02/glpn-nyu",
             **common,
         )
     if name != "cpu":
