@@ -44,9 +44,10 @@ FINGER_OPEN_HALF_WIDTH_M = 0.13
 # Closing (and opening) speed of each finger, as set by a force-controlled gripper: 15 cm/s.
 FINGER_SPEED_M_S = 0.15
 KINECT_SENSOR = KinectCamera()  # 640 x 480, fx = fy = 588 px
-# Third-person camera of render_mode="rgb_array": in front of the table, to the robot's right.
-VIEWER_EYE_M = (0.9, -0.95, 1.45)
-VIEWER_TARGET_M = (0.0, 0.0, 0.9)
+# Third-person camera of render_mode="rgb_array": in front of the table, to the robot's right,
+# ~0.9 m from the object so that a 5 cm object and a 10 cm lift are visible in a small video.
+VIEWER_EYE_M = (0.6, -0.65, 1.2)
+VIEWER_TARGET_M = (0.0, 0.0, 0.92)
 VIEWER_FOVY_DEG = 45.0
 
 
