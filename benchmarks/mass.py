@@ -95,6 +95,7 @@ class _Predictor:
     extras: dict[int, dict[str, Any]] = field(default_factory=dict)
     family: str = "none"  # the run's uncertainty head
     excluded: tuple[str, ...] = ()  # categories it never saw (a run's, or the baselines' fit)
+    reads_depth: bool = True  # False for an estimator without a point encoder
 
 
 def _estimator_predictor(run: Path, taken: set[str], depth_source: str | None = None) -> _Predictor:
@@ -118,6 +119,7 @@ def _estimator_predictor(run: Path, taken: set[str], depth_source: str | None = 
         str(ckpt),
         family=est.config.model.heads.uncertainty,
         excluded=est.config.exclude_categories,
+        reads_depth=est.model.points is not None,
     )
 
     def predict(items: list[dict[str, Any]], indices: Sequence[int]) -> np.ndarray:
@@ -261,7 +263,13 @@ def run_mass_bench(cfg: MassBenchConfig) -> dict[str, Any]:
     predictors: list[_Predictor] = []
     for run in cfg.runs:
         predictors.append(_estimator_predictor(Path(run), {p.name for p in predictors}))
-        if cfg.predicted_depth is not None and "(predicted depth)" not in predictors[-1].name:
+        # Runs without a point encoder read no depth: the same numbers again, not a row.
+        reads_depth = predictors[-1].reads_depth
+        if (
+            cfg.predicted_depth is not None
+            and reads_depth
+            and "(predicted" not in predictors[-1].name
+        ):
             source = f"predicted:{cfg.predicted_depth.resolve()}"
             taken = {p.name for p in predictors}
             predictors.append(_estimator_predictor(Path(run), taken, source))

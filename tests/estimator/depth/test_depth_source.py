@@ -152,11 +152,15 @@ def test_the_rgb_only_env_prior_never_touches_the_assets_dims(
 def test_bench_mass_scores_a_true_depth_run_on_predicted_depth_too(
     datagen_dataset, depth_runs, tmp_path
 ):
-    run = tmp_path / "run"
+    run, rgb_run = tmp_path / "run", tmp_path / "rgb_run"
     assert main(["train", "--data", str(datagen_dataset), *MASS_SMALL, "--out", str(run)]) == 0
+    rgb_args = [*MASS_SMALL, "--model", "densenet", "--out", str(rgb_run)]
+    assert main(["train", "--data", str(datagen_dataset), *rgb_args]) == 0
     out = tmp_path / "bench"
-    args = ["bench", "mass", "--data", str(datagen_dataset), "--runs", str(run), "--out", str(out)]
-    assert main([*args, "--predicted-depth", str(depth_runs[0]), "--no-progress"]) == 0
+    args = ["bench", "mass", "--data", str(datagen_dataset), "--out", str(out)]
+    runs = ["--runs", str(run), str(rgb_run), "--predicted-depth", str(depth_runs[0])]
+    assert main([*args, *runs, "--no-progress"]) == 0
     summary = json.loads((out / "mass.json").read_text())["results"]["summary"]
-    assert {"densenet+pointnet", "densenet+pointnet (predicted depth)"} <= set(summary)
+    assert {"densenet+pointnet", "densenet+pointnet (predicted depth)", "densenet"} <= set(summary)
+    assert "densenet (predicted depth)" not in summary  # it reads no depth: no second row
     assert summary["densenet+pointnet"] != summary["densenet+pointnet (predicted depth)"]
