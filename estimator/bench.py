@@ -49,15 +49,29 @@ def sphere_view(
     return rgb, depth, KINECT_K.copy(), mask
 
 
-def bench_infer(checkpoint: Path | None, variant: str, preset_name: str, repeats: int) -> str:
-    """Median / mean ms per ``predict`` call on one 640 x 480 view, and per view in a batch of 8."""
+def bench_infer(
+    checkpoint: Path | None,
+    variant: str,
+    preset_name: str,
+    repeats: int,
+    depth_source: str | None = None,
+) -> str:
+    """Median / mean ms per ``predict`` call on one 640 x 480 view, and per view in a batch of 8;
+    with ``depth_source`` ("predicted:RUN") the depth model's time is in it (RGB only)."""
+    from masslift.estimator.depth.source import metric_predictor
+
     if checkpoint is not None:
-        est = MassEstimator.from_checkpoint(checkpoint)
+        est = MassEstimator.from_checkpoint(checkpoint, depth_source=depth_source)
         what = f"checkpoint {checkpoint}"
     else:
         config = preset(preset_name, variant)
-        est = MassEstimator(build_model(config.model, seed=0, load_weights=False), config)
+        depth = None if depth_source is None else metric_predictor(depth_source)
+        est = MassEstimator(
+            build_model(config.model, seed=0, load_weights=False), config, depth=depth
+        )
         what = f"{variant}, {preset_name} preset, random weights (timing only)"
+    if est.depth is not None:
+        what += f"; depth predicted from the RGB ({est.config.depth_source if depth_source is None else depth_source})"
     rgb, depth, K, mask = sphere_view()
     for _ in range(3):
         est.predict(rgb, depth, K, mask)

@@ -61,6 +61,11 @@ def register_bench(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--preset", default="cpu", choices=("paper", "cpu", "standard"))
     p.add_argument("--repeats", type=int, default=30)
     p.add_argument("--threads", type=int, default=2)
+    p.add_argument(
+        "--depth-source",
+        default=None,
+        help="'predicted:RUN': time depth + mass from the RGB alone (default: the run's own)",
+    )
     p.set_defaults(func=run_bench_infer)
 
     p = sub.add_parser("train", help="training samples/s per variant at a preset")
@@ -416,7 +421,8 @@ def run_bench_infer(args: argparse.Namespace) -> int:
 
     _set_threads(args.threads)
     path = None if args.run is None else resolve_checkpoint(args.run)
-    print(bench_infer(path, args.model, args.preset, args.repeats))
+    depth = _absolute_depth_source(args.depth_source)
+    print(bench_infer(path, args.model, args.preset, args.repeats, depth))
     return 0
 
 

@@ -164,3 +164,10 @@ def test_bench_mass_scores_a_true_depth_run_on_predicted_depth_too(
     assert {"densenet+pointnet", "densenet+pointnet (predicted depth)", "densenet"} <= set(summary)
     assert "densenet (predicted depth)" not in summary  # it reads no depth: no second row
     assert summary["densenet+pointnet"] != summary["densenet+pointnet (predicted depth)"]
+
+
+def test_bench_infer_times_depth_and_mass_from_rgb(depth_runs, capsys):
+    args = ["bench", "infer", "--repeats", "2", "--threads", "1"]
+    assert main([*args, "--depth-source", f"predicted:{depth_runs[0]}"]) == 0
+    out = capsys.readouterr().out
+    assert "depth predicted from the RGB" in out and "batch 1: median" in out
