@@ -7,7 +7,7 @@ PointTransformer's in points x neighbours, so they read fewer points; FoldingNet
 16 x 16 grid; and each variant gets a step budget so that large datasets stay near 10 minutes.
 ``standard`` is ``cpu`` trained 10x longer (<= 60 minutes on 2 cores): the scaling study
 (benchmarks/RESULTS.md) found steps to be the axis that pays on this machine; 96 px images
-cost ~2.5x per step for no gain in training error at equal steps.
+cost several times more per step for no gain in training or held-out error at equal steps.
 """
 
 from __future__ import annotations
@@ -136,8 +136,8 @@ CPU_POINT_BUDGET = {
     "pointtransformer": (256, 300),  # 20.6 samples/s; attention scales with points x k
 }
 CPU_FOLDINGNET_STEPS = 270  # 18.5 samples/s: the two folds' 512 x 512 layers per output point
-# standard = cpu x 10 steps: densenet+pointnet's 3,900 take ~50 minutes plus reading the
-# views on the 2-core box (0.72 s a step at batch 32, benchmarks/RESULTS.md).
+# standard = cpu x 10 steps: densenet+pointnet's 3,900 take 50-58 minutes plus reading the
+# views on the 2-core box (0.76-0.89 s a step at batch 32, benchmarks/RESULTS.md, issue 19 part 2).
 STANDARD_STEP_FACTOR = 10
 
 
