@@ -121,7 +121,8 @@ def _plot(path: Path, lines: dict[str, list]) -> None:
         "image_px": "image size (px)",
     }
     fig = Figure(figsize=(3.6 * len(lines), 3.4), layout="constrained")
-    axes = fig.subplots(1, len(lines), squeeze=False)[0]
+    # One y range for every axis: the panels compare how much each budget moves the error.
+    axes = fig.subplots(1, len(lines), squeeze=False, sharey=True)[0]
     for ax, (axis, pts) in zip(axes, lines.items(), strict=True):
         ax.plot([p[axis] for p in pts], [p["alde"] for p in pts], marker="o")
         ax.set_xscale("log")
