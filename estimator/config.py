@@ -136,8 +136,8 @@ CPU_POINT_BUDGET = {
     "pointtransformer": (256, 300),  # 20.6 samples/s; attention scales with points x k
 }
 CPU_FOLDINGNET_STEPS = 270  # 18.5 samples/s: the two folds' 512 x 512 layers per output point
-# standard = cpu x 10 steps: densenet+pointnet's 3,900 take 50-58 minutes plus reading the
-# views on the 2-core box (0.76-0.89 s a step at batch 32, benchmarks/RESULTS.md, issue 19 part 2).
+# standard = cpu x 10 steps: densenet+pointnet's 3,900 take 50-57 minutes plus reading the
+# views on the 2-core box (0.76-0.87 s a step at batch 32, benchmarks/RESULTS.md, issue 19 part 2).
 STANDARD_STEP_FACTOR = 10
 
 
