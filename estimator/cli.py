@@ -82,6 +82,18 @@ def register_bench(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run_bench_train)
 
 
+def add_set_argument(p: argparse.ArgumentParser, what: str) -> None:
+    """--set FIELD=VALUE (repeatable, into ``args.overrides``; see :func:`parse_overrides`)."""
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help=f"override {what}; VALUE is JSON (true, 0.5, [1, 2]) or else a string; repeatable",
+    )
+
+
 def add_eval_arguments(p: argparse.ArgumentParser, trained_by: str) -> None:
     """--run, --data, --split, --checkpoint: a run of ``trained_by`` on a dataset split."""
     p.add_argument("--run", required=True, help=f"run folder written by `{trained_by}`")
@@ -172,15 +184,7 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
         metavar="CATEGORY",
         help="leave these categories out of training (the transfer check reports them)",
     )
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="FIELD=VALUE",
-        help="override any TrainConfig field, nested with dots (model.heads.uncertainty=laplace); "
-        "VALUE is JSON (true, 0.5, [1, 2]) or else a string; repeatable",
-    )
+    add_set_argument(p, "any TrainConfig field, nested with dots (model.heads.uncertainty=laplace)")
     p.add_argument("--no-progress", action="store_true")
 
 

@@ -9,7 +9,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from masslift.estimator.cli import add_eval_arguments
+from masslift.estimator.cli import add_eval_arguments, add_set_argument
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -34,14 +34,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "dimensions at inference); default: metric depth",
     )
     p.add_argument("--preset", default="cpu", choices=("cpu", "paper"))
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="FIELD=VALUE",
-        help="override a DepthConfig field (VALUE is JSON, else a string); repeatable",
-    )
+    add_set_argument(p, "a DepthConfig field")
     p.add_argument(
         "--init",
         default=None,
