@@ -10,6 +10,7 @@ test-split figure (all runs share the dataset, so its test objects).
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -39,8 +40,19 @@ def run_point(run: Path) -> dict[str, Any]:
         "image_px": int(state["config"].preprocess.image_size),
         "alde": float(metrics["alde"]),
         "q": float(metrics["q"]),
-        "train_s": float(history[-1].get("elapsed_s", float("nan"))),
+        "train_s": _train_s(history),
     }
+
+
+def _train_s(history: list[dict[str, Any]]) -> float | None:
+    """The run's training seconds; None where unknown: no timing, or a run resumed before
+    checkpoints carried the time (its ``elapsed_s`` restarted at the resume, so it drops)."""
+    times = [row.get("elapsed_s") for row in history]
+    if not times or any(t is None or not math.isfinite(t) for t in times):
+        return None
+    if any(b < a for a, b in zip(times, times[1:], strict=False)):
+        return None
+    return float(times[-1])
 
 
 def axes_through_base(points: Sequence[dict[str, Any]]) -> tuple[dict, dict[str, list]]:
@@ -82,7 +94,7 @@ def run_scaling(runs: Sequence[Path], out: Path, command: Sequence[str] | None =
             p["image_px"],
             p["alde"],
             p["q"],
-            p["train_s"] / 60,
+            None if p["train_s"] is None else p["train_s"] / 60,
         ]
         for p in points
     ]

@@ -30,6 +30,7 @@ def save_checkpoint(
     history: list[dict[str, Any]] | None = None,
     metrics: dict[str, Any] | None = None,
     distributed: dict[str, Any] | None = None,
+    elapsed_s: float = 0.0,
 ) -> Path:
     """Write a checkpoint to ``path`` (tmp file + rename, so a crash never leaves half a file)."""
     state = {
@@ -47,6 +48,7 @@ def save_checkpoint(
         "history": history or [],
         "metrics": metrics,
         "distributed": distributed,  # world size and per-rank weight checksums (final.pt)
+        "elapsed_s": float(elapsed_s),  # training seconds so far, across resumes
         "versions": {
             "masslift": masslift.__version__,
             "torch": str(torch.__version__),  # TorchVersion is not loadable with weights_only

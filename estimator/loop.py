@@ -35,7 +35,13 @@ class Trainer:
     test_cache: ViewCache | None
     out: Path
     history: list[dict[str, Any]] = field(default_factory=list)
+    # Training seconds (view reading excluded) of the steps done before this process: a
+    # resumed run's ``elapsed_s`` continues from its checkpoint instead of restarting at 0.
+    elapsed_before_s: float = 0.0
     started: float = field(default_factory=time.perf_counter)
+
+    def elapsed_s(self) -> float:
+        return self.elapsed_before_s + time.perf_counter() - self.started
 
     def plan(self, epoch: int) -> list[tuple[int, torch.Tensor]]:
         sizes = [len(c) for c in self.caches]
@@ -70,6 +76,7 @@ class Trainer:
                 rng_states=rng,
                 history=self.history,
                 metrics=metrics,
+                elapsed_s=self.elapsed_s(),
                 distributed=distributed,
             )
 
@@ -131,7 +138,7 @@ class Trainer:
             "train_loss": means[0],
             "train_alde": means[1],
             "train_chamfer": means[2],
-            "elapsed_s": time.perf_counter() - self.started,
+            "elapsed_s": self.elapsed_s(),
         }
         last = step >= self.total_steps
         if cfg.eval_every and (epoch + 1) % cfg.eval_every == 0 and not last:

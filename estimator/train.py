@@ -297,6 +297,7 @@ def train(
         test_cache=test_cache,
         out=out,
         history=list(state["history"]) if state else [],
+        elapsed_before_s=_elapsed_before_s(state),
     )
     step, total = (state["step"] if state else 0), trainer.total_steps
     # Dropout draws from torch's global generator: seed a private fork of it (restored after).
@@ -316,6 +317,14 @@ def train(
                 writer.close()
         metrics = trainer.finish(step)
     return {"metrics": metrics, "steps": step, "run_dir": str(out)}
+
+
+def _elapsed_before_s(state: dict | None) -> float:
+    """Training seconds a checkpoint had done; older checkpoints lack the field, and their
+    last epoch's ``elapsed_s`` restarted at every resume, so they count as unknown (NaN)."""
+    if state is None:
+        return 0.0
+    return float(state.get("elapsed_s", float("nan")))
 
 
 def main(argv: list[str] | None = None) -> int:

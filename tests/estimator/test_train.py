@@ -127,6 +127,10 @@ def test_resumed_run_equals_uninterrupted_run(synthetic, tmp_path, monkeypatch):
     csv_b = pd.read_csv(tmp_path / "b" / "metrics.csv")
     assert list(csv_a["step"]) == [3, 6] and list(csv_b["step"]) == [3, 6]
     np.testing.assert_allclose(csv_a["train_loss"].iloc[:1], csv_b["train_loss"].iloc[:1])
+    # The training clock continues across the resume: the second epoch ended after the
+    # interrupted process's step-4 checkpoint, so it carries that process's seconds too.
+    assert csv_b["elapsed_s"].is_monotonic_increasing
+    assert b["elapsed_s"] >= csv_b["elapsed_s"].iloc[-1] > 0
     for name in ("config.json", "eval_test.json", "eval_test.md", "predictions_test.csv"):
         assert (tmp_path / "b" / name).is_file()
     assert any((tmp_path / "b" / "tb").iterdir())
