@@ -124,6 +124,7 @@ def run_scaling(runs: Sequence[Path], out: Path, command: Sequence[str] | None =
 
 def _plot(path: Path, lines: dict[str, list]) -> None:
     from matplotlib.figure import Figure
+    from matplotlib.ticker import NullFormatter
 
     from masslift.benchmarks.plots import save_figure
 
@@ -138,6 +139,9 @@ def _plot(path: Path, lines: dict[str, list]) -> None:
     for ax, (axis, pts) in zip(axes, lines.items(), strict=True):
         ax.plot([p[axis] for p in pts], [p["alde"] for p in pts], marker="o")
         ax.set_xscale("log")
+        # Ticks at the runs' own values: log-axis minor labels overlap at these spans.
+        ax.set_xticks([p[axis] for p in pts], [f"{p[axis]:,}" for p in pts])
+        ax.xaxis.set_minor_formatter(NullFormatter())
         ax.set_xlabel(labels[axis])
         ax.set_ylabel("held-out ALDE")
         ax.grid(True, alpha=0.3)
