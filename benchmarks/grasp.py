@@ -96,6 +96,8 @@ class PriorSpec:
     controller: tuple[tuple[str, float], ...] = ()
     # A masslift rl train run folder: its policy acts instead of the scripted controller.
     policy: str | None = None
+    # A policy's env id and training seed: runs that share it differ only in their prior.
+    policy_group: str | None = None
 
 
 @dataclass(frozen=True)
@@ -333,6 +335,7 @@ def _policy(run: Path, task: str) -> PriorSpec:
         info["prior"],
         f"policy:{sha256_file(model)}:{info['prior']}",
         policy=str(run),
+        policy_group=f"{info['env_id']} seed {info['seed']}",
     )
 
 
@@ -627,6 +630,19 @@ def _headroom(summaries: dict[str, Any], priors: Sequence[PriorSpec]) -> dict[st
     return out
 
 
+def _prior_gains(cfg, priors: Sequence[PriorSpec], episodes) -> dict[str, dict[str, Any]]:
+    """Each learned policy trained with a prior minus the policy of the same env and seed
+    trained without one (prior ``none``), on the same episodes: what the prior is worth."""
+    without = {p.policy_group: p for p in priors if p.policy and p.env_spec == "none"}
+    out = {}
+    for p in priors:
+        base = without.get(p.policy_group)
+        if p.policy and p.env_spec != "none" and base is not None:
+            gap = _paired_gap(episodes[p.label], episodes[base.label], cfg.seed, p.label)
+            out[p.label] = gap | {"without": base.label}
+    return out
+
+
 def _write_outputs(cfg, priors, episodes, split: ObjectSplit, tuning, z_tuning, t0):
     assets, controller = split.test, cfg.controller.overrides()
     records, errors = [], {}
@@ -652,6 +668,8 @@ def _write_outputs(cfg, priors, episodes, split: ObjectSplit, tuning, z_tuning, 
             summaries[p.label]["success_gap_to_oracle"] = _paired_gap(
                 episodes[p.label], episodes[oracle], cfg.seed, p.label
             )
+    for label, gain in _prior_gains(cfg, priors, episodes).items():
+        summaries[label]["success_gain_over_no_prior"] = gain
     points = [
         PriorPoint(
             label=label,
@@ -725,6 +743,22 @@ def _write_outputs(cfg, priors, episodes, split: ObjectSplit, tuning, z_tuning, 
         md.append(
             ", ".join(f"{k}: {g['diff']:+.3f} [{g['lo']:+.3f}, {g['hi']:+.3f}]" for k, g in gaps)
             + "\n"
+        )
+    gains = [
+        (k, s["success_gain_over_no_prior"])
+        for k, s in summaries.items()
+        if "success_gain_over_no_prior" in s
+    ]
+    if gains:
+        md.append("\n### Learned policies: with the prior minus without (same env and seed)\n\n")
+        md.append(
+            "| policy | without the prior | success gain [95% paired bootstrap] | episodes |\n"
+        )
+        md.append("|---|---|---:|---:|\n")
+        md.extend(
+            f"| {k} | {g['without']} | {g['diff']:+.3f} [{g['lo']:+.3f}, {g['hi']:+.3f}] "
+            f"| {g['n']} |\n"
+            for k, g in gains
         )
     md.append("\n### Failed episodes by cause (and where the prior mass was)\n\n")
     md.append(failure_table({k: s["failures"] for k, s in summaries.items()}))

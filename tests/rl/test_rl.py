@@ -133,6 +133,23 @@ def test_bench_grasp_puts_a_learned_policy_beside_the_scripted_priors(library, t
     # The same episodes: object, seed and the true mass the env drew.
     pairs = zip(stored["records"], oracle["records"], strict=True)
     assert all((a["object_id"], a["seed"]) == (b["object_id"], b["seed"]) for a, b in pairs)
+    # A policy of the same env and seed trained without a prior: the table pairs the two.
+    blind = tmp_path / "blind"
+    rl_train.train(_cfg(library, blind, tiny_hyperparams, timesteps=16, prior="none"))
+    cfg = GraspBenchConfig(objects=library, out=tmp_path / "bench", priors=("oracle",),
+                           policies=(run, blind), episodes=4, workers=1, progress=False)  # fmt: skip
+    result = run_grasp_bench(cfg)
+    gain = result["results"]["summary"][label]["success_gain_over_no_prior"]
+    records = {
+        name: json.loads((tmp_path / "bench" / "episodes" / f"{name}.json").read_text())["records"]
+        for name in ("policy_run_oracle", "policy_blind_none")
+    }
+    wins = [float(a["success"]) - float(b["success"])
+            for a, b in zip(records["policy_run_oracle"], records["policy_blind_none"], strict=True)]  # fmt: skip
+    assert gain["without"] == "policy blind (none)" and gain["n"] == 4
+    assert gain["diff"] == pytest.approx(sum(wins) / len(wins))
+    assert "with the prior minus without" in result["markdown"]
+    assert "success_gain_over_no_prior" not in result["results"]["summary"]["policy blind (none)"]
     bad = GraspBenchConfig(objects=library, out=tmp_path / "b2", priors=("oracle",),
                            policies=(run,), task="carry", episodes=2, progress=False)  # fmt: skip
     with pytest.raises(ValueError, match="acts in MassLiftGrip-v1, not in the carry task"):
