@@ -643,6 +643,10 @@ def _prior_gains(cfg, priors: Sequence[PriorSpec], episodes) -> dict[str, dict[s
     return out
 
 
+def _entries(summaries: dict[str, Any], key: str) -> list[tuple[str, Any]]:
+    return [(label, s[key]) for label, s in summaries.items() if key in s]
+
+
 def _write_outputs(cfg, priors, episodes, split: ObjectSplit, tuning, z_tuning, t0):
     assets, controller = split.test, cfg.controller.overrides()
     records, errors = [], {}
@@ -733,22 +737,14 @@ def _write_outputs(cfg, priors, episodes, split: ObjectSplit, tuning, z_tuning, 
             f"| {k} | {h['diff']:+.3f} [{h['lo']:+.3f}, {h['hi']:+.3f}] | {h['n']} |\n"
             for k, h in headroom.items()
         )
-    gaps = [
-        (k, s["success_gap_to_oracle"])
-        for k, s in summaries.items()
-        if "success_gap_to_oracle" in s
-    ]
+    gaps = _entries(summaries, "success_gap_to_oracle")
     if gaps:
         md.append("\nSuccess minus the oracle's on the same episodes (95% paired bootstrap): ")
         md.append(
             ", ".join(f"{k}: {g['diff']:+.3f} [{g['lo']:+.3f}, {g['hi']:+.3f}]" for k, g in gaps)
             + "\n"
         )
-    gains = [
-        (k, s["success_gain_over_no_prior"])
-        for k, s in summaries.items()
-        if "success_gain_over_no_prior" in s
-    ]
+    gains = _entries(summaries, "success_gain_over_no_prior")
     if gains:
         md.append("\n### Learned policies: with the prior minus without (same env and seed)\n\n")
         md.append(
