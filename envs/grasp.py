@@ -49,6 +49,11 @@ FELL_BELOW_M = 0.05  # object origin this far below the table surface: it fell o
 POS_BOUND_M = 2.0
 VEL_BOUND_M_S = 50.0
 ANGVEL_BOUND_RAD_S = 1000.0
+# The object state that only the simulator knows (``LiftConfig.privileged``).
+PRIVILEGED_KEYS = (
+    "object_pos_m", "object_quat", "object_vel_m_s", "object_angvel_rad_s", "object_com_m",
+    "object_dims_m",
+)  # fmt: skip
 
 
 def _split_like(space: spaces.Dict, parts: dict[str, Any]) -> dict[str, np.ndarray]:
@@ -91,7 +96,9 @@ class GraspTaskEnv(MujocoSceneEnv):
         self.objects = objects if isinstance(objects, ObjectPool) else ObjectPool(objects)
         self.prior = make_prior(prior)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(5,), dtype=np.float32)
-        self.observation_space = spaces.Dict(self._obs_spaces())
+        # What _get_obs builds; a task may show its policy less (observation_space).
+        self._full_obs_space = spaces.Dict(self._obs_spaces())
+        self.observation_space = self._full_obs_space
         self._delta_scale = np.array([config.max_delta_m] * 3 + [config.max_delta_yaw_rad])
         self._lead = np.array([config.max_target_lead_m] * 3 + [MAX_LEAD_YAW_RAD])
         self._progress = Progress()
@@ -407,7 +414,7 @@ class GraspTaskEnv(MujocoSceneEnv):
                 "object_com_m": com,
                 "object_dims_m": scene.asset.dims_m,
             }
-        obs = _split_like(self.observation_space, parts)
+        obs = _split_like(self._full_obs_space, parts)
         obs |= self._task_obs()
         if cfg.obs_mode == "rgbd":
             frame = self.render_camera("kinect_obs")

@@ -15,7 +15,11 @@ isolates the decision a mass prior is for: how hard to squeeze an object of unkn
 MassLift's ``Dict`` (``lift.py``), at the moment both fingers touch the object: proprioception,
 ``mass_prior`` / ``mass_prior_valid``, in v1 ``mass_prior_sigma`` (the prior's uncertainty,
 std of ln mass in [0, 5]; ln kg) and the privileged object state. Identical in every prior
-condition (no prior: zeros with valid 0).
+condition (no prior: zeros with valid 0). With ``policy_privileged=False`` the policy's
+observation drops the privileged object state (pose, velocity, centre of mass, box:
+``PRIVILEGED_KEYS``) and keeps what a robot senses (its own state, the finger width at contact,
+the finger forces) and the prior; the scripted controller still plans on the full state. It
+asks whether a prior helps a policy that does not see the object's true box.
 
 ## Rewards
 1 on success; -1 if the object was crushed; 0 otherwise (it slipped or was not held).
@@ -31,6 +35,8 @@ MassLift's ``evaluate()["success"]`` at the end of the scripted lift and hold.
   (``pinch.py``, where both pads face its outline, and grips for the torque of a pinch off the
   centre of mass) instead of pinching at the centre of mass. Results of v0 runs made before
   that change are not comparable with later ones. ``MassLiftGrip-v1``; the class default.
+  The ``policy_privileged`` option (default True, the observation above) came later, to both
+  versions; it changes nothing unless set.
 - v0: initial version (``include_prior_sigma=False``). ``MassLiftGrip-v0``.
 """
 
@@ -44,6 +50,7 @@ import numpy as np
 from gymnasium import spaces
 
 from masslift.envs.controller import ControllerConfig, Phase, ScriptedLiftController
+from masslift.envs.grasp import PRIVILEGED_KEYS
 from masslift.envs.lift import MassLiftEnv
 
 F_MIN_N = 0.5  # the lightest grip a policy can ask for
@@ -53,8 +60,17 @@ INNER_STEPS = 200  # the lift's time limit, for the whole scripted episode
 class MassLiftGripEnv(MassLiftEnv):
     """The grip-force task; see the module docstring."""
 
-    def __init__(self, objects=None, prior="oracle", *, controller=None, **kwargs) -> None:
+    def __init__(
+        self, objects=None, prior="oracle", *, controller=None, policy_privileged=True, **kwargs
+    ) -> None:
         super().__init__(objects, prior, **kwargs)
+        if not isinstance(policy_privileged, bool):
+            raise ValueError(f"policy_privileged must be True or False, got {policy_privileged!r}")
+        self.policy_privileged = policy_privileged
+        if not policy_privileged:
+            self.observation_space = spaces.Dict(
+                {k: v for k, v in self.observation_space.items() if k not in PRIVILEGED_KEYS}
+            )
         self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
         self.controller_config = controller or ControllerConfig()
         self._policy = ScriptedLiftController(self.config, self.controller_config)
@@ -64,7 +80,16 @@ class MassLiftGripEnv(MassLiftEnv):
         self._decision_steps = INNER_STEPS
 
     def _init_kwargs(self) -> dict[str, Any]:
-        return super()._init_kwargs() | {"controller": self.controller_config}
+        return super()._init_kwargs() | {
+            "controller": self.controller_config,
+            "policy_privileged": self.policy_privileged,
+        }
+
+    def _policy_view(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """What the policy observes of the controller's full observation ``obs``."""
+        if self.policy_privileged:
+            return obs
+        return {k: v for k, v in obs.items() if k not in PRIVILEGED_KEYS}
 
     def force_n(self, action) -> float:
         """The grip force of ``action`` (log-uniform from F_MIN_N to the gripper maximum)."""
@@ -83,7 +108,7 @@ class MassLiftGripEnv(MassLiftEnv):
             if terminated:
                 break
         self._keep_decision_obs(obs)
-        return obs, info
+        return self._policy_view(obs), info
 
     def step(self, action):
         a = np.asarray(action, dtype=np.float64).reshape(-1)
@@ -98,7 +123,7 @@ class MassLiftGripEnv(MassLiftEnv):
         info = self._get_info(ev, terms)
         info["grip_force_n_chosen"] = self._policy.grip_force_n
         self._keep_decision_obs(None if over else obs)
-        return obs, reward, over, False, info
+        return self._policy_view(obs), reward, over, False, info
 
     def _run_controller(self, max_steps: int) -> tuple[dict[str, np.ndarray], bool]:
         """The scripted controller from the decision observation for at most ``max_steps``

@@ -34,6 +34,10 @@ def register(subparsers) -> None:
     t.add_argument("--eval-episodes", type=int, default=64)
     t.add_argument("--checkpoint-every", type=int, default=8000, help="env steps")
     t.add_argument("--hyperparams", type=Path, help="an RL Zoo-format YAML file to use instead")
+    t.add_argument(
+        "--env-kwargs", nargs="+", default=[], metavar="KEY:VALUE",
+        help="more env arguments, as the RL Zoo's (e.g. policy_privileged:False)",
+    )  # fmt: skip
     t.set_defaults(func=_train)
     e = sub.add_parser("eval", help="a trained policy on the held-out objects")
     e.add_argument("--policy", type=Path, required=True, help="run folder of masslift rl train")
@@ -58,7 +62,7 @@ def register(subparsers) -> None:
 
 
 def _train(args: argparse.Namespace) -> int:
-    from masslift.rl.config import RLTrainConfig
+    from masslift.rl.config import RLTrainConfig, parse_env_kwargs
     from masslift.rl.train import train
 
     cfg = RLTrainConfig(
@@ -76,6 +80,7 @@ def _train(args: argparse.Namespace) -> int:
         eval_episodes=args.eval_episodes,
         checkpoint_every_steps=args.checkpoint_every,
         hyperparams=args.hyperparams,
+        env_kwargs=parse_env_kwargs(args.env_kwargs),
     )
     record = train(cfg)
     print(json.dumps({k: v for k, v in record.items() if k != "eval"}, indent=2))

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import ast
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -22,6 +22,8 @@ ALGOS = ("ppo", "sac")
 ENV_IDS = (
     "MassLiftGrip-v1", "MassLiftGripAdjust-v1", "MassLift-v1", "MassLiftGrip-v0", "MassLift-v0",
 )  # fmt: skip
+# Env arguments that rl train sets itself: --env-kwargs may not override them.
+_RESERVED_ENV_KWARGS = ("objects", "prior", "model_cache_size", "disable_env_checker")
 # Keys of a Zoo entry that are not arguments of the algorithm's constructor.
 _RUN_KEYS = ("n_timesteps", "n_envs", "normalize", "policy")
 
@@ -48,6 +50,8 @@ class RLTrainConfig:
     eval_episodes: int = 64
     checkpoint_every_steps: int = 8000  # env steps between checkpoints (resume after a kill)
     hyperparams: Path | None = None  # another Zoo-format file instead of hyperparams/<algo>.yml
+    # More keyword arguments of the env (the Zoo's --env-kwargs), e.g. policy_privileged=False.
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.algo not in ALGOS:
@@ -61,6 +65,21 @@ class RLTrainConfig:
                 raise ValueError(f"rl train: {name} must be >= 1, got {getattr(self, name)}")
         if not 0 < self.test_fraction < 1:
             raise ValueError(f"rl train: test_fraction must be in (0, 1), got {self.test_fraction}")
+        reserved = sorted(set(self.env_kwargs) & set(_RESERVED_ENV_KWARGS))
+        if reserved:
+            raise ValueError(f"rl train: env_kwargs may not set {reserved} (use the options)")
+
+
+def parse_env_kwargs(items: list[str]) -> dict[str, Any]:
+    """``["policy_privileged:False", ...]`` (the RL Zoo's ``--env-kwargs`` form) as a dict;
+    values are Python literals."""
+    out = {}
+    for item in items:
+        key, sep, value = item.partition(":")
+        if not sep or not key.isidentifier():
+            raise ValueError(f"--env-kwargs: {item!r} is not KEY:VALUE")
+        out[key] = literal(value, f"--env-kwargs {key}")
+    return out
 
 
 def algo_class(algo: str):

@@ -121,9 +121,11 @@ def policy_records(
     from masslift.envs.video import RENDER_OPTIONS, record_plan
     from masslift.rl.train import MODEL_CACHE_MAX
 
-    env_id = run_info(run)["env_id"]
+    info = run_info(run)
+    env_id = info["env_id"]
     env = gymnasium.make(env_id, objects=list(object_dirs), prior=prior, disable_env_checker=True,
                          model_cache_size=min(len(object_dirs), MODEL_CACHE_MAX),
+                         **info.get("env_kwargs", {}),
                          **(RENDER_OPTIONS if video is not None else {}))  # fmt: skip
     base = env.unwrapped
     # The grip tasks end themselves (after one step, or within the scripted lift's steps).

@@ -72,14 +72,17 @@ def timed_eval_callback(*args, **kwargs):
     return TimedEvalCallback(*args, **kwargs)
 
 
-def _env_maker(env_id: str, object_dirs: list[str], prior: str, monitor_file: str | None):
+def _env_maker(
+    env_id: str, object_dirs: list[str], prior: str, monitor_file: str | None, env_kwargs
+):
     def make():
         from stable_baselines3.common.monitor import Monitor
 
         import masslift.envs  # noqa: F401 - registers the ids in a fresh worker process
 
         env = gymnasium.make(env_id, objects=object_dirs, prior=prior, disable_env_checker=True,
-                             model_cache_size=min(len(object_dirs), MODEL_CACHE_MAX))  # fmt: skip
+                             model_cache_size=min(len(object_dirs), MODEL_CACHE_MAX),
+                             **env_kwargs)  # fmt: skip
         return Monitor(SuccessInfo(env), filename=monitor_file, info_keywords=(SUCCESS_KEY,))
 
     return make
@@ -92,6 +95,7 @@ def make_vec_env(
     n_envs: int,
     seed: int,
     monitor_dir: Path | None = None,
+    env_kwargs: dict[str, Any] | None = None,
 ):
     """``n_envs`` envs (subprocesses when more than one), env ``i`` seeded ``seed + i``."""
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
@@ -102,6 +106,7 @@ def make_vec_env(
             object_dirs,
             prior,
             None if monitor_dir is None else str(monitor_dir / f"env{i}"),
+            dict(env_kwargs or {}),
         )
         for i in range(n_envs)
     ]
@@ -137,7 +142,9 @@ def _run_record(cfg: RLTrainConfig, hp: dict[str, Any], prior: str, split) -> di
 
     import masslift
 
-    return {
+    # Only when set: a run folder from before --env-kwargs resumes as the same run.
+    extra = {"env_kwargs": dict(cfg.env_kwargs)} if cfg.env_kwargs else {}
+    return extra | {
         "env_id": cfg.env_id,
         "algo": cfg.algo,
         "prior": prior,
@@ -205,10 +212,12 @@ def train(cfg: RLTrainConfig) -> dict[str, Any]:
     train_dirs = [str(a.folder) for a in split.train]
     test_dirs = [str(a.folder) for a in split.test]
     (out / "monitor").mkdir(exist_ok=True)
-    venv = make_vec_env(cfg.env_id, train_dirs, prior, n_envs, cfg.seed, out / "monitor")
-    eval_env = make_vec_env(cfg.env_id, test_dirs, prior, 1, cfg.seed + 1_000_003)
+    venv = make_vec_env(cfg.env_id, train_dirs, prior, n_envs, cfg.seed, out / "monitor",
+                        cfg.env_kwargs)  # fmt: skip
+    eval_env = make_vec_env(cfg.env_id, test_dirs, prior, 1, cfg.seed + 1_000_003, None,
+                            cfg.env_kwargs)  # fmt: skip
     resume = latest_checkpoint(out)
-    normalize = hp["normalize"]
+    normalize = _for_space(hp["normalize"], venv.observation_space)
     if normalize is not None:
         if resume is not None and resume[1] is not None:
             venv = VecNormalize.load(str(resume[1]), venv)
@@ -262,6 +271,16 @@ def train(cfg: RLTrainConfig) -> dict[str, Any]:
     }
     atomic_write_json(out / "train.json", record)
     return record
+
+
+def _for_space(normalize: dict[str, Any] | None, space) -> dict[str, Any] | None:
+    """VecNormalize's arguments with ``norm_obs_keys`` cut to the keys ``space`` has: an env
+    option may hide some entries (``policy_privileged=False``)."""
+    if normalize is None or normalize.get("norm_obs_keys") is None:
+        return normalize
+    return normalize | {
+        "norm_obs_keys": [k for k in normalize["norm_obs_keys"] if k in space.spaces]
+    }
 
 
 def _save_final(model, venv, out: Path) -> None:

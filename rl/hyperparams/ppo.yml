@@ -4,10 +4,11 @@
 # the 0/1 `mass_prior_valid` flag is normalised, and so is the reward.
 
 # One decision per episode (the grip force): a one-step bandit, so gamma and GAE do not matter.
-# 8 envs x 64 steps = 512 episodes per update, 32 updates: the <= 10 minute budget on 2 cores.
+# 8 envs x 64 steps = 512 episodes per update, 16 updates: held-out success is flat from 4k
+# episodes on (benchmarks/RESULTS.md, RL), and 16k took 14-19 min on 2 cores, over the budget.
 MassLiftGrip-v0: &grip_v0
   policy: MultiInputPolicy
-  n_timesteps: 16384
+  n_timesteps: 8192
   n_envs: 8
   n_steps: 64
   batch_size: 128
@@ -28,8 +29,8 @@ MassLiftGrip-v1: &grip_v1
 # MassLiftGripAdjust-v1: the grip force at contact and again every 5 control steps of the lift
 # and hold, up to ~28 decisions per episode (16 in a lift that succeeds) with the reward at the
 # end, so gamma and GAE matter now (0.99 and 0.95: the hold's 50 control steps are 10
-# decisions). 8 envs x 256 steps = 2048 decisions (100-200 episodes) per update, 32 updates as
-# MassLiftGrip. Measured on 2 shared cores, evaluations included: 69 decisions/s with 8 envs,
+# decisions). 8 envs x 256 steps = 2048 decisions (100-200 episodes) per update, 32 updates (like
+# MassLiftGrip at 16k). Measured on 2 shared cores, evaluations included: 69 decisions/s with 8 envs,
 # 108 with 2, i.e. 10-16 minutes.
 MassLiftGripAdjust-v1:
   <<: *grip_v1

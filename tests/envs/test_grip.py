@@ -71,3 +71,26 @@ def test_same_seed_same_decision_and_pickle_mid_episode(two_objects):
     assert ra[1] == rc[1] and ra[4]["object_height_m"] == rc[4]["object_height_m"]
     with pytest.raises(ValueError, match="one finite value"):
         b.step(np.array([2.0]))
+
+
+def test_a_policy_without_privileged_state_sees_no_object_state(assets):
+    from masslift.envs.grasp import PRIVILEGED_KEYS
+
+    full = MassLiftGripEnv([assets["box_heavy"]], prior="oracle")
+    sensed = MassLiftGripEnv([assets["box_heavy"]], prior="oracle", policy_privileged=False)
+    check_env(sensed, skip_render_check=True)
+    obs_full, _ = full.reset(seed=3)
+    obs, _ = sensed.reset(seed=3)
+    assert not set(PRIVILEGED_KEYS) & set(obs) and set(obs) == set(sensed.observation_space)
+    assert set(obs_full) == set(obs) | set(PRIVILEGED_KEYS)
+    for k in obs:  # the same episode: only the view differs
+        np.testing.assert_array_equal(obs[k], obs_full[k], err_msg=k)
+    force = ControllerConfig().grip_force_n(assets["box_heavy"].mass_kg, 150.0)
+    # The scripted controller still plans on the full state: the same lift, the same outcome.
+    a, b = full.step(_action_for(full, force)), sensed.step(_action_for(sensed, force))
+    assert a[1] == b[1] == 1.0 and a[4]["object_height_m"] == b[4]["object_height_m"]
+    assert sensed.observation_space.contains(b[0])
+    clone = pickle.loads(pickle.dumps(sensed))
+    assert not set(PRIVILEGED_KEYS) & set(clone.reset(seed=3)[0])
+    with pytest.raises(ValueError, match="policy_privileged must be True or False"):
+        MassLiftGripEnv([assets["box_heavy"]], policy_privileged="no")

@@ -10,7 +10,7 @@ import torch
 
 from masslift.cli import main
 from masslift.rl import train as rl_train
-from masslift.rl.config import ENV_IDS, RLTrainConfig, literal, load_hyperparams
+from masslift.rl.config import ENV_IDS, RLTrainConfig, literal, load_hyperparams, parse_env_kwargs
 from masslift.rl.evaluate import evaluate_run, make_probe
 
 
@@ -76,9 +76,9 @@ def test_training_envs_see_only_training_objects(library, tiny_hyperparams, tmp_
     seen = []
     real = rl_train.make_vec_env
 
-    def spy(env_id, object_dirs, prior, n_envs, seed, monitor_dir=None):
+    def spy(env_id, object_dirs, prior, n_envs, seed, monitor_dir=None, env_kwargs=None):
         seen.append((monitor_dir is not None, {d.rsplit("/", 1)[-1] for d in object_dirs}))
-        return real(env_id, object_dirs, prior, n_envs, seed, monitor_dir)
+        return real(env_id, object_dirs, prior, n_envs, seed, monitor_dir, env_kwargs)
 
     monkeypatch.setattr(rl_train, "make_vec_env", spy)
     rl_train.train(_cfg(library, tmp_path / "run", tiny_hyperparams, timesteps=16))
@@ -103,6 +103,28 @@ def test_bad_input_is_named(library, tiny_hyperparams, tmp_path, capsys):
         evaluate_run(run, tmp_path / "ev", episodes=1, env_id="MassLift-v1")
     assert main(["rl", "eval", "--policy", str(tmp_path / "nothing")]) == 2
     assert "no run.json" in capsys.readouterr().err
+
+
+def test_env_kwargs_reach_training_and_evaluation(library, tiny_hyperparams, tmp_path):
+    from masslift.envs.grasp import PRIVILEGED_KEYS
+    from masslift.rl.config import algo_class
+
+    kwargs = parse_env_kwargs(["policy_privileged:False"])
+    assert kwargs == {"policy_privileged": False}
+    run = tmp_path / "run"
+    rl_train.train(_cfg(library, run, tiny_hyperparams, timesteps=16, env_kwargs=kwargs))
+    assert json.loads((run / "run.json").read_text())["env_kwargs"] == kwargs
+    model = algo_class("ppo").load(str(run / "final_model.zip"), device="cpu")
+    assert not set(PRIVILEGED_KEYS) & set(model.observation_space.spaces)
+    report = evaluate_run(run, tmp_path / "ev", episodes=2, probes=("shuffle",))
+    assert report["summary"]["episodes"] == 2 and not report["summary"].get("errors")
+    # The run folder is that run: resuming without the option is refused.
+    with pytest.raises(ValueError, match="other settings .*env_kwargs"):
+        rl_train.train(_cfg(library, run, tiny_hyperparams, timesteps=32))
+    with pytest.raises(ValueError, match="not KEY:VALUE"):
+        parse_env_kwargs(["policy_privileged=False"])
+    with pytest.raises(ValueError, match="may not set \\['prior'\\]"):
+        RLTrainConfig(objects=library, out=tmp_path, env_kwargs={"prior": "none"})
 
 
 def test_hyperparameter_strings_are_literals_only():
