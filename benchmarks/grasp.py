@@ -318,7 +318,7 @@ POLICY_ENVS = {
 def _policy(run: Path, task: str) -> PriorSpec:
     """A learned policy of ``masslift rl train``: it runs on the benchmark's episodes of its own
     env (the grip task resets like the lift, so the episodes stay paired)."""
-    from masslift.rl.evaluate import run_info
+    from masslift.rl.evaluate import env_label, run_info
 
     info = run_info(run)
     if info["env_id"] not in POLICY_ENVS[task]:
@@ -335,7 +335,7 @@ def _policy(run: Path, task: str) -> PriorSpec:
         info["prior"],
         f"policy:{sha256_file(model)}:{info['prior']}",
         policy=str(run),
-        policy_group=f"{info['env_id']} seed {info['seed']}",
+        policy_group=f"{env_label(info)} seed {info['seed']}",
     )
 
 

@@ -22,7 +22,8 @@ library, built on first use), ``prior=`` (default ``"oracle"``), ``obs_mode=``,
 ``CarryConfig`` fields for MassCarry). Lift episodes are limited to 8 s (200 steps at 25 Hz),
 carry episodes to its 5 s time limit (125 steps); a grip episode ends after its one step, a
 grip-adjust episode by itself (within the scripted lift's 200 control steps).
-MassLiftGripAdjust also takes ``adjust_every_steps=``.
+MassLiftGripAdjust also takes ``adjust_every_steps=``, and both grip tasks
+``policy_privileged=False`` (the policy's observation without the object's true state).
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """``masslift rl curves``: held-out success against env steps and against training time, mean
-and 95% t-interval over the seeds of each condition (runs grouped by env id and prior), as a
-PNG with two panels and a JSON of the points.
+and 95% t-interval over the seeds of each condition (runs grouped by env id, env kwargs and
+prior), as a PNG with two panels and a JSON of the points.
 
 The points are the runs' EvalCallback evaluations (``train.eval_history``): deterministic
 actions on the held-out objects. Against env steps a condition's curve uses the steps that all
@@ -25,12 +25,13 @@ from masslift.fileio import atomic_write_json, read_json
 
 def _histories(runs: list[Path]) -> dict[str, dict[int, list[dict[str, Any]]]]:
     """``{"<env id>, prior <prior>": {seed: eval_history rows}}``, conditions sorted."""
+    from masslift.rl.evaluate import env_label
     from masslift.rl.train import eval_history
 
     groups: dict[str, dict[int, list[dict[str, Any]]]] = {}
     for run in runs:
         info = read_json(Path(run) / "run.json")
-        label = f"{info['env_id']}, prior {info['prior']}"
+        label = f"{env_label(info)}, prior {info['prior']}"
         history = eval_history(Path(run))
         if not history:
             raise ValueError(f"{run}: no held-out evaluations yet")

@@ -144,6 +144,15 @@ def run_info(run: Path) -> dict[str, Any]:
     return read_json(path)
 
 
+def env_label(info: dict[str, Any]) -> str:
+    """A run's env: its id, and its env kwargs when it has any (``MassLiftGrip-v1
+    (policy_privileged=False)``). Runs with other env arguments are other experiments: curves
+    and ``bench grasp``'s pairs keep them apart."""
+    kwargs = info.get("env_kwargs") or {}
+    extra = ", ".join(f"{k}={v!r}" for k, v in sorted(kwargs.items()))
+    return f"{info['env_id']} ({extra})" if extra else info["env_id"]
+
+
 def evaluate_run(
     run: Path,
     out: Path,

@@ -118,6 +118,14 @@ def test_env_kwargs_reach_training_and_evaluation(library, tiny_hyperparams, tmp
     assert not set(PRIVILEGED_KEYS) & set(model.observation_space.spaces)
     report = evaluate_run(run, tmp_path / "ev", episodes=2, probes=("shuffle",))
     assert report["summary"]["episodes"] == 2 and not report["summary"].get("errors")
+    from masslift.benchmarks.grasp import _policy
+    from masslift.rl.curves import condition_curves
+
+    # bench grasp pairs a policy with its no-prior twin of the same env, kwargs and seed.
+    assert _policy(run, "lift").policy_group == "MassLiftGrip-v1 (policy_privileged=False) seed 0"
+    # ... and so do the learning curves' conditions.
+    label = "MassLiftGrip-v1 (policy_privileged=False), prior oracle"
+    assert list(condition_curves([run])) == [label]
     # The run folder is that run: resuming without the option is refused.
     with pytest.raises(ValueError, match="other settings .*env_kwargs"):
         rl_train.train(_cfg(library, run, tiny_hyperparams, timesteps=32))
