@@ -38,6 +38,10 @@ def register(subparsers) -> None:
         "--env-kwargs", nargs="+", default=[], metavar="KEY:VALUE",
         help="more env arguments, as the RL Zoo's (e.g. policy_privileged:False)",
     )  # fmt: skip
+    t.add_argument(
+        "--params", nargs="+", default=[], metavar="KEY:VALUE",
+        help="override hyperparameter entries, as the RL Zoo's --hyperparams (e.g. n_epochs:30)",
+    )  # fmt: skip
     t.set_defaults(func=_train)
     e = sub.add_parser("eval", help="a trained policy on the held-out objects")
     e.add_argument("--policy", type=Path, required=True, help="run folder of masslift rl train")
@@ -81,6 +85,7 @@ def _train(args: argparse.Namespace) -> int:
         checkpoint_every_steps=args.checkpoint_every,
         hyperparams=args.hyperparams,
         env_kwargs=parse_env_kwargs(args.env_kwargs),
+        params=parse_env_kwargs(args.params, "--params"),
     )
     record = train(cfg)
     print(json.dumps({k: v for k, v in record.items() if k != "eval"}, indent=2))

@@ -52,6 +52,9 @@ class RLTrainConfig:
     hyperparams: Path | None = None  # another Zoo-format file instead of hyperparams/<algo>.yml
     # More keyword arguments of the env (the Zoo's --env-kwargs), e.g. policy_privileged=False.
     env_kwargs: dict[str, Any] = field(default_factory=dict)
+    # Entries that override the hyperparameter file's (the Zoo's --hyperparams), e.g.
+    # learning_rate=0.001: a configuration of a study is one command, not a copied file.
+    params: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.algo not in ALGOS:
@@ -70,15 +73,15 @@ class RLTrainConfig:
             raise ValueError(f"rl train: env_kwargs may not set {reserved} (use the options)")
 
 
-def parse_env_kwargs(items: list[str]) -> dict[str, Any]:
-    """``["policy_privileged:False", ...]`` (the RL Zoo's ``--env-kwargs`` form) as a dict;
-    values are Python literals."""
+def parse_env_kwargs(items: list[str], option: str = "--env-kwargs") -> dict[str, Any]:
+    """``["policy_privileged:False", ...]`` (the RL Zoo's ``--env-kwargs`` and
+    ``--hyperparams`` form) as a dict; values are Python literals."""
     out = {}
     for item in items:
         key, sep, value = item.partition(":")
         if not sep or not key.isidentifier():
-            raise ValueError(f"--env-kwargs: {item!r} is not KEY:VALUE")
-        out[key] = literal(value, f"--env-kwargs {key}")
+            raise ValueError(f"{option}: {item!r} is not KEY:VALUE")
+        out[key] = literal(value, f"{option} {key}")
     return out
 
 
@@ -108,9 +111,12 @@ def literal(text: str, where: str) -> Any:
         ) from None
 
 
-def load_hyperparams(algo: str, env_id: str, path: Path | None = None) -> dict[str, Any]:
-    """The Zoo entry of ``env_id`` with its string entries parsed: ``policy``, ``n_timesteps``,
-    ``n_envs``, ``normalize`` (VecNormalize's keyword arguments, or None) and ``algo_kwargs``."""
+def load_hyperparams(
+    algo: str, env_id: str, path: Path | None = None, overrides: dict[str, Any] | None = None
+) -> dict[str, Any]:
+    """The Zoo entry of ``env_id``, with ``overrides`` replacing its entries, and its string
+    entries parsed: ``policy``, ``n_timesteps``, ``n_envs``, ``normalize`` (VecNormalize's
+    keyword arguments, or None) and ``algo_kwargs``."""
     if path is None:
         path = Path(str(resources.files("masslift.rl") / "hyperparams" / f"{algo}.yml"))
     try:
@@ -122,8 +128,8 @@ def load_hyperparams(algo: str, env_id: str, path: Path | None = None) -> dict[s
     if not isinstance(table, dict) or env_id not in table:
         known = sorted(table) if isinstance(table, dict) else []
         raise ValueError(f"{path}: no hyperparameters for {env_id!r} (it has {known})")
-    entry = dict(table[env_id])
-    where = f"{path} [{env_id}]"
+    entry = dict(table[env_id]) | dict(overrides or {})
+    where = f"{path} [{env_id}]" + (f" with --params {sorted(overrides)}" if overrides else "")
     for key in ("n_timesteps", "n_envs"):
         value = entry.get(key, 1 if key == "n_envs" else None)
         if not (isinstance(value, int | float) and math.isfinite(value) and value >= 1):

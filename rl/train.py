@@ -196,7 +196,7 @@ def train(cfg: RLTrainConfig) -> dict[str, Any]:
     from masslift.envs.priors import make_prior
     from masslift.envs.rollout import resolve_prior
 
-    hp = load_hyperparams(cfg.algo, cfg.env_id, cfg.hyperparams)
+    hp = load_hyperparams(cfg.algo, cfg.env_id, cfg.hyperparams, cfg.params)
     n_envs = cfg.n_envs or hp["n_envs"]
     total = cfg.timesteps or hp["n_timesteps"]
     split = _split(cfg)

@@ -135,6 +135,27 @@ def test_env_kwargs_reach_training_and_evaluation(library, tiny_hyperparams, tmp
         RLTrainConfig(objects=library, out=tmp_path, env_kwargs={"prior": "none"})
 
 
+def test_params_override_the_hyperparameter_file(library, tiny_hyperparams, tmp_path):
+    base = load_hyperparams("ppo", "MassLiftGrip-v1", tiny_hyperparams)
+    params = parse_env_kwargs(["n_epochs:3", "policy_kwargs:dict(net_arch=[8])"], "--params")
+    hp = load_hyperparams("ppo", "MassLiftGrip-v1", tiny_hyperparams, params)
+    assert hp["algo_kwargs"]["n_epochs"] == 3 != base["algo_kwargs"]["n_epochs"]
+    assert hp["algo_kwargs"]["policy_kwargs"] == {"net_arch": [8]}
+    assert {k: v for k, v in hp["algo_kwargs"].items() if k not in params} == {
+        k: v for k, v in base["algo_kwargs"].items() if k not in params
+    }
+    with pytest.raises(ValueError, match="with --params \\['n_envs'\\]: n_envs must be"):
+        load_hyperparams("ppo", "MassLiftGrip-v1", tiny_hyperparams, {"n_envs": 0})
+    run = tmp_path / "run"
+    rl_train.train(_cfg(library, run, tiny_hyperparams, timesteps=16, params=params))
+    from masslift.rl.config import algo_class
+
+    assert algo_class("ppo").load(str(run / "final_model.zip"), device="cpu").n_epochs == 3
+    # The run folder records the resolved hyperparameters: resuming without them is refused.
+    with pytest.raises(ValueError, match="other settings .*hyperparams"):
+        rl_train.train(_cfg(library, run, tiny_hyperparams, timesteps=32))
+
+
 def test_hyperparameter_strings_are_literals_only():
     assert literal("dict(net_arch=[64, 64])", "x") == {"net_arch": [64, 64]}
     assert literal("{'norm_obs': True}", "x") == {"norm_obs": True}
