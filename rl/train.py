@@ -142,8 +142,10 @@ def _run_record(cfg: RLTrainConfig, hp: dict[str, Any], prior: str, split) -> di
 
     import masslift
 
-    # Only when set: a run folder from before --env-kwargs resumes as the same run.
+    # Only when set: a run folder from before --env-kwargs / --params resumes as the same run.
     extra = {"env_kwargs": dict(cfg.env_kwargs)} if cfg.env_kwargs else {}
+    if cfg.params:
+        extra["params"] = dict(cfg.params)
     return extra | {
         "env_id": cfg.env_id,
         "algo": cfg.algo,

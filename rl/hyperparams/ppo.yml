@@ -21,9 +21,16 @@ MassLiftGrip-v0: &grip_v0
   policy_kwargs: "dict(net_arch=[64, 64])"
   normalize: "{'norm_obs': True, 'norm_reward': True, 'norm_obs_keys': ['gripper_pos_m', 'gripper_vel_m_s', 'gripper_yaw_rad', 'gripper_target', 'finger_width_m', 'finger_force_n', 'mass_prior', 'object_pos_m', 'object_quat', 'object_vel_m_s', 'object_angvel_rad_s', 'object_com_m', 'object_dims_m']}"
 
-# MassLiftGrip-v1: the same, with the v1 observation's mass_prior_sigma normalised too.
+# MassLiftGrip-v1: the v1 observation's mass_prior_sigma normalised too, and 6x the gradient
+# steps on the same episodes (lr 1e-3, 30 epochs of 64 = 240 a update; v0: 40): at v0's
+# settings a policy trained with the prior did not read it (shuffled across episodes, success
+# moved -0.01), at these it does (-0.025 to -0.10 in 3 seeds) and comes within 3 points of
+# the scripted oracle (benchmarks/RESULTS.md, RL). An update takes ~0.6 s (0.3 at v0's): ~10 s a run.
 MassLiftGrip-v1: &grip_v1
   <<: *grip_v0
+  learning_rate: 0.001
+  n_epochs: 30
+  batch_size: 64
   normalize: "{'norm_obs': True, 'norm_reward': True, 'norm_obs_keys': ['gripper_pos_m', 'gripper_vel_m_s', 'gripper_yaw_rad', 'gripper_target', 'finger_width_m', 'finger_force_n', 'mass_prior', 'mass_prior_sigma', 'object_pos_m', 'object_quat', 'object_vel_m_s', 'object_angvel_rad_s', 'object_com_m', 'object_dims_m']}"
 
 # MassLiftGripAdjust-v1: the grip force at contact and again every 5 control steps of the lift
@@ -35,6 +42,8 @@ MassLiftGrip-v1: &grip_v1
 MassLiftGripAdjust-v1:
   <<: *grip_v1
   n_timesteps: 65536
+  learning_rate: 0.0003
+  n_epochs: 10
   n_steps: 256
   batch_size: 256
 

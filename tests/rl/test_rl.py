@@ -151,6 +151,11 @@ def test_params_override_the_hyperparameter_file(library, tiny_hyperparams, tmp_
     from masslift.rl.config import algo_class
 
     assert algo_class("ppo").load(str(run / "final_model.zip"), device="cpu").n_epochs == 3
+    from masslift.rl.curves import condition_curves
+
+    # The overrides name the run's condition: curves and bench grasp's pairs keep it apart.
+    label = "MassLiftGrip-v1 (n_epochs=3, policy_kwargs={'net_arch': [8]}), prior oracle"
+    assert list(condition_curves([run])) == [label]
     # The run folder records the resolved hyperparameters: resuming without them is refused.
     with pytest.raises(ValueError, match="other settings .*hyperparams"):
         rl_train.train(_cfg(library, run, tiny_hyperparams, timesteps=32))
