@@ -66,7 +66,7 @@ def register(subparsers) -> None:
 
 
 def _train(args: argparse.Namespace) -> int:
-    from masslift.rl.config import RLTrainConfig, parse_env_kwargs
+    from masslift.rl.config import RLTrainConfig, parse_key_values
     from masslift.rl.train import train
 
     cfg = RLTrainConfig(
@@ -84,8 +84,8 @@ def _train(args: argparse.Namespace) -> int:
         eval_episodes=args.eval_episodes,
         checkpoint_every_steps=args.checkpoint_every,
         hyperparams=args.hyperparams,
-        env_kwargs=parse_env_kwargs(args.env_kwargs),
-        params=parse_env_kwargs(args.params, "--params"),
+        env_kwargs=parse_key_values(args.env_kwargs),
+        params=parse_key_values(args.params, "--params"),
     )
     record = train(cfg)
     print(json.dumps({k: v for k, v in record.items() if k != "eval"}, indent=2))

@@ -73,7 +73,7 @@ class RLTrainConfig:
             raise ValueError(f"rl train: env_kwargs may not set {reserved} (use the options)")
 
 
-def parse_env_kwargs(items: list[str], option: str = "--env-kwargs") -> dict[str, Any]:
+def parse_key_values(items: list[str], option: str = "--env-kwargs") -> dict[str, Any]:
     """``["policy_privileged:False", ...]`` (the RL Zoo's ``--env-kwargs`` and
     ``--hyperparams`` form) as a dict; values are Python literals."""
     out = {}

@@ -25,7 +25,7 @@ MassLiftGrip-v0: &grip_v0
 # steps on the same episodes (lr 1e-3, 30 epochs of 64 = 240 a update; v0: 40): at v0's
 # settings a policy trained with the prior did not read it (shuffled across episodes, success
 # moved -0.01), at these it does (-0.025 to -0.10 in 3 seeds) and comes within 3 points of
-# the scripted oracle (benchmarks/RESULTS.md, RL). An update takes ~0.6 s (0.3 at v0's): ~10 s a run.
+# the scripted oracle (benchmarks/RESULTS.md, RL). An update takes ~0.6 s (v0: 0.3), ~5 s more a run.
 MassLiftGrip-v1: &grip_v1
   <<: *grip_v0
   learning_rate: 0.001

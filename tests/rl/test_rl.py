@@ -10,7 +10,7 @@ import torch
 
 from masslift.cli import main
 from masslift.rl import train as rl_train
-from masslift.rl.config import ENV_IDS, RLTrainConfig, literal, load_hyperparams, parse_env_kwargs
+from masslift.rl.config import ENV_IDS, RLTrainConfig, literal, load_hyperparams, parse_key_values
 from masslift.rl.evaluate import evaluate_run, make_probe
 
 
@@ -109,7 +109,7 @@ def test_env_kwargs_reach_training_and_evaluation(library, tiny_hyperparams, tmp
     from masslift.envs.grasp import PRIVILEGED_KEYS
     from masslift.rl.config import algo_class
 
-    kwargs = parse_env_kwargs(["policy_privileged:False"])
+    kwargs = parse_key_values(["policy_privileged:False"])
     assert kwargs == {"policy_privileged": False}
     run = tmp_path / "run"
     rl_train.train(_cfg(library, run, tiny_hyperparams, timesteps=16, env_kwargs=kwargs))
@@ -130,14 +130,14 @@ def test_env_kwargs_reach_training_and_evaluation(library, tiny_hyperparams, tmp
     with pytest.raises(ValueError, match="other settings .*env_kwargs"):
         rl_train.train(_cfg(library, run, tiny_hyperparams, timesteps=32))
     with pytest.raises(ValueError, match="not KEY:VALUE"):
-        parse_env_kwargs(["policy_privileged=False"])
+        parse_key_values(["policy_privileged=False"])
     with pytest.raises(ValueError, match="may not set \\['prior'\\]"):
         RLTrainConfig(objects=library, out=tmp_path, env_kwargs={"prior": "none"})
 
 
 def test_params_override_the_hyperparameter_file(library, tiny_hyperparams, tmp_path):
     base = load_hyperparams("ppo", "MassLiftGrip-v1", tiny_hyperparams)
-    params = parse_env_kwargs(["n_epochs:3", "policy_kwargs:dict(net_arch=[8])"], "--params")
+    params = parse_key_values(["n_epochs:3", "policy_kwargs:dict(net_arch=[8])"], "--params")
     hp = load_hyperparams("ppo", "MassLiftGrip-v1", tiny_hyperparams, params)
     assert hp["algo_kwargs"]["n_epochs"] == 3 != base["algo_kwargs"]["n_epochs"]
     assert hp["algo_kwargs"]["policy_kwargs"] == {"net_arch": [8]}
