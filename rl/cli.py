@@ -42,6 +42,11 @@ def register(subparsers) -> None:
         "--params", nargs="+", default=[], metavar="KEY:VALUE",
         help="override hyperparameter entries, as the RL Zoo's --hyperparams (e.g. n_epochs:30)",
     )  # fmt: skip
+    t.add_argument(
+        "--scripted-start", type=float, default=0.0, metavar="P",
+        help="full-control tasks: start this share of training episodes where the scripted "
+        "controller hands over on its way to the lift (a curriculum; evaluation starts from reset)",
+    )  # fmt: skip
     t.set_defaults(func=_train)
     e = sub.add_parser("eval", help="a trained policy on the held-out objects")
     e.add_argument("--policy", type=Path, required=True, help="run folder of masslift rl train")
@@ -86,6 +91,7 @@ def _train(args: argparse.Namespace) -> int:
         hyperparams=args.hyperparams,
         env_kwargs=parse_key_values(args.env_kwargs),
         params=parse_key_values(args.params, "--params"),
+        scripted_start=args.scripted_start,
     )
     record = train(cfg)
     print(json.dumps({k: v for k, v in record.items() if k != "eval"}, indent=2))

@@ -55,6 +55,9 @@ class RLTrainConfig:
     # Entries that override the hyperparameter file's (the Zoo's --hyperparams), e.g.
     # learning_rate=0.001: a configuration of a study is one command, not a copied file.
     params: dict[str, Any] = field(default_factory=dict)
+    # Share of training episodes that start where the scripted controller hands over on its way
+    # to the lift (curriculum.py); held-out evaluation always starts from the env's reset.
+    scripted_start: float = 0.0
 
     def __post_init__(self) -> None:
         if self.algo not in ALGOS:
@@ -68,6 +71,10 @@ class RLTrainConfig:
                 raise ValueError(f"rl train: {name} must be >= 1, got {getattr(self, name)}")
         if not 0 < self.test_fraction < 1:
             raise ValueError(f"rl train: test_fraction must be in (0, 1), got {self.test_fraction}")
+        if not 0.0 <= self.scripted_start <= 1.0:
+            raise ValueError(
+                f"rl train: scripted_start must be in [0, 1], got {self.scripted_start}"
+            )
         reserved = sorted(set(self.env_kwargs) & set(_RESERVED_ENV_KWARGS))
         if reserved:
             raise ValueError(f"rl train: env_kwargs may not set {reserved} (use the options)")

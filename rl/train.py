@@ -28,9 +28,11 @@ from typing import Any
 
 import gymnasium
 import numpy as np
+from gymnasium.envs.registration import load_env_creator
 
 from masslift.fileio import atomic_write_json, read_json
 from masslift.rl.config import RLTrainConfig, algo_class, load_hyperparams
+from masslift.rl.curriculum import MAX_PREFIX_STEPS, check_task
 
 SUCCESS_KEY = "is_success"  # the info key SB3's Monitor and EvalCallback read
 _CHECKPOINT = re.compile(r"model_(\d+)_steps\.zip")
@@ -73,16 +75,24 @@ def timed_eval_callback(*args, **kwargs):
 
 
 def _env_maker(
-    env_id: str, object_dirs: list[str], prior: str, monitor_file: str | None, env_kwargs
+    env_id: str,
+    object_dirs: list[str],
+    prior: str,
+    monitor_file: str | None,
+    env_kwargs,
+    scripted_start: float,
 ):
     def make():
         from stable_baselines3.common.monitor import Monitor
 
         import masslift.envs  # noqa: F401 - registers the ids in a fresh worker process
+        from masslift.rl.curriculum import ScriptedStart
 
         env = gymnasium.make(env_id, objects=object_dirs, prior=prior, disable_env_checker=True,
                              model_cache_size=min(len(object_dirs), MODEL_CACHE_MAX),
                              **env_kwargs)  # fmt: skip
+        if scripted_start > 0:
+            env = ScriptedStart(env, scripted_start)
         return Monitor(SuccessInfo(env), filename=monitor_file, info_keywords=(SUCCESS_KEY,))
 
     return make
@@ -96,8 +106,10 @@ def make_vec_env(
     seed: int,
     monitor_dir: Path | None = None,
     env_kwargs: dict[str, Any] | None = None,
+    scripted_start: float = 0.0,
 ):
-    """``n_envs`` envs (subprocesses when more than one), env ``i`` seeded ``seed + i``."""
+    """``n_envs`` envs (subprocesses when more than one), env ``i`` seeded ``seed + i``; with
+    ``scripted_start`` > 0 that share of their episodes starts from a scripted state."""
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
     makers = [
@@ -107,6 +119,7 @@ def make_vec_env(
             prior,
             None if monitor_dir is None else str(monitor_dir / f"env{i}"),
             dict(env_kwargs or {}),
+            scripted_start,
         )
         for i in range(n_envs)
     ]
@@ -146,6 +159,9 @@ def _run_record(cfg: RLTrainConfig, hp: dict[str, Any], prior: str, split) -> di
     extra = {"env_kwargs": dict(cfg.env_kwargs)} if cfg.env_kwargs else {}
     if cfg.params:
         extra["params"] = dict(cfg.params)
+    if cfg.scripted_start:
+        extra["curriculum"] = {"scripted_start": cfg.scripted_start,
+                               "max_prefix_steps": MAX_PREFIX_STEPS}  # fmt: skip
     return extra | {
         "env_id": cfg.env_id,
         "algo": cfg.algo,
@@ -204,6 +220,9 @@ def train(cfg: RLTrainConfig) -> dict[str, Any]:
     split = _split(cfg)
     prior = resolve_prior(cfg.prior, [a.mass_kg for a in split.train])
     make_prior(prior)  # a bad prior fails here, before any worker starts
+    if cfg.scripted_start:  # so does a task without scripted starts
+        spec = gymnasium.spec(cfg.env_id)
+        check_task(load_env_creator(spec.entry_point), cfg.env_kwargs.get("privileged", True))
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     _check_same_run(out / "run.json", _run_record(cfg, hp, prior, split))
@@ -215,7 +234,7 @@ def train(cfg: RLTrainConfig) -> dict[str, Any]:
     test_dirs = [str(a.folder) for a in split.test]
     (out / "monitor").mkdir(exist_ok=True)
     venv = make_vec_env(cfg.env_id, train_dirs, prior, n_envs, cfg.seed, out / "monitor",
-                        cfg.env_kwargs)  # fmt: skip
+                        cfg.env_kwargs, cfg.scripted_start)  # fmt: skip
     eval_env = make_vec_env(cfg.env_id, test_dirs, prior, 1, cfg.seed + 1_000_003, None,
                             cfg.env_kwargs)  # fmt: skip
     resume = latest_checkpoint(out)

@@ -36,15 +36,16 @@ MassLiftGrip-v1: &grip_v1
 # MassLiftGripAdjust-v1: the grip force at contact and again every 5 control steps of the lift
 # and hold, up to ~28 decisions per episode (16 in a lift that succeeds) with the reward at the
 # end, so gamma and GAE matter now (0.99 and 0.95: the hold's 50 control steps are 10
-# decisions). 8 envs x 256 steps = 2048 decisions (100-200 episodes) per update, 32 updates (like
-# MassLiftGrip at 16k). Measured on 2 shared cores, evaluations included: 69 decisions/s with 8 envs,
-# 108 with 2, i.e. 10-16 minutes.
+# decisions). 2 envs x 1024 steps = 2048 decisions (100-200 episodes) per update, 32 updates
+# (like MassLiftGrip at 16k). 2 envs, not 8: on 2 cores, evaluations included, 2 envs ran 108
+# decisions/s and 8 ran 69, i.e. 10 minutes against 16.
 MassLiftGripAdjust-v1:
   <<: *grip_v1
   n_timesteps: 65536
   learning_rate: 0.0003
   n_epochs: 10
-  n_steps: 256
+  n_envs: 2
+  n_steps: 1024
   batch_size: 256
 
 # Full control (move, yaw, squeeze) for 200 steps: SB3's MuJoCo defaults at 8 envs.

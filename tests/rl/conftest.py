@@ -29,6 +29,8 @@ MassLiftGrip-v0:
   <<: *tiny
 MassLiftGripAdjust-v1:
   <<: *tiny
+MassLift-v1:
+  <<: *tiny
 """
 
 
