@@ -10,7 +10,7 @@ import math
 from dataclasses import dataclass, field
 
 OBS_MODES = ("state", "rgbd")
-REWARD_MODES = ("dense", "sparse")
+REWARD_MODES = ("dense", "staged", "sparse")
 RENDER_MODES = ("rgb_array", "human")
 TIMESTEP_S = 0.002  # must match <option timestep> in assets/scene/lift.xml (checked at load)
 GRAVITY_M_S2 = 9.81  # MuJoCo's default gravity, used by the controller and the reward

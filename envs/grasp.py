@@ -331,13 +331,27 @@ class GraspTaskEnv(MujocoSceneEnv):
         w = cfg.reward_weights
         ratio = ev["grip_force_n"] / ev["crush_force_n"]
         penalty = 1.0 if ev["crushed"] else math.tanh(5.0 * max(0.0, ratio - 0.8))
+        reach = 1.0 - math.tanh(10.0 * ev["reach_distance_m"])
+        if cfg.reward_mode == "staged":
+            # The reach in full only with the fingers open or on both sides of the object:
+            # under "dense" PPO learned to hover at the object with the fingers shut, which
+            # earns most of the reach and never a grasp (benchmarks/RESULTS.md, RL).
+            reach *= 1.0 if ev["finger_contacts"] == 2 else self._open_fraction()
         terms = {
-            "reach": w.reach * (1.0 - math.tanh(10.0 * ev["reach_distance_m"])),
+            "reach": w.reach * reach,
             "grasp": w.grasp * self._grasp_quality(ev),
             **self._task_terms(ev),
             "force_penalty": -w.force_penalty * penalty,
         }
         return sum(terms.values()), terms
+
+    def _finger_width_m(self) -> float:
+        scene = self.scene
+        return 2.0 * FINGER_OPEN_HALF_WIDTH_M - float(scene.views.qpos[scene.idx.finger_qpos].sum())
+
+    def _open_fraction(self) -> float:
+        """How far the fingers are open: 0 shut, 1 fully open."""
+        return min(max(self._finger_width_m() / (2.0 * FINGER_OPEN_HALF_WIDTH_M), 0.0), 1.0)
 
     def _grasp_quality(self, ev: dict[str, Any]) -> float:
         """Smooth in each finger's force and scale-free across objects: 0.76 per finger at the
@@ -389,7 +403,7 @@ class GraspTaskEnv(MujocoSceneEnv):
             "gripper_yaw_rad": gq[3:],
             "gripper_vel_m_s": data.qvel[idx.gripper_dof][:3],
             "gripper_target": data.ctrl[idx.gripper_actuators],
-            "finger_width_m": 2.0 * FINGER_OPEN_HALF_WIDTH_M - data.qpos[idx.finger_qpos].sum(),
+            "finger_width_m": self._finger_width_m(),
             "finger_force_n": (
                 data.actuator_force[idx.grip_actuator],
                 self._measurement.squeeze_force_n,

@@ -65,7 +65,10 @@ the pinch point to the object's centre of mass; ``grasp`` = q, the mean over the
 tanh(F_finger / F_hold), F_hold = m g / (2 mu) the force that just holds the object;
 ``lift`` = q x min(height / 0.1 m, 1); ``hold`` = fraction of the hold time done;
 ``force_penalty`` = -tanh(5 max(0, F / F_crush - 0.8)), -1 once crushed. ``info`` carries every
-term as ``reward_<name>`` and their sum equals the reward. ``reward_mode="sparse"``: 1 on success.
+term as ``reward_<name>`` and their sum equals the reward. ``reward_mode="staged"``: the same
+terms, but ``reach`` is multiplied by how far the fingers are open (finger width / 26 cm) unless
+both fingers touch the object, so approaching with the fingers shut earns nothing (a pre-grasp
+stage, as ManiSkill's PickCube stages its reward). ``reward_mode="sparse"``: 1 on success.
 
 ## Success
 ``evaluate()`` (also in ``info``): grasped, lifted at least ``lift_height_m`` above the rest
@@ -76,7 +79,8 @@ the registered ids truncate it after 200 steps (8 s).
 ## Version History
 - v1: adds ``mass_prior_sigma`` (oracle 0, ``noisy:S`` S, ``constant`` the spread of the
   training masses, an estimator its own prediction; see ``priors.py``) and ``info`` adds
-  ``mass_prior_sigma_log``; dynamics, rewards and success as v0. ``MassLift-v1``,
+  ``mass_prior_sigma_log``; dynamics, rewards and success as v0 (``reward_mode="staged"``
+  came later, as an option: the default reward is unchanged). ``MassLift-v1``,
   ``MassLiftSparse-v1``, ``MassLiftRGBD-v1``, ``MassLiftRGBD640-v1``; the class default.
 - v0: initial version (``include_prior_sigma=False``: the observation without
   ``mass_prior_sigma``). ``MassLift-v0``, ``MassLiftSparse-v0``, ``MassLiftRGBD-v0``,

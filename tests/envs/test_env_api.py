@@ -222,6 +222,25 @@ def test_reward_is_the_sum_of_its_terms(two_objects):
             assert all(-2.0 - 1e-9 <= v <= 2.0 + 1e-9 for v in parts.values())
 
 
+def test_staged_reward_pays_the_reach_with_open_fingers_only(two_objects):
+    from masslift.envs.scene import FINGER_OPEN_HALF_WIDTH_M
+
+    dense, staged = MassLiftEnv(two_objects), MassLiftEnv(two_objects, reward_mode="staged")
+    dense.reset(seed=3)
+    staged.reset(seed=3)
+    close = np.array([0.0, 0.0, -0.5, 0.0, 1.0], np.float32)  # down, fingers shutting
+    fractions = []
+    for _ in range(25):
+        _, _, _, _, info_d = dense.step(close)
+        obs, _, _, _, info_s = staged.step(close)
+        assert info_s["finger_contacts"] < 2  # the fingers close on air above the object
+        fraction = float(np.clip(obs["finger_width_m"][0] / (2 * FINGER_OPEN_HALF_WIDTH_M), 0, 1))
+        assert info_s["reward_reach"] == pytest.approx(info_d["reward_reach"] * fraction)
+        assert info_s["reward_grasp"] == info_d["reward_grasp"]
+        fractions.append(fraction)
+    assert fractions[-1] < 0.1 < fractions[0]  # from open to shut
+
+
 def test_state_round_trip_replays_exactly(two_objects):
     actions = _actions(40)
     env = MassLiftEnv(two_objects)

@@ -75,14 +75,23 @@ def test_scripted_starts_are_refused_where_they_do_not_fit(library, tiny_hyperpa
         RLTrainConfig(objects=library, out=tmp_path, scripted_start=1.5)
 
 
-def test_a_curriculum_run_records_it_and_its_policy_evaluates(library, tiny_hyperparams, tmp_path):
+def test_a_curriculum_run_records_it_and_its_policy_evaluates(library, tiny_hyperparams, tmp_path,
+                                                              monkeypatch):  # fmt: skip
     from masslift.rl.evaluate import env_label, evaluate_run
 
+    starts, real = [], rl_train.make_vec_env
+
+    def spy(*args):
+        starts.append(args[7] if len(args) > 7 else 0.0)  # scripted_start
+        return real(*args)
+
+    monkeypatch.setattr(rl_train, "make_vec_env", spy)
     run = tmp_path / "run"
     cfg = RLTrainConfig(objects=library, out=run, env_id="MassLift-v1", scripted_start=0.5,
                         hyperparams=tiny_hyperparams, timesteps=32, eval_every_steps=16,
                         eval_episodes=1, checkpoint_every_steps=16)  # fmt: skip
     rl_train.train(cfg)
+    assert starts == [0.5, 0.0]  # the training envs, not the held-out evaluation's
     info = json.loads((run / "run.json").read_text())
     assert info["curriculum"] == {"scripted_start": 0.5, "max_prefix_steps": 60}
     assert env_label(info) == "MassLift-v1 (max_prefix_steps=60, scripted_start=0.5)"

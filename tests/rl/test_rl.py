@@ -76,9 +76,9 @@ def test_training_envs_see_only_training_objects(library, tiny_hyperparams, tmp_
     seen = []
     real = rl_train.make_vec_env
 
-    def spy(env_id, object_dirs, prior, n_envs, seed, monitor_dir=None, env_kwargs=None):
-        seen.append((monitor_dir is not None, {d.rsplit("/", 1)[-1] for d in object_dirs}))
-        return real(env_id, object_dirs, prior, n_envs, seed, monitor_dir, env_kwargs)
+    def spy(env_id, object_dirs, prior, n_envs, seed, *rest):
+        seen.append((bool(rest and rest[0]), {d.rsplit("/", 1)[-1] for d in object_dirs}))
+        return real(env_id, object_dirs, prior, n_envs, seed, *rest)
 
     monkeypatch.setattr(rl_train, "make_vec_env", spy)
     rl_train.train(_cfg(library, tmp_path / "run", tiny_hyperparams, timesteps=16))
