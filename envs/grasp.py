@@ -333,10 +333,11 @@ class GraspTaskEnv(MujocoSceneEnv):
         penalty = 1.0 if ev["crushed"] else math.tanh(5.0 * max(0.0, ratio - 0.8))
         reach = 1.0 - math.tanh(10.0 * ev["reach_distance_m"])
         if cfg.reward_mode == "staged":
-            # The reach in full only with the fingers open or on both sides of the object:
-            # under "dense" PPO learned to hover at the object with the fingers shut, which
-            # earns most of the reach and never a grasp (benchmarks/RESULTS.md, RL).
-            reach *= 1.0 if ev["finger_contacts"] == 2 else self._open_fraction()
+            # The reach in full only with the fingers open wider than the object or on both
+            # sides of it: under "dense" PPO learned to hover at the object with the fingers
+            # shut, which earns most of the reach and never a grasp (benchmarks/RESULTS.md,
+            # RL). Closing onto the object costs nothing: the width stays above its side.
+            reach *= 1.0 if ev["finger_contacts"] == 2 else self._clearance()
         terms = {
             "reach": w.reach * reach,
             "grasp": w.grasp * self._grasp_quality(ev),
@@ -349,9 +350,11 @@ class GraspTaskEnv(MujocoSceneEnv):
         scene = self.scene
         return 2.0 * FINGER_OPEN_HALF_WIDTH_M - float(scene.views.qpos[scene.idx.finger_qpos].sum())
 
-    def _open_fraction(self) -> float:
-        """How far the fingers are open: 0 shut, 1 fully open."""
-        return min(max(self._finger_width_m() / (2.0 * FINGER_OPEN_HALF_WIDTH_M), 0.0), 1.0)
+    def _clearance(self) -> float:
+        """The finger opening over the object's narrower horizontal side (its upright box),
+        clipped to [0, 1]: 1 once the fingers would pass around it."""
+        narrow_m = min(self.scene.asset.dims_m[:2])
+        return min(max(self._finger_width_m() / narrow_m, 0.0), 1.0)
 
     def _grasp_quality(self, ev: dict[str, Any]) -> float:
         """Smooth in each finger's force and scale-free across objects: 0.76 per finger at the

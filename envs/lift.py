@@ -66,9 +66,10 @@ tanh(F_finger / F_hold), F_hold = m g / (2 mu) the force that just holds the obj
 ``lift`` = q x min(height / 0.1 m, 1); ``hold`` = fraction of the hold time done;
 ``force_penalty`` = -tanh(5 max(0, F / F_crush - 0.8)), -1 once crushed. ``info`` carries every
 term as ``reward_<name>`` and their sum equals the reward. ``reward_mode="staged"``: the same
-terms, but ``reach`` is multiplied by how far the fingers are open (finger width / 26 cm) unless
-both fingers touch the object, so approaching with the fingers shut earns nothing (a pre-grasp
-stage, as ManiSkill's PickCube stages its reward). ``reward_mode="sparse"``: 1 on success.
+terms, but unless both fingers touch the object ``reach`` is multiplied by the finger width over
+the narrower horizontal side of the object's box (clipped to 1): approaching with the fingers
+shut earns nothing, open wide enough to pass around the object and closing onto it everything
+(a pre-grasp stage). ``reward_mode="sparse"``: 1 on success.
 
 ## Success
 ``evaluate()`` (also in ``info``): grasped, lifted at least ``lift_height_m`` above the rest

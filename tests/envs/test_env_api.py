@@ -223,8 +223,6 @@ def test_reward_is_the_sum_of_its_terms(two_objects):
 
 
 def test_staged_reward_pays_the_reach_with_open_fingers_only(two_objects):
-    from masslift.envs.scene import FINGER_OPEN_HALF_WIDTH_M
-
     dense, staged = MassLiftEnv(two_objects), MassLiftEnv(two_objects, reward_mode="staged")
     dense.reset(seed=3)
     staged.reset(seed=3)
@@ -234,11 +232,12 @@ def test_staged_reward_pays_the_reach_with_open_fingers_only(two_objects):
         _, _, _, _, info_d = dense.step(close)
         obs, _, _, _, info_s = staged.step(close)
         assert info_s["finger_contacts"] < 2  # the fingers close on air above the object
-        fraction = float(np.clip(obs["finger_width_m"][0] / (2 * FINGER_OPEN_HALF_WIDTH_M), 0, 1))
+        narrow_m = min(staged.asset.dims_m[:2])  # the fingers clear the object above this
+        fraction = float(np.clip(obs["finger_width_m"][0] / narrow_m, 0, 1))
         assert info_s["reward_reach"] == pytest.approx(info_d["reward_reach"] * fraction)
         assert info_s["reward_grasp"] == info_d["reward_grasp"]
         fractions.append(fraction)
-    assert fractions[-1] < 0.1 < fractions[0]  # from open to shut
+    assert fractions[0] == 1.0 and fractions[-1] < 0.1  # from clear of the object to shut
 
 
 def test_state_round_trip_replays_exactly(two_objects):
