@@ -38,7 +38,8 @@ MassLiftGrip-v1: &grip_v1
 # end, so gamma and GAE matter now (0.99 and 0.95: the hold's 50 control steps are 10
 # decisions). 2 envs x 1024 steps = 2048 decisions (100-200 episodes) per update, 32 updates
 # (like MassLiftGrip at 16k). 2 envs, not 8: on 2 cores, evaluations included, 2 envs ran 108
-# decisions/s and 8 ran 69, i.e. 10 minutes against 16.
+# decisions/s and 8 ran 69 in one measurement; the study's 2-env runs ran 68-72 (a busier day,
+# both cores never full: the envs wait for each other's scripted approach at reset), ~16 min.
 MassLiftGripAdjust-v1:
   <<: *grip_v1
   n_timesteps: 65536
