@@ -47,6 +47,11 @@ def register(subparsers) -> None:
         help="full-control tasks: start this share of training episodes where the scripted "
         "controller hands over on its way to the lift (a curriculum; evaluation starts from reset)",
     )  # fmt: skip
+    t.add_argument(
+        "--demo-episodes", type=int, default=0, metavar="N",
+        help="full-control tasks: clone the scripted controller from N episodes before RL",
+    )  # fmt: skip
+    t.add_argument("--bc-epochs", type=int, default=60, help="passes over the demonstrations")
     t.set_defaults(func=_train)
     e = sub.add_parser("eval", help="a trained policy on the held-out objects")
     e.add_argument("--policy", type=Path, required=True, help="run folder of masslift rl train")
@@ -92,6 +97,8 @@ def _train(args: argparse.Namespace) -> int:
         env_kwargs=parse_key_values(args.env_kwargs),
         params=parse_key_values(args.params, "--params"),
         scripted_start=args.scripted_start,
+        demo_episodes=args.demo_episodes,
+        bc_epochs=args.bc_epochs,
     )
     record = train(cfg)
     print(json.dumps({k: v for k, v in record.items() if k != "eval"}, indent=2))

@@ -58,6 +58,10 @@ class RLTrainConfig:
     # Share of training episodes that start where the scripted controller hands over on its way
     # to the lift (curriculum.py); held-out evaluation always starts from the env's reset.
     scripted_start: float = 0.0
+    # Full-control tasks: clone the scripted controller from this many episodes on the training
+    # objects before RL (demos.py), for bc_epochs passes; 0: start from a random policy.
+    demo_episodes: int = 0
+    bc_epochs: int = 60
 
     def __post_init__(self) -> None:
         if self.algo not in ALGOS:
@@ -74,6 +78,11 @@ class RLTrainConfig:
         if not 0.0 <= self.scripted_start <= 1.0:
             raise ValueError(
                 f"rl train: scripted_start must be in [0, 1], got {self.scripted_start}"
+            )
+        if self.demo_episodes < 0 or self.bc_epochs < 1:
+            raise ValueError(
+                f"rl train: demo_episodes must be >= 0 and bc_epochs >= 1, got "
+                f"{self.demo_episodes} and {self.bc_epochs}"
             )
         reserved = sorted(set(self.env_kwargs) & set(_RESERVED_ENV_KWARGS))
         if reserved:

@@ -24,19 +24,21 @@ MAX_PREFIX_STEPS = 60
 
 
 def check_task(env_class: type, privileged: bool = True) -> None:
-    """Raise ``ValueError`` unless scripted starts fit ``env_class``: a full-control grasp task
-    whose observation has the object's true state, which the scripted controller plans on."""
+    """Raise ``ValueError`` unless the scripted controller can drive ``env_class`` (for scripted
+    starts and demonstrations): a full-control grasp task whose observation has the object's
+    true state, which the controller plans on."""
     from masslift.envs.grasp import GraspTaskEnv
     from masslift.envs.grip import MassLiftGripEnv
 
     if not issubclass(env_class, GraspTaskEnv) or issubclass(env_class, MassLiftGripEnv):
         raise ValueError(
-            f"scripted starts are for the full-control tasks (MassLift, MassCarry), not "
+            f"scripted starts and demonstrations are for the full-control tasks (MassLift, "
+            f"MassCarry), not "
             f"{env_class.__name__}: the grip tasks script the approach themselves"
         )
     if not privileged:
-        raise ValueError("scripted starts need privileged=True: the scripted controller plans "
-                         "on the object's true state")  # fmt: skip
+        raise ValueError("scripted starts and demonstrations need privileged=True: the scripted "
+                         "controller plans on the object's true state")  # fmt: skip
 
 
 class ScriptedStart(gymnasium.Wrapper):

@@ -145,13 +145,13 @@ def run_info(run: Path) -> dict[str, Any]:
 
 
 def env_label(info: dict[str, Any]) -> str:
-    """A run's env and setup: its id, its env kwargs, its ``--params`` overrides and its
-    curriculum when it has any (``MassLiftGrip-v1 (policy_privileged=False; n_epochs=30)``).
-    Runs with other env arguments, hyperparameters or curricula are other experiments: curves
-    and ``bench grasp``'s pairs keep them apart."""
+    """A run's env and setup: its id, its env kwargs, its ``--params`` overrides, its curriculum
+    and its demonstrations when it has any (``MassLiftGrip-v1 (policy_privileged=False;
+    n_epochs=30)``). Runs with other env arguments, hyperparameters, curricula or warm starts
+    are other experiments: curves and ``bench grasp``'s pairs keep them apart."""
     parts = [
         ", ".join(f"{k}={v!r}" for k, v in sorted((info.get(key) or {}).items()))
-        for key in ("env_kwargs", "params", "curriculum")
+        for key in ("env_kwargs", "params", "curriculum", "pretrain")
     ]
     extra = "; ".join(p for p in parts if p)
     return f"{info['env_id']} ({extra})" if extra else info["env_id"]

@@ -162,6 +162,8 @@ def _run_record(cfg: RLTrainConfig, hp: dict[str, Any], prior: str, split) -> di
     if cfg.scripted_start:
         extra["curriculum"] = {"scripted_start": cfg.scripted_start,
                                "max_prefix_steps": MAX_PREFIX_STEPS}  # fmt: skip
+    if cfg.demo_episodes:
+        extra["pretrain"] = {"demo_episodes": cfg.demo_episodes, "bc_epochs": cfg.bc_epochs}
     return extra | {
         "env_id": cfg.env_id,
         "algo": cfg.algo,
@@ -220,7 +222,7 @@ def train(cfg: RLTrainConfig) -> dict[str, Any]:
     split = _split(cfg)
     prior = resolve_prior(cfg.prior, [a.mass_kg for a in split.train])
     make_prior(prior)  # a bad prior fails here, before any worker starts
-    if cfg.scripted_start:  # so does a task without scripted starts
+    if cfg.scripted_start or cfg.demo_episodes:  # so does a task without a scripted expert
         spec = gymnasium.spec(cfg.env_id)
         check_task(load_env_creator(spec.entry_point), cfg.env_kwargs.get("privileged", True))
     out = Path(cfg.out)
@@ -242,15 +244,20 @@ def train(cfg: RLTrainConfig) -> dict[str, Any]:
     if normalize is not None:
         if resume is not None and resume[1] is not None:
             venv = VecNormalize.load(str(resume[1]), venv)
-            venv.training = True
         else:
             gamma = hp["algo_kwargs"].get("gamma", 0.99)
             venv = VecNormalize(venv, gamma=gamma, **normalize)
+        # A clone's statistics are the demonstrations' and stay so: as RL's own states moved
+        # them, the clone's inputs drifted and its millimetre-precise grasp came apart.
+        venv.training = not cfg.demo_episodes
         keys = normalize.get("norm_obs_keys")
         eval_env = VecNormalize(eval_env, training=False, norm_reward=False, norm_obs_keys=keys)
     algo = algo_class(cfg.algo)
     if resume is None:
         model = algo(hp["policy"], venv, seed=cfg.seed, device="cpu", **hp["algo_kwargs"])
+        if cfg.demo_episodes:
+            _pretrain(cfg, model, venv if normalize is not None else None, eval_env, train_dirs,
+                      prior, out)  # fmt: skip
     else:
         model = algo.load(str(resume[0]), env=venv, device="cpu")
     logs = out / "logs" / f"from_{model.num_timesteps}"
@@ -292,6 +299,54 @@ def train(cfg: RLTrainConfig) -> dict[str, Any]:
     }
     atomic_write_json(out / "train.json", record)
     return record
+
+
+def _pretrain(cfg: RLTrainConfig, model, venv, eval_env, train_dirs, prior: str, out: Path):
+    """Clone the scripted controller (demos.py), evaluate the clone on the held-out objects and
+    save it as the run's 0-step checkpoint, so that a resumed run does not clone again."""
+    from stable_baselines3.common.vec_env import sync_envs_normalization
+
+    from masslift.rl.demos import behaviour_clone, collect_demos
+
+    env = gymnasium.make(cfg.env_id, objects=train_dirs, prior=prior, disable_env_checker=True,
+                         model_cache_size=min(len(train_dirs), MODEL_CACHE_MAX),
+                         **cfg.env_kwargs)  # fmt: skip
+    t0 = time.perf_counter()
+    try:
+        demos = collect_demos(env, cfg.demo_episodes, cfg.seed + 2_000_003)
+    finally:
+        env.close()
+    collect_s = time.perf_counter() - t0
+    fit = behaviour_clone(model, venv, demos, cfg.bc_epochs, cfg.seed)
+    if venv is not None:
+        sync_envs_normalization(venv, eval_env)
+    success = held_out_success(model, eval_env, cfg.eval_episodes)
+    atomic_write_json(out / "pretrain.json", fit | {
+        "demo_episodes": demos.episodes, "kept": demos.kept, "collect_s": collect_s,
+        "fit_s": time.perf_counter() - t0 - collect_s, "held_out_success": success,
+    })  # fmt: skip
+    ckpt = out / "checkpoints"
+    ckpt.mkdir(exist_ok=True)
+    tmp = ckpt / f".model_0.{os.getpid()}.zip"
+    model.save(str(tmp))
+    if venv is not None:
+        venv.save(str(ckpt / "model_vecnormalize_0_steps.pkl"))
+    os.replace(tmp, ckpt / "model_0_steps.zip")  # last: a complete checkpoint has its stats
+
+
+def held_out_success(model, eval_env, episodes: int) -> float:
+    """Success rate of ``model``'s deterministic actions over ``episodes`` episodes."""
+    from stable_baselines3.common.evaluation import evaluate_policy
+
+    successes = []
+
+    def record(local: dict[str, Any], _globals) -> None:
+        if local["done"]:
+            successes.append(bool(local["info"].get(SUCCESS_KEY, False)))
+
+    evaluate_policy(model, eval_env, n_eval_episodes=episodes, deterministic=True,
+                    callback=record)  # fmt: skip
+    return float(np.mean(successes))
 
 
 def _for_space(normalize: dict[str, Any] | None, space) -> dict[str, Any] | None:
