@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import bisect
 import math
+import textwrap
 from pathlib import Path
 from typing import Any
 
@@ -99,8 +100,6 @@ def _plot(ax, curves: dict[str, list[dict[str, Any]]], x_key: str) -> None:
     ax.set_ylabel("held-out success (deterministic)")
     ax.set_ylim(0, 1.02)
     ax.grid(alpha=0.3)
-    if curves:
-        ax.legend(fontsize=7, loc="lower right")
 
 
 def write_curves(runs: list[Path], out: Path) -> Path:
@@ -113,14 +112,23 @@ def write_curves(runs: list[Path], out: Path) -> Path:
 
     by_steps = condition_curves(runs)
     by_time, untimed = time_curves(runs)
-    fig = Figure(figsize=(11.0, 4.2))
+    # One legend under both panels: a run's label (env, kwargs, overrides) is long, and inside
+    # a panel it covered the curves and ran off the figure.
+    labels = [textwrap.fill(label, 150) for label in by_steps]
+    lines = sum(label.count("\n") + 1 for label in labels)
+    fig = Figure(figsize=(11.0, 4.2 + 0.16 * lines))
     steps_ax, time_ax = fig.subplots(1, 2, sharey=True)
+    fig.subplots_adjust(bottom=(0.13 * 4.2 + 0.16 * lines + 0.1) / (4.2 + 0.16 * lines))
     _plot(steps_ax, by_steps, "timesteps")
     steps_ax.set_xlabel("env steps")
     _plot(time_ax, by_time, "train_s")
     time_ax.set_xlabel("training time (s, evaluations excluded)")
     if untimed:
         time_ax.set_title(f"no training times: {', '.join(untimed)}", fontsize=7)
+    if labels:
+        handles = steps_ax.get_lines()
+        fig.legend(handles, [textwrap.fill(h.get_label(), 150) for h in handles],
+                   loc="lower center", fontsize=7, frameon=False)  # fmt: skip
     fig.suptitle("Learning curves: mean and 95% t-interval over seeds", fontsize=10)
     out = save_figure(fig, out)
     points = {"by_env_steps": by_steps, "by_train_s": by_time, "untimed": untimed}

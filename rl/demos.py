@@ -7,7 +7,8 @@ exists is to start RL from a policy cloned from its demonstrations (DAPG, Rajesw
 the training objects (Gaussian log-likelihood, so the action noise PPO explores with starts at
 the clone's own error), the value head to the demonstrations' discounted returns (so that the
 first updates do not follow a random critic away from the clone), and the observation and
-return statistics of ``VecNormalize`` are seeded from the same states. PPO then trains as usual.
+return statistics of ``VecNormalize`` are seeded from the same states and then frozen (train.py).
+PPO then trains as usual.
 
 Hand-written (~60 lines) because ``imitation``, the maintained BC for SB3, pins gymnasium 0.29
 and SB3 2.2, which this project's lock (gymnasium 1.4, SB3 2.9) cannot install beside it.
@@ -22,14 +23,17 @@ from typing import Any
 import gymnasium
 import numpy as np
 
-# 256 states a gradient step and Adam at 1e-3: the usual BC settings for a 256x256 MLP; 30k
-# demonstration states make ~120 steps an epoch.
+# 256 states a gradient step (~120 an epoch on 200 episodes). Adam at 3e-3: at 1e-3 the action
+# log-std, which starts at 0, had only reached -0.96 after 930 steps, and a clone that is still
+# that unsure is no warm start.
 BC_BATCH_SIZE = 256
 BC_LEARNING_RATE = 3e-3
 VALUE_LOSS_WEIGHT = 0.5  # as PPO's vf_coef
 # Std of the noise on the executed motion commands (x, y, z, yaw; 1 = a full step): 0.2 is
-# 4 mm a step, the size of the clone's errors at the grasp (the fingertips end 0.5 mm above the
-# table, and 2 mm lower pins them to it).
+# 4 mm a step. Clones of noise-free demonstrations succeeded in 0 of 32 held-out episodes:
+# they stopped the fingertips 2 mm into the table (the controller stops them 0.5 mm above it),
+# where the fingers cannot close, and had never seen the way back. With this noise: 0.47 from
+# 200 episodes (benchmarks/RESULTS.md, RL), of which the controller still lifts ~80%.
 DEMO_MOTION_NOISE = 0.2
 # The clone's own error sets PPO's initial exploration std (0.01-0.06 here); the motion is
 # given at least this, half the demonstrations' noise, so that RL explores around a grasp

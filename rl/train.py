@@ -316,14 +316,15 @@ def _pretrain(cfg: RLTrainConfig, model, venv, eval_env, train_dirs, prior: str,
         demos = collect_demos(env, cfg.demo_episodes, cfg.seed + 2_000_003)
     finally:
         env.close()
-    collect_s = time.perf_counter() - t0
+    t1 = time.perf_counter()
     fit = behaviour_clone(model, venv, demos, cfg.bc_epochs, cfg.seed)
+    t2 = time.perf_counter()
     if venv is not None:
         sync_envs_normalization(venv, eval_env)
     success = held_out_success(model, eval_env, cfg.eval_episodes)
     atomic_write_json(out / "pretrain.json", fit | {
-        "demo_episodes": demos.episodes, "kept": demos.kept, "collect_s": collect_s,
-        "fit_s": time.perf_counter() - t0 - collect_s, "held_out_success": success,
+        "demo_episodes": demos.episodes, "kept": demos.kept, "collect_s": t1 - t0,
+        "fit_s": t2 - t1, "held_out_success": success,
     })  # fmt: skip
     ckpt = out / "checkpoints"
     ckpt.mkdir(exist_ok=True)
@@ -371,10 +372,11 @@ def _save_final(model, venv, out: Path) -> None:
 
 
 def eval_history(run: Path) -> list[dict[str, Any]]:
-    """The held-out evaluations of every start of the run, in step order: env steps, mean
-    reward, success rate and ``train_s`` of each (training seconds up to it, the earlier starts'
-    included: :func:`training_clock`; None where the logs do not tell). A start's evaluations
-    after the checkpoint the next start resumed from are left out: that training was lost."""
+    """The held-out evaluations of every start of the run, in step order (a behaviour clone's
+    at step 0, without a reward): env steps, mean reward, success rate and ``train_s`` of each
+    (training seconds up to it, the earlier starts' and the clone's included:
+    :func:`training_clock`; None where the logs do not tell). A start's evaluations after the checkpoint the next start
+    resumed from are left out: that training was lost."""
     starts = sorted({int(p.name.removeprefix("from_")) for folder in ("eval", "logs")
                      for p in (run / folder).glob("from_*") if p.name[5:].isdigit()})  # fmt: skip
     rows, clock = [], None
@@ -393,6 +395,13 @@ def eval_history(run: Path) -> list[dict[str, Any]]:
                 rows.append({"timesteps": int(t), "mean_reward": float(np.mean(r)),
                              "success_rate": rate,
                              "train_s": None if math.isnan(train_s) else train_s})  # fmt: skip
+    if (run / "pretrain.json").is_file():  # the behaviour clone, before any RL step
+        clone = read_json(run / "pretrain.json")
+        clone_s = clone["collect_s"] + clone["fit_s"]  # part of the training time
+        for row in rows:
+            row["train_s"] = None if row["train_s"] is None else row["train_s"] + clone_s
+        rows.append({"timesteps": 0, "mean_reward": None,
+                     "success_rate": clone["held_out_success"], "train_s": clone_s})  # fmt: skip
     return sorted(rows, key=lambda row: row["timesteps"])
 
 
