@@ -83,7 +83,15 @@ def _env_maker(
     scripted_start: float,
 ):
     def make():
+        import multiprocessing
+        import signal
+
         from stable_baselines3.common.monitor import Monitor
+
+        if multiprocessing.parent_process() is not None:
+            # A SubprocVecEnv worker: Ctrl-C is the parent's to handle (it saves the policy
+            # and closes the workers); a worker that took it died mid-send with a traceback.
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
 
         import masslift.envs  # noqa: F401 - registers the ids in a fresh worker process
         from masslift.rl.curriculum import ScriptedStart
@@ -286,9 +294,17 @@ def train(cfg: RLTrainConfig) -> dict[str, Any]:
                         reset_num_timesteps=resume is None)  # fmt: skip
         wall_s = time.perf_counter() - t0
         _save_final(model, venv if normalize is not None else None, out)
+    except KeyboardInterrupt:
+        # Ctrl-C reaches the subprocess envs too, but the policy and the statistics live here:
+        # keep them, so that the rerun resumes from this step, not the last periodic checkpoint.
+        _save_checkpoint(model, venv if normalize is not None else None, out / "checkpoints")
+        raise
     finally:
-        venv.close()
-        eval_env.close()
+        for env in (venv, eval_env):
+            try:
+                env.close()
+            except (ConnectionError, EOFError):  # its workers died with the Ctrl-C
+                pass
     record = {
         "timesteps": int(model.num_timesteps),
         "resumed_from": None if resume is None else resume[2],
@@ -326,13 +342,22 @@ def _pretrain(cfg: RLTrainConfig, model, venv, eval_env, train_dirs, prior: str,
         "demo_episodes": demos.episodes, "kept": demos.kept, "collect_s": t1 - t0,
         "fit_s": t2 - t1, "held_out_success": success,
     })  # fmt: skip
-    ckpt = out / "checkpoints"
-    ckpt.mkdir(exist_ok=True)
-    tmp = ckpt / f".model_0.{os.getpid()}.zip"
-    model.save(str(tmp))
+    _save_checkpoint(model, venv, out / "checkpoints")
+
+
+def _save_checkpoint(model, venv, folder: Path) -> None:
+    """The policy and its statistics as a checkpoint of ``model.num_timesteps`` steps, named as
+    CheckpointCallback names them; the zip is written last, so that a kill in between leaves no
+    checkpoint without its statistics."""
+    steps = model.num_timesteps
+    folder.mkdir(parents=True, exist_ok=True)
     if venv is not None:
-        venv.save(str(ckpt / "model_vecnormalize_0_steps.pkl"))
-    os.replace(tmp, ckpt / "model_0_steps.zip")  # last: a complete checkpoint has its stats
+        tmp = folder / f".vecnormalize.{os.getpid()}.pkl"
+        venv.save(str(tmp))
+        os.replace(tmp, folder / f"model_vecnormalize_{steps}_steps.pkl")
+    tmp = folder / f".model.{os.getpid()}.zip"
+    model.save(str(tmp))
+    os.replace(tmp, folder / f"model_{steps}_steps.zip")
 
 
 def held_out_success(model, eval_env, episodes: int) -> float:

@@ -63,6 +63,28 @@ def test_resume_continues_the_step_count(library, tiny_hyperparams, tmp_path):
         rl_train.train(_cfg(library, run, tiny_hyperparams, prior="none"))
 
 
+def test_ctrl_c_keeps_the_step_and_the_rerun_resumes_there(library, tiny_hyperparams, tmp_path,
+                                                            monkeypatch):  # fmt: skip
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class CtrlC(BaseCallback):
+        def _on_step(self) -> bool:
+            if self.num_timesteps == 20:  # between the periodic checkpoints at 16 and 32
+                raise KeyboardInterrupt
+            return True
+
+    run = tmp_path / "run"
+    real = rl_train.timed_eval_callback
+    monkeypatch.setattr(rl_train, "timed_eval_callback", lambda *a, **k: CtrlC())
+    with pytest.raises(KeyboardInterrupt):
+        rl_train.train(_cfg(library, run, tiny_hyperparams))
+    assert rl_train.latest_checkpoint(run)[2] == 20
+    assert (run / "checkpoints" / "model_vecnormalize_20_steps.pkl").is_file()
+    monkeypatch.setattr(rl_train, "timed_eval_callback", real)
+    record = rl_train.train(_cfg(library, run, tiny_hyperparams))
+    assert record["resumed_from"] == 20 and record["timesteps"] >= 32
+
+
 def test_same_seed_same_first_update(library, tiny_hyperparams, tmp_path):
     runs = {}
     for name, seed in (("a", 3), ("b", 3), ("c", 4)):
