@@ -112,23 +112,23 @@ def write_curves(runs: list[Path], out: Path) -> Path:
 
     by_steps = condition_curves(runs)
     by_time, untimed = time_curves(runs)
-    # One legend under both panels: a run's label (env, kwargs, overrides) is long, and inside
-    # a panel it covered the curves and ran off the figure.
-    labels = [textwrap.fill(label, 150) for label in by_steps]
-    lines = sum(label.count("\n") + 1 for label in labels)
-    fig = Figure(figsize=(11.0, 4.2 + 0.16 * lines))
+    fig = Figure(figsize=(11.0, 4.2))
     steps_ax, time_ax = fig.subplots(1, 2, sharey=True)
-    fig.subplots_adjust(bottom=(0.13 * 4.2 + 0.16 * lines + 0.1) / (4.2 + 0.16 * lines))
     _plot(steps_ax, by_steps, "timesteps")
     steps_ax.set_xlabel("env steps")
     _plot(time_ax, by_time, "train_s")
     time_ax.set_xlabel("training time (s, evaluations excluded)")
     if untimed:
         time_ax.set_title(f"no training times: {', '.join(untimed)}", fontsize=7)
+    # One legend under both panels, the figure taller by its lines: a run's label (env, kwargs,
+    # overrides) is long, and inside a panel it covered the curves and ran off the figure.
+    handles = steps_ax.get_lines()
+    labels = [textwrap.fill(h.get_label(), 150) for h in handles]
     if labels:
-        handles = steps_ax.get_lines()
-        fig.legend(handles, [textwrap.fill(h.get_label(), 150) for h in handles],
-                   loc="lower center", fontsize=7, frameon=False)  # fmt: skip
+        extra_in = 0.16 * sum(label.count("\n") + 1 for label in labels)
+        fig.set_figheight(4.2 + extra_in)
+        fig.subplots_adjust(bottom=(0.13 * 4.2 + extra_in + 0.1) / (4.2 + extra_in))
+        fig.legend(handles, labels, loc="lower center", fontsize=7, frameon=False)
     fig.suptitle("Learning curves: mean and 95% t-interval over seeds", fontsize=10)
     out = save_figure(fig, out)
     points = {"by_env_steps": by_steps, "by_train_s": by_time, "untimed": untimed}

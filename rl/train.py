@@ -347,17 +347,11 @@ def _pretrain(cfg: RLTrainConfig, model, venv, eval_env, train_dirs, prior: str,
 
 def _save_checkpoint(model, venv, folder: Path) -> None:
     """The policy and its statistics as a checkpoint of ``model.num_timesteps`` steps, named as
-    CheckpointCallback names them; the zip is written last, so that a kill in between leaves no
-    checkpoint without its statistics."""
+    CheckpointCallback names them."""
     steps = model.num_timesteps
     folder.mkdir(parents=True, exist_ok=True)
-    if venv is not None:
-        tmp = folder / f".vecnormalize.{os.getpid()}.pkl"
-        venv.save(str(tmp))
-        os.replace(tmp, folder / f"model_vecnormalize_{steps}_steps.pkl")
-    tmp = folder / f".model.{os.getpid()}.zip"
-    model.save(str(tmp))
-    os.replace(tmp, folder / f"model_{steps}_steps.zip")
+    _save_policy(model, venv, folder / f"model_{steps}_steps.zip",
+                 folder / f"model_vecnormalize_{steps}_steps.pkl")  # fmt: skip
 
 
 def held_out_success(model, eval_env, episodes: int) -> float:
@@ -386,22 +380,28 @@ def _for_space(normalize: dict[str, Any] | None, space) -> dict[str, Any] | None
 
 
 def _save_final(model, venv, out: Path) -> None:
-    """The policy and its VecNormalize statistics, each written to a temporary file and renamed."""
-    tmp = out / f".final_model.{os.getpid()}.zip"
-    model.save(str(tmp))
-    os.replace(tmp, out / "final_model.zip")
+    """The policy and its VecNormalize statistics as ``final_model.zip`` + ``vecnormalize.pkl``."""
+    _save_policy(model, venv, out / "final_model.zip", out / "vecnormalize.pkl")
+
+
+def _save_policy(model, venv, zip_path: Path, stats_path: Path) -> None:
+    """The policy and (``venv`` not None) its statistics, each written to a temporary file and
+    renamed; the statistics first, so that a kill in between leaves no policy without them."""
     if venv is not None:
-        tmp = out / f".vecnormalize.{os.getpid()}.pkl"
+        tmp = stats_path.with_name(f".{stats_path.name}.{os.getpid()}")
         venv.save(str(tmp))
-        os.replace(tmp, out / "vecnormalize.pkl")
+        os.replace(tmp, stats_path)
+    tmp = zip_path.with_name(f".{zip_path.name}.{os.getpid()}")
+    model.save(str(tmp))
+    os.replace(tmp, zip_path)
 
 
 def eval_history(run: Path) -> list[dict[str, Any]]:
     """The held-out evaluations of every start of the run, in step order (a behaviour clone's
     at step 0, without a reward): env steps, mean reward, success rate and ``train_s`` of each
     (training seconds up to it, the earlier starts' and the clone's included:
-    :func:`training_clock`; None where the logs do not tell). A start's evaluations after the checkpoint the next start
-    resumed from are left out: that training was lost."""
+    :func:`training_clock`; None where the logs do not tell). A start's evaluations after the
+    checkpoint the next start resumed from are left out: that training was lost."""
     starts = sorted({int(p.name.removeprefix("from_")) for folder in ("eval", "logs")
                      for p in (run / folder).glob("from_*") if p.name[5:].isdigit()})  # fmt: skip
     rows, clock = [], None
