@@ -61,6 +61,10 @@ def register(subparsers) -> None:
     e.add_argument("--env", help="refuse a policy trained on another env id")
     e.add_argument("--prior", help="evaluate under another prior (default: the training one)")
     e.add_argument(
+        "--split", choices=("test", "train"), default="test",
+        help="the run's held-out objects (default) or its training objects",
+    )  # fmt: skip
+    e.add_argument(
         "--probes", nargs="*", default=[], metavar="PROBE",
         help="also run with the prior edited: shuffle, scale:K, invalid (does it read the prior?)",
     )  # fmt: skip
@@ -124,6 +128,7 @@ def _eval(args: argparse.Namespace) -> int:
         tuple(args.probes),
         args.video,
         args.video_episodes,
+        split=args.split,
     )
     print((out / "eval.md").read_text(), end="")
     return 0 if report["summary"]["episodes"] else 1

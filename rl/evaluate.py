@@ -1,4 +1,6 @@
 """``masslift rl eval``: a trained policy on the held-out objects, deterministic actions.
+``split="train"`` runs it on its own training objects instead: the gap between the two is
+what the policy loses to objects it has not seen.
 
 The episodes are ``bench grasp``'s (``episode_plan``: object ``k mod n`` of the sorted test ids,
 the seed of ``(seed, k)``), so with the same ``--episodes`` and ``--seed`` they are paired with
@@ -167,10 +169,12 @@ def evaluate_run(
     probes: tuple[str, ...] = (),
     video: Path | None = None,
     video_episodes: int = 3,
+    split: str = "test",
 ) -> dict[str, Any]:
-    """Run ``episodes`` held-out episodes of ``run``'s policy, and again under each of
-    ``probes``; writes ``eval.json``/``eval.md``. With ``video`` (.mp4 or .gif) the first
-    ``video_episodes`` of them run once more, rendered, and are filmed into it."""
+    """Run ``episodes`` episodes of ``run``'s policy on the objects of its ``split`` ("test":
+    held out; "train"), and again under each of ``probes``; writes ``eval.json``/``eval.md``.
+    With ``video`` (.mp4 or .gif) the first ``video_episodes`` of them run once more, rendered,
+    and are filmed into it."""
     from masslift.benchmarks.stats import bootstrap_ci, rate_summary
     from masslift.envs.rollout import episode_plan, summarize
     from masslift.envs.video import check_video_path
@@ -179,12 +183,14 @@ def evaluate_run(
     info = run_info(run)
     if env_id is not None and env_id != info["env_id"]:
         raise ValueError(f"{run}: the policy was trained on {info['env_id']}, not {env_id}")
+    if split not in ("test", "train"):
+        raise ValueError(f"rl eval: split must be 'test' or 'train', got {split!r}")
     objects = Path(info["objects"])
-    test_ids = info["split"]["test"]
+    test_ids = info["split"][split]
     dirs = [str(objects / i) for i in test_ids]
     missing = [d for d in dirs if not Path(d, "object.json").exists()]
     if missing:
-        raise FileNotFoundError(f"{missing[0]}: a held-out object of {run} is missing")
+        raise FileNotFoundError(f"{missing[0]}: a {split} object of {run} is missing")
     prior = prior or info["prior"]
     for spec in probes:
         make_probe(spec, [], seed)  # a bad probe fails before any episode
@@ -209,7 +215,7 @@ def evaluate_run(
     if video is not None:
         policy_records(run, dirs, prior, plan[:video_episodes], video=video)
     report = {"run": str(run), "env_id": info["env_id"], "prior": prior, "seed": seed,
-              "summary": summary, "probes": probed, "records": records}  # fmt: skip
+              "split": split, "summary": summary, "probes": probed, "records": records}  # fmt: skip
     if video is not None:
         report["video"] = str(video)
     out = Path(out)
@@ -236,14 +242,18 @@ def _by_quintile(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return rows
 
 
+_SPLIT_WORDS = {"test": "held-out objects", "train": "training objects"}
+
+
 def format_report(report: dict[str, Any]) -> str:
     s = report["summary"]
     ok = s["success"]
     lines = [
         f"# rl eval: {report['run']}",
         "",
-        f"{report['env_id']}, prior {report['prior']}, {s['episodes']} held-out episodes "
-        f"(seed {report['seed']}), {s['errors']} errors",
+        f"{report['env_id']}, prior {report['prior']}, {s['episodes']} episodes on the "
+        f"{_SPLIT_WORDS[report.get('split', 'test')]} (seed {report['seed']}), "
+        f"{s['errors']} errors",
         "",
         f"success {ok['rate']:.3f} [95% Wilson {ok['lo']:.3f}, {ok['hi']:.3f}]; slipped "
         f"{s['slipped_rate']:.3f}; crushed {s['crushed_rate']:.3f}",

@@ -39,12 +39,20 @@ def test_train_then_eval_through_the_cli(library, tiny_hyperparams, tmp_path, ca
     assert list((run / "logs").glob("from_0/progress.csv"))
     capsys.readouterr()
     assert main(["rl", "eval", "--policy", str(run), "--episodes", "4"]) == 0
-    assert "held-out episodes" in capsys.readouterr().out
+    assert "episodes on the held-out objects" in capsys.readouterr().out
     report = json.loads((run / "eval_report" / "eval.json").read_text())
     info = json.loads((run / "run.json").read_text())
     assert report["summary"]["episodes"] == 4
     assert {r["object_id"] for r in report["records"]} <= set(info["split"]["test"])
     assert all(r["grip_command_n"] > 0 for r in report["records"])
+    # The same policy on its own training objects: the other half of the split.
+    argv = ["rl", "eval", "--policy", str(run), "--episodes", "4", "--split", "train",
+            "--out", str(tmp_path / "on_train")]  # fmt: skip
+    assert main(argv) == 0
+    assert "episodes on the training objects" in capsys.readouterr().out
+    on_train = json.loads((tmp_path / "on_train" / "eval.json").read_text())
+    assert on_train["split"] == "train"
+    assert {r["object_id"] for r in on_train["records"]} <= set(info["split"]["train"])
 
 
 def test_resume_continues_the_step_count(library, tiny_hyperparams, tmp_path):
