@@ -131,6 +131,8 @@ def test_bad_input_is_named(library, tiny_hyperparams, tmp_path, capsys):
     rl_train.train(_cfg(library, run, tiny_hyperparams, timesteps=16))
     with pytest.raises(ValueError, match="trained on MassLiftGrip-v1, not MassLift-v1"):
         evaluate_run(run, tmp_path / "ev", episodes=1, env_id="MassLift-v1")
+    with pytest.raises(ValueError, match="split must be 'test' or 'train', got 'val'"):
+        evaluate_run(run, tmp_path / "ev", episodes=1, split="val")
     assert main(["rl", "eval", "--policy", str(tmp_path / "nothing")]) == 2
     assert "no run.json" in capsys.readouterr().err
 
