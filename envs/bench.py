@@ -83,11 +83,11 @@ def _record_controls(env, steps: int, seed: int) -> list[tuple[np.ndarray, np.nd
     u = env.unwrapped
     rng = np.random.default_rng(seed)
     u.reset(seed=seed)
-    grip = u.scene.idx.grip_actuator
+    fingers = u.scene.idx.finger_dof
     controls = []
     for _ in range(steps):
         u.step(rng.uniform(-1.0, 1.0, 5).astype(np.float32))
-        controls.append((u.data.ctrl.copy(), u.model.actuator_forcerange[grip].copy()))
+        controls.append((u.data.ctrl.copy(), u.model.dof_damping[fingers].copy()))
     return controls
 
 
@@ -98,11 +98,11 @@ def _raw_steps(env, controls: list[tuple[np.ndarray, np.ndarray]], seed: int) ->
 
     u = env.unwrapped
     u.reset(seed=seed)
-    model, data, grip = u.model, u.data, u.scene.idx.grip_actuator
+    model, data, fingers = u.model, u.data, u.scene.idx.finger_dof
     substeps = u.config.substeps
-    for ctrl, forcerange in controls:
+    for ctrl, damping in controls:
         data.ctrl[:] = ctrl
-        model.actuator_forcerange[grip] = forcerange
+        model.dof_damping[fingers] = damping
         mujoco.mj_step(model, data, substeps)
     return len(controls) * substeps
 

@@ -35,6 +35,7 @@ not crushed, not dropped (lost from the grasp before the fingers opened) and
 when the object leaves the table.
 
 ## Version History
+- v0 and v1: the finger drive fixed in place, as MassLift's (see ``lift.py``).
 - v1: adds ``mass_prior_sigma`` (the prior's uncertainty, as in MassLift-v1) to the observation
   and ``mass_prior_sigma_log`` to ``info``; otherwise as v0. ``MassCarry-v1``; the class default.
 - v0: initial version (``include_prior_sigma=False``). ``MassCarry-v0``.

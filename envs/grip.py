@@ -29,6 +29,8 @@ asks whether a prior helps a policy that does not see the object's true box.
 MassLift's ``evaluate()["success"]`` at the end of the scripted lift and hold.
 
 ## Version History
+- v0 and v1: the finger drive fixed in place, as MassLift's (see ``lift.py``); the scripted
+  close runs at 2 N, where the old drive worked.
 - v1: adds ``mass_prior_sigma`` (as MassLift-v1) to the observation and
   ``mass_prior_sigma_log`` to ``info``. Also records a change that landed in v0 without a
   version bump: the scripted approach plans the pinch on the object's collision pieces

@@ -193,7 +193,7 @@ class SceneViews:
     site_xpos: np.ndarray
     xipos: np.ndarray
     xmat: np.ndarray
-    forcerange: np.ndarray  # model.actuator_forcerange
+    dof_damping: np.ndarray  # model.dof_damping
     geom_friction: np.ndarray  # model.geom_friction
 
     @classmethod
@@ -203,7 +203,7 @@ class SceneViews:
             **{n: getattr(data, n) for n in names},
             xipos=data.xipos,
             xmat=data.xmat,
-            forcerange=model.actuator_forcerange,
+            dof_damping=model.dof_damping,
             geom_friction=model.geom_friction,
         )
 
@@ -218,6 +218,7 @@ class Scene:
     idx: SceneIndices
     base_friction: np.ndarray  # (G, 3) the object geoms' friction before randomisation
     max_grip_force_n: float
+    finger_damping: float  # the finger joints' own damping (gripper.xml), N s/m
     gripper_ctrl_low: np.ndarray  # (4,) servo target limits (the joint ranges)
     gripper_ctrl_high: np.ndarray  # (4,)
     views: SceneViews
@@ -225,15 +226,14 @@ class Scene:
     def set_grip(self, command: float) -> None:
         """Finger command in [-1, 1]: squeeze (> 0) or open (< 0) with |command| x max force.
 
-        The fingers move at ``FINGER_SPEED_M_S`` until blocked; the servo's force limit, which
-        lives in the model, is the force each finger then presses with.
+        Each finger is driven with that force F against a damping of F / ``FINGER_SPEED_M_S``
+        (on top of its own): it moves at just under ``FINGER_SPEED_M_S`` until blocked, then
+        presses with F (gripper.xml).
         """
-        limit = abs(command) * self.max_grip_force_n
-        grip = self.idx.grip_actuator
-        self.views.forcerange[grip, 0] = -limit
-        self.views.forcerange[grip, 1] = limit
-        speed = 2.0 * FINGER_SPEED_M_S  # the tendon is q_left + q_right
-        self.views.ctrl[grip] = math.copysign(speed, command) if command else 0.0
+        force = command * self.max_grip_force_n
+        self.views.ctrl[self.idx.grip_actuator] = force
+        damping = self.finger_damping + abs(force) / FINGER_SPEED_M_S
+        self.views.dof_damping[self.idx.finger_dof] = damping
 
 
 def build_scene(asset: ObjectAsset, max_grip_force_n: float, cameras: SceneCameras) -> Scene:
@@ -275,6 +275,7 @@ def build_scene(asset: ObjectAsset, max_grip_force_n: float, cameras: SceneCamer
         idx=idx,
         base_friction=model.geom_friction[idx.object_geoms].copy(),
         max_grip_force_n=max_grip_force_n,
+        finger_damping=float(model.dof_damping[idx.finger_dof].max()),
         gripper_ctrl_low=ctrl_range[:, 0].copy(),
         gripper_ctrl_high=ctrl_range[:, 1].copy(),
         views=SceneViews.of(model, data),

@@ -14,11 +14,15 @@
   The fingers close along the palm's y axis; finger_left / finger_right are closing distances
   (0 = open, inner faces 13 cm from the centre; 0.128 = 2 mm from it). The 26 cm stroke of a
   wide-opening parallel gripper takes plates and bowls across their diameter. A joint equality keeps
-  them symmetric like a real linkage. The drive is that of a real force-controlled gripper: a
-  velocity servo on the tendon q_left + q_right moves the fingers at a fixed speed until they
-  meet resistance, and its force limit (the actuator forcerange, set by the environment at every
-  step from the force command) is the squeeze force each finger then applies. The speed, not
-  the force, decides how hard the fingers hit the object.
+  them symmetric like a real linkage. The drive is that of a real force-controlled gripper, speed
+  and force set apart: a motor on the tendon q_left + q_right pushes each finger with the
+  commanded force F, and the environment sets the fingers' joint damping to F / speed at every
+  step (a DC motor's back-EMF), so the fingers move at a fixed speed until they meet
+  resistance and then press with F. MuJoCo integrates joint damping implicitly, so this holds
+  from 0.05 N to 150 N. (A velocity servo with a per-step force limit, the drive before, did
+  not: the implicit solve linearises the servo as its gain, which is wrong while the force sits
+  at its limit, and at 9-30 N the fingers stalled in free air, at 75-150 N they shut at
+  1.6-4.7 m/s.) The speed, not the force, decides how hard the fingers hit the object.
 
   Everything carries gravity compensation: the z servo only carries the object.
   Collision bits as in table.xml: fingers 4 (touch table and object), palm 8 (object only).
@@ -81,7 +85,7 @@
               inheritrange="1" forcerange="-200 200"/>
     <position name="gripper_yaw" joint="gripper_yaw" kp="20" dampratio="1" timeconst="0.03"
               inheritrange="1" forcerange="-5 5"/>
-    <!-- ctrl: tendon speed (2 x finger speed, m/s); the force limit is set per step. -->
-    <velocity name="grip" tendon="grip" kv="2000" ctrlrange="-0.3 0.3" forcerange="-150 150"/>
+    <!-- ctrl: each finger's drive force (N, > 0 closes); the damping is set per step. -->
+    <motor name="grip" tendon="grip" ctrllimited="false"/>
   </actuator>
 </mujoco>

@@ -122,3 +122,24 @@ def test_dense_reward_rises_through_a_successful_grasp(assets):
     assert rewards[-1] > rewards[0] + 3.0  # reach, grasp, lift and hold all earned
     assert 0.7 < grasps[-1] < 1.0  # smooth grasp quality at twice the holding force
     assert info["reward_force_penalty"] == 0.0
+
+
+@pytest.mark.parametrize("command", [0.013, 0.06, 0.2, 1.0])
+def test_fingers_close_at_their_speed_whatever_the_force(assets, command):
+    # A real force-controlled gripper sets speed and force apart: in free air the fingers move
+    # at FINGER_SPEED_M_S for any force command. The velocity servo with a per-step force limit
+    # this replaced stalled in free air at 9-30 N and slammed shut at 1.6-4.7 m/s at 75-150 N.
+    from masslift.envs.scene import FINGER_SPEED_M_S
+
+    env = MassLiftEnv([assets["box_heavy"]])
+    obs, _ = env.reset(seed=0)
+    for _ in range(3):  # up and clear of the object, fingers open
+        obs, *_ = env.step(np.array([0, 0, 1, 0, -0.1], np.float32))
+    widths_m = [float(obs["finger_width_m"][0])]
+    for _ in range(16):
+        obs, *_ = env.step(np.array([0, 0, 0, 0, command], np.float32))
+        widths_m.append(float(obs["finger_width_m"][0]))
+    # Each 4-step stretch after the first (which accelerates) closes both fingers at their speed.
+    per_stretch_m = 2 * FINGER_SPEED_M_S * 4 * env.config.control_dt_s
+    closed_m = -np.diff(widths_m[4::4])  # (3,)
+    np.testing.assert_allclose(closed_m, per_stretch_m, rtol=0.1)
