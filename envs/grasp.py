@@ -113,7 +113,7 @@ class GraspTaskEnv(MujocoSceneEnv):
 
     @property
     def grip_command_n(self) -> float:
-        """The finger force limit commanded now (N); 0 while the command opens the fingers."""
+        """The finger force commanded now (N); 0 while the command opens the fingers."""
         return max(self._grip_command, 0.0) * self.config.max_grip_force_n
 
     def _init_kwargs(self) -> dict[str, Any]:
@@ -463,7 +463,7 @@ class GraspTaskEnv(MujocoSceneEnv):
         )
         self._grip_command = float(state["grip_command"])
         self.scene.set_grip(self._grip_command)
-        # The grip's force limit lives in the model: recompute forces and sensors with it.
+        # The grip's damping lives in the model: recompute forces and sensors with it.
         mujoco.mj_forward(self.scene.model, self.scene.data)
         self._progress = Progress.from_dict(state["progress"])
         self._measurement = measure(self.scene, self._rest_z_m)

@@ -25,7 +25,7 @@ pose, the friction (x 0.8-1.2 of the asset's) and the gripper start are drawn on
 |---|---|---|
 | 0, 1, 2 | change of the gripper's x, y, z servo target | ``max_delta_m`` (0.02 m) per step |
 | 3 | change of the wrist yaw target | ``max_delta_yaw_rad`` (0.15 rad) per step |
-| 4 | finger force limit; > 0 closes, < 0 opens, 0 leaves them free | ``max_grip_force_n`` (150 N) |
+| 4 | finger force: > 0 closes, < 0 opens (at 0.15 m/s, then pressing with it), 0 leaves them free | ``max_grip_force_n`` (150 N) |
 
 Targets lead the measured position by at most ``max_target_lead_m`` (no wind-up when blocked).
 
