@@ -38,9 +38,9 @@ the object slips (a slip is final: success needs the hold without one), when it 
 and at the end of the scripted episode (200 control steps from the reset, as MassLiftGrip).
 
 ## Version History
-- v1: the finger drive fixed in place, as MassLift's (see ``lift.py``).
 - v1: initial version, with MassLift-v1's observation (``mass_prior_sigma`` included); there is
-  no v0. ``MassLiftGripAdjust-v1``.
+  no v0. ``MassLiftGripAdjust-v1``. The finger drive was later fixed in place, as MassLift's
+  (see ``lift.py``).
 """
 
 from __future__ import annotations

@@ -61,7 +61,7 @@ def register(subparsers) -> None:
     e.add_argument("--env", help="refuse a policy trained on another env id")
     e.add_argument("--prior", help="evaluate under another prior (default: the training one)")
     e.add_argument(
-        "--split", choices=("test", "train"), default="test",
+        "--split", choices=("test", "train"), default="test",  # evaluate.SPLIT_WORDS
         help="the run's held-out objects (default) or its training objects",
     )  # fmt: skip
     e.add_argument(

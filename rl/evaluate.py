@@ -24,6 +24,8 @@ import numpy as np
 from masslift.fileio import atomic_write_json, atomic_write_text, derive_seed, read_json
 
 PROBES = ("shuffle", "scale:0.5", "scale:2", "invalid")
+# The halves of a run's object split that rl eval runs on, and how its report names them.
+SPLIT_WORDS = {"test": "held-out objects", "train": "training objects"}
 
 
 class LearnedPolicy:
@@ -183,11 +185,11 @@ def evaluate_run(
     info = run_info(run)
     if env_id is not None and env_id != info["env_id"]:
         raise ValueError(f"{run}: the policy was trained on {info['env_id']}, not {env_id}")
-    if split not in ("test", "train"):
+    if split not in SPLIT_WORDS:
         raise ValueError(f"rl eval: split must be 'test' or 'train', got {split!r}")
     objects = Path(info["objects"])
-    test_ids = info["split"][split]
-    dirs = [str(objects / i) for i in test_ids]
+    ids = info["split"][split]
+    dirs = [str(objects / i) for i in ids]
     missing = [d for d in dirs if not Path(d, "object.json").exists()]
     if missing:
         raise FileNotFoundError(f"{missing[0]}: a {split} object of {run} is missing")
@@ -198,7 +200,7 @@ def evaluate_run(
         check_video_path(video)  # so does a bad video path
         if video_episodes < 1:
             raise ValueError(f"rl eval: video_episodes must be >= 1, got {video_episodes}")
-    plan = episode_plan(test_ids, episodes, seed)
+    plan = episode_plan(ids, episodes, seed)
     records = policy_records(run, dirs, prior, plan)
     summary = summarize(records)
     ok = [r for r in records if "error" not in r]
@@ -242,9 +244,6 @@ def _by_quintile(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return rows
 
 
-_SPLIT_WORDS = {"test": "held-out objects", "train": "training objects"}
-
-
 def format_report(report: dict[str, Any]) -> str:
     s = report["summary"]
     ok = s["success"]
@@ -252,7 +251,7 @@ def format_report(report: dict[str, Any]) -> str:
         f"# rl eval: {report['run']}",
         "",
         f"{report['env_id']}, prior {report['prior']}, {s['episodes']} episodes on the "
-        f"{_SPLIT_WORDS[report.get('split', 'test')]} (seed {report['seed']}), "
+        f"{SPLIT_WORDS[report.get('split', 'test')]} (seed {report['seed']}), "
         f"{s['errors']} errors",
         "",
         f"success {ok['rate']:.3f} [95% Wilson {ok['lo']:.3f}, {ok['hi']:.3f}]; slipped "
