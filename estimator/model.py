@@ -4,12 +4,11 @@ RGB encoder (E, or 2E alone) + optional point-cloud encoder (E) -> concatenated 
 density and volume heads -> mass. The ``+foldingnet`` variant also decodes the point-cloud
 embedding into a complete-object reconstruction trained with Chamfer distance.
 
-Additions the paper does not have, each off in its config (and so in ``paper``):
+Three additions the paper does not have, each off in its config (and so in ``paper``):
 ``geometry`` feeds the cloud's measured size to the heads (a network from scratch does not learn
 to measure metric extents from 512 points in a few hundred steps, and RGB crops carry no scale);
 ``label_weight`` adds category and material classifiers on the embedding (what an object is and
-what it is made of decide most of its density), and ``label_conditioning`` hands their
-probabilities to the mass heads; ``heads.uncertainty`` predicts sigma of ln(mass).
+what it is made of decide most of its density); ``heads.uncertainty`` predicts sigma of ln(mass).
 """
 
 from __future__ import annotations
@@ -63,10 +62,6 @@ class ModelConfig:
     # Category / material cross-entropy next to ALDE (0: no label heads). The vocabularies are
     # the training split's labels, filled in when training starts.
     label_weight: float = 0.0
-    # Feed the label heads' probabilities to the mass heads. Without it the density head has to
-    # rediscover from the embedding what the label heads already recognise: a log-linear fit on
-    # a trained model's own predicted labels beat its mass head (benchmarks/RESULTS.md, issue 19).
-    label_conditioning: bool = False
     categories: tuple[str, ...] = ()
     materials: tuple[str, ...] = ()
 
@@ -79,8 +74,6 @@ class ModelConfig:
             )
         if self.geometry and self.point_encoder is None:
             raise ValueError(f"geometry=True needs a point cloud; {self.variant} reads none")
-        if self.label_conditioning and self.label_weight <= 0:
-            raise ValueError("label_conditioning=True needs label heads: set label_weight > 0")
 
     @property
     def point_encoder(self) -> str | None:
@@ -139,9 +132,7 @@ class MassModel(nn.Module):
             self.points = None
         self.decoder = FoldingNetDecoder(config.foldingnet, e) if config.reconstruction else None
         fused = 2 * e + (3 if config.geometry else 0)
-        n_labels = len(config.categories) + len(config.materials)
-        conditioned = config.label_heads and config.label_conditioning
-        self.heads = MassHeads(fused + (n_labels if conditioned else 0), config.heads)
+        self.heads = MassHeads(fused, config.heads)
         self.box = None
         if config.geometry:
             # ln box = w . ln extents + b, starting at the box of the three principal extents;
@@ -184,30 +175,23 @@ class MassModel(nn.Module):
             g = geometry.to(z.dtype)  # (B, 3)
             z = torch.cat([z, g - _GEOMETRY_CENTRE_LN_M], dim=1)  # (B, 2E + 3)
             box_log_m3 = self.box(g).squeeze(1)  # (B,)
-        category_logits = material_logits = None
-        z_heads = z
-        if self.category_head is not None:
-            category_logits = self.category_head(z)  # (B, C)
-            material_logits = self.material_head(z)  # (B, M)
-            if cfg.label_conditioning:
-                probs = [category_logits.softmax(dim=1), material_logits.softmax(dim=1)]
-                z_heads = torch.cat([z, *probs], dim=1)  # (B, D + C + M)
-        out = self.heads(z_heads, box_log_m3)
+        out = self.heads(z, box_log_m3)
         pred = MassPrediction(
             mass_kg=out.mass_kg,
             log_mass=out.log_mass,
             density_kg_m3=out.density_kg_m3,
             volume_m3=out.volume_m3,
             sigma_log=out.sigma_log,
-            category_logits=category_logits,
-            material_logits=material_logits,
         )
         losses = []
-        if category_logits is not None and labels is not None:
-            pred.label_loss = _cross_entropy(category_logits, labels[:, 0]) + (
-                _cross_entropy(material_logits, labels[:, 1])
-            )
-            losses.append(cfg.label_weight * pred.label_loss)
+        if self.category_head is not None:
+            pred.category_logits = self.category_head(z)
+            pred.material_logits = self.material_head(z)
+            if labels is not None:
+                pred.label_loss = _cross_entropy(pred.category_logits, labels[:, 0]) + (
+                    _cross_entropy(pred.material_logits, labels[:, 1])
+                )
+                losses.append(cfg.label_weight * pred.label_loss)
         if self.decoder is not None:
             pred.reconstruction, pred.chamfer = self.decoder(code, surface)
             if pred.chamfer is not None:

@@ -130,31 +130,6 @@ def test_nll_trains_only_the_scale_head():
         model(images, points)
 
 
-def test_label_conditioning_feeds_the_label_probabilities_to_the_mass_heads():
-    kwargs = dict(
-        geometry=True,
-        label_weight=0.5,
-        categories=("box", "cylinder", "mug"),
-        materials=("foam", "steel"),
-        heads=tiny_config("densenet+pointnet", **FEATURES).model.heads,
-    )
-    plain = build_model(ModelConfig(**kwargs), seed=0, load_weights=False)
-    model = build_model(ModelConfig(label_conditioning=True, **kwargs), seed=0, load_weights=False)
-    width = plain.heads.density[0].in_features
-    assert model.heads.density[0].in_features == width + 3 + 2
-    model.eval()
-    images, points = torch.randn(2, 3, 32, 32), torch.randn(2, 64, 3) * 0.1
-    geometry = torch.log(torch.full((2, 3), 0.03))
-    with torch.no_grad():
-        base, _ = model(images, points, geometry=geometry)
-        # A different category belief, all else equal, must move the mass.
-        model.category_head.bias.copy_(torch.tensor([20.0, 0.0, 0.0]))
-        moved, _ = model(images, points, geometry=geometry)
-    assert not torch.allclose(base.log_mass, moved.log_mass)
-    with pytest.raises(ValueError, match="label_weight"):
-        ModelConfig(label_conditioning=True, geometry=True)
-
-
 def test_training_with_uncertainty_labels_and_excluded_category(synthetic, tmp_path):
     # 24 objects: with half left out and 30% held out for calibration, a smaller set leaves
     # BatchNorm too few views for a sane eval-mode model.
