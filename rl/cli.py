@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 
 from masslift.envs.cli import video_args
+from masslift.rl.evaluate import SPLIT_WORDS
 
 PRIOR_HELP = (
     "oracle | none | noisy:SIGMA | constant[:KG[:SIGMA]] | estimator:RUN (as the env's prior=)"
@@ -61,7 +62,7 @@ def register(subparsers) -> None:
     e.add_argument("--env", help="refuse a policy trained on another env id")
     e.add_argument("--prior", help="evaluate under another prior (default: the training one)")
     e.add_argument(
-        "--split", choices=("test", "train"), default="test",  # evaluate.SPLIT_WORDS
+        "--split", choices=tuple(SPLIT_WORDS), default="test",
         help="the run's held-out objects (default) or its training objects",
     )  # fmt: skip
     e.add_argument(
