@@ -139,7 +139,7 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
         default="cpu",
         choices=("paper", "cpu", "standard"),
         help="paper: 224 px, 25 epochs, seed schedule; cpu: sized for 2 cores, ~10 minutes "
-        "(default); standard: cpu trained 10x longer, <= 60 minutes on 2 cores",
+        "(default); standard: cpu trained 6x longer, <= 60 minutes on 2 cores",
     )
     p.add_argument("--out", required=True, help="run folder; an existing one is resumed")
     p.add_argument("--epochs", type=int, default=None)

@@ -5,9 +5,9 @@ The ``cpu`` preset is sized from throughput measured on the project's 2-core mac
 by side), so images shrink to 64 px; PointNet's cost is linear in points, DGCNN's and
 PointTransformer's in points x neighbours, so they read fewer points; FoldingNet folds a
 16 x 16 grid; and each variant gets a step budget so that large datasets stay near 10 minutes.
-``standard`` is ``cpu`` trained 10x longer (<= 60 minutes on 2 cores): the scaling study
-(benchmarks/RESULTS.md) found steps to be the axis that pays on this machine; 96 px images
-cost several times more per step for no gain in training or held-out error at equal steps.
+``standard`` is ``cpu`` trained 6x longer (<= 60 minutes on 2 cores): the scaling study
+(benchmarks/RESULTS.md) found steps, more objects and the robot's own views to be what pays on
+this machine; 96 px images cost several times more per step for no gain at equal steps.
 """
 
 from __future__ import annotations
@@ -125,20 +125,22 @@ class TrainConfig:
         check_depth_source(self.depth_source)
 
 
-# Per point encoder, for the cpu preset: points read, and the step budget that keeps a
-# 300-object x 14-view training under ~10 minutes on 2 idle cores: about 8 minutes of steps at
+# Per point encoder, for the cpu preset: points read, and the step budget that keeps a large
+# training under ~10 minutes on 2 idle cores: about 8 minutes of steps at
 # the samples/s that ``masslift bench train --threads 2`` measured (batch 32), leaving time to
 # read the views and evaluate.
 CPU_POINT_BUDGET = {
     None: (512, 450),  # densenet: no cloud; 33 samples/s
-    "pointnet": (512, 390),  # 26.5 samples/s; half the paper's 1024 points halves its cost
+    # 390 steps at the 26.5 samples/s first measured; training on robot views at 50.8 samples/s
+    # (0.63 s a step, benchmarks/RESULTS.md issue 19 part 4) fits 720 in the same 8 minutes.
+    "pointnet": (512, 720),  # half the paper's 1024 points halves its cost
     "dgcnn": (256, 220),  # 14.7 samples/s; edge tensors scale with points x k
     "pointtransformer": (256, 300),  # 20.6 samples/s; attention scales with points x k
 }
 CPU_FOLDINGNET_STEPS = 270  # 18.5 samples/s: the two folds' 512 x 512 layers per output point
-# standard = cpu x 10 steps: densenet+pointnet's 3,900 take 50-57 minutes plus reading the
-# views on the 2-core box (0.76-0.87 s a step at batch 32, benchmarks/RESULTS.md, issue 19 part 2).
-STANDARD_STEP_FACTOR = 10
+# standard = cpu x 6 steps: densenet+pointnet's 4,320 take ~45 minutes plus reading the views on
+# the 2-core box (0.63 s a step at batch 32, benchmarks/RESULTS.md, issue 19 part 4).
+STANDARD_STEP_FACTOR = 6
 
 
 def preset(name: str, variant: str) -> TrainConfig:
@@ -189,9 +191,9 @@ def preset(name: str, variant: str) -> TrainConfig:
         # for a few epochs; 1e-3 is Adam's usual rate for BatchNorm networks.
         optim=OptimConfig(lr_min=1e-5, lr_max=1e-3),
         batch_size=32,
-        # 4 epochs of a ~60-object dataset (~900 views) take ~3 minutes for densenet+pointnet;
-        # larger datasets stop at the step budget instead.
-        epochs=4,
+        # The robot rig gives 5 views an object: 8 epochs of a ~100-object dataset take ~3
+        # minutes for densenet+pointnet; larger datasets stop at the step budget instead.
+        epochs=8,
         max_steps=max_steps,
         density_source="data",
         init_heads_from_data=True,

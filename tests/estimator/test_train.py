@@ -260,14 +260,14 @@ def test_sources_with_the_same_targets_share_batches(synthetic):
 
 
 @pytest.mark.parametrize("variant", ["densenet", "densenet+pointnet", "densenet+dgcnn"])
-def test_the_standard_preset_is_cpu_trained_ten_times_longer(variant):
+def test_the_standard_preset_is_cpu_trained_six_times_longer(variant):
     from dataclasses import replace
 
     from masslift.estimator.config import STANDARD_STEP_FACTOR
 
     cpu, standard = preset("cpu", variant), preset("standard", variant)
-    assert STANDARD_STEP_FACTOR == 10 and standard.preset == "standard"
-    assert standard.max_steps == 10 * cpu.max_steps and standard.epochs == 10 * cpu.epochs
+    assert STANDARD_STEP_FACTOR == 6 and standard.preset == "standard"
+    assert standard.max_steps == 6 * cpu.max_steps and standard.epochs == 6 * cpu.epochs
     assert replace(standard, max_steps=cpu.max_steps, epochs=cpu.epochs, preset="cpu") == cpu
     with pytest.raises(ValueError, match="expected one of"):
         preset("huge", variant)
