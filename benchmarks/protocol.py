@@ -377,6 +377,7 @@ def run_mass_protocol(
     from masslift.benchmarks.report import markdown_table
     from masslift.datagen.generate import DatagenConfig
     from masslift.datagen.run import RunOptions, generate_dataset
+    from masslift.datagen.views import TABLE_AZIMUTHS_V1_DEG
 
     if version not in PROTOCOLS:
         raise ValueError(f"unknown protocol {version!r}; choose from {', '.join(PROTOCOLS)}")
@@ -387,8 +388,10 @@ def run_mass_protocol(
     # Clean, unrandomised views: what the protocols were defined with (datagen's defaults
     # then), so their figures stay comparable now that training sets default to randomised
     # and noisy views.
+    # The same goes for the object's turns: +-30 deg, not the full circle training sets now use.
     config = DatagenConfig(scene="tabletop", seed=proto.seed, test_fraction=proto.test_fraction,
-                           noise="none", randomize=None)  # fmt: skip
+                           noise="none", randomize=None,
+                           table_azimuths_deg=TABLE_AZIMUTHS_V1_DEG)  # fmt: skip
     per_library = {}
     for lib in proto.libraries:
         data = out / "data" / lib.name

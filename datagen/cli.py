@@ -51,7 +51,8 @@ def register(subparsers) -> None:
         choices=("object", "tabletop"),
         default="object",
         help="object alone on white (default) or standing on the table, seen by the robot's "
-        "own Kinect rig (the camera the envs render), turned about the object",
+        "own Kinect rig (the camera the envs render), swung about the object in 5 turns of the "
+        "full circle (the envs turn objects anywhere on it)",
     )
     p.add_argument(
         "--noise",

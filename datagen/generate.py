@@ -58,6 +58,7 @@ from masslift.datagen.scene import (
 )
 from masslift.datagen.views import (
     DISTANCE_MODES,
+    TABLE_AZIMUTHS_DEG,
     VIEW_SETS,
     View,
     check_clip_range,
@@ -93,6 +94,8 @@ class DatagenConfig:
     distance_mode: str = "bbox_diag"  # the paper; "max_dim" is the published code's choice
     distance_factor: float = 2.1
     scene: str = "object"  # or "tabletop" (robot-mounted views of the object on the table)
+    # The tabletop views' turns of the object (views.py): the full circle the envs draw from.
+    table_azimuths_deg: tuple[float, ...] = TABLE_AZIMUTHS_DEG
     # A real Kinect's depth for training sets; "none" is the paper's clean depth.
     noise: str = "kinect_v1"
     noise_config: KinectNoiseConfig = field(default_factory=KinectNoiseConfig)
@@ -114,6 +117,10 @@ class DatagenConfig:
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name} {getattr(self, name)!r} not in {allowed}")
+        if not self.table_azimuths_deg or len(set(self.table_azimuths_deg)) != len(
+            self.table_azimuths_deg
+        ):
+            raise ValueError(f"table_azimuths_deg must be distinct, got {self.table_azimuths_deg}")
         if not self.distance_factor > 0:
             raise ValueError(f"distance_factor must be positive, got {self.distance_factor}")
         if not 0 <= self.test_fraction < 1:
@@ -372,7 +379,7 @@ def warm_up(pool: RendererPool, config: DatagenConfig) -> None:
 def _scene_views(table_top_z_m: float | None, dims_m, config: DatagenConfig) -> tuple[View, ...]:
     # The tabletop scene's views look at an object standing on the table at that height.
     if config.scene == "tabletop":
-        return tabletop_views(table_top_z_m, dims_m[2])
+        return tabletop_views(table_top_z_m, dims_m[2], config.table_azimuths_deg)
     options = (config.view_set, config.distance_mode, config.distance_factor)
     return object_views(dims_m, *options, znear_m=config.camera.znear_m)
 

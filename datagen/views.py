@@ -26,7 +26,12 @@ from masslift.sensor.geometry import kinect_rig_pose, look_at
 VIEW_SETS = ("paper", "turntable", "canonical")
 DISTANCE_MODES = ("bbox_diag", "max_dim")
 TURNTABLE_ELEVATION_DEG = 30.0
-TABLE_AZIMUTHS_DEG = (-30.0, -15.0, 0.0, 15.0, 30.0)  # the object's turn in the tabletop views
+# The object's turn in the tabletop views: the full circle in 72 deg steps, because the lift
+# envs draw the object's yaw from the full turn (EnvConfig.object_yaw_range_rad). The earlier
+# +-30 deg (still what the mass protocols render) left a wrench seen end-on unseen in training:
+# 4x under-estimated in the env (benchmarks/RESULTS.md, issue 19 part 4).
+TABLE_AZIMUTHS_DEG = (-144.0, -72.0, 0.0, 72.0, 144.0)
+TABLE_AZIMUTHS_V1_DEG = (-30.0, -15.0, 0.0, 15.0, 30.0)
 NEAR_MARGIN_M = 0.02  # clearance between the near clip plane and a tiny object's bounding sphere
 # Canonical directions from the object to the camera, and the world direction shown as "up".
 _CANONICAL = {
@@ -120,9 +125,13 @@ def check_clip_range(dims_m, views: tuple[View, ...], camera: KinectCamera, what
             )
 
 
-def tabletop_views(table_top_z_m: float, object_height_m: float) -> tuple[View, ...]:
+def tabletop_views(
+    table_top_z_m: float,
+    object_height_m: float,
+    azimuths_deg: tuple[float, ...] = TABLE_AZIMUTHS_DEG,
+) -> tuple[View, ...]:
     """The robot's own Kinect (:func:`kinect_rig_pose`, world frame) seeing an object that stands
-    at the table centre turned by each of ``TABLE_AZIMUTHS_DEG``: the rig pose rotated about the
+    at the table centre turned by each of ``azimuths_deg``: the rig pose rotated about the
     table's vertical axis through the object, so that the estimator is trained on the camera the
     robot uses. Distance and elevation are the rig's, to the object's centre."""
     rig = kinect_rig_pose()
@@ -131,7 +140,7 @@ def tabletop_views(table_top_z_m: float, object_height_m: float) -> tuple[View, 
     distance = float(np.linalg.norm(offset))
     elevation = math.degrees(math.asin(offset[2] / distance))
     views = []
-    for azimuth in TABLE_AZIMUTHS_DEG:
+    for azimuth in azimuths_deg:
         c, s = math.cos(math.radians(azimuth)), math.sin(math.radians(azimuth))
         turn = np.eye(4)
         turn[:2, :2] = ((c, -s), (s, c))

@@ -106,6 +106,9 @@ def test_mass_protocol_scores_the_robot_views_of_the_test_objects(tiny, tmp_path
 
     split = select_objects(tmp_path / "m" / "libraries" / "tiny", None, 0, 0.5)
     assert test == [a.id for a in split.test]  # the grasp benchmark's test objects
+    # Frozen views: the +-30 deg turns the protocols were defined with, not datagen's full circle.
+    assert set(data.views["view"]) == {"table_m030", "table_m015", "table_p000", "table_p015",
+                                       "table_p030"}  # fmt: skip
     assert "headline ALDE" in result["markdown"]
 
 

@@ -238,8 +238,11 @@ def test_other_randomisation_settings_render_again(tmp_path, library_factory):
         DatagenConfig(randomize=None).fingerprint(),
         DatagenConfig(randomize=other).fingerprint(),
         DatagenConfig(noise="none").fingerprint(),
+        DatagenConfig(table_azimuths_deg=(0.0, 90.0)).fingerprint(),
     }
-    assert len(fingerprints) == 4
+    assert len(fingerprints) == 5
+    with pytest.raises(ValueError, match="table_azimuths_deg"):
+        DatagenConfig(table_azimuths_deg=(0.0, 0.0))
     lib = library_factory(tmp_path / "objects", BOX)
     out = tmp_path / "data"
     assert generate_dataset(lib, out, _config(), SERIAL)["objects_done"] == 1

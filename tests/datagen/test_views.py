@@ -74,8 +74,12 @@ def test_tabletop_views_are_the_robots_kinect_turned_about_the_object():
     from masslift.envs.lift import MassLiftEnv
 
     views = tabletop_views(0.75, 0.2)
-    assert [v.name for v in views] == ["table_m030", "table_m015", "table_p000", "table_p015",
-                                       "table_p030"]  # fmt: skip
+    assert [v.name for v in views] == ["table_m144", "table_m072", "table_p000", "table_p072",
+                                       "table_p144"]  # fmt: skip
+    # The env turns the object anywhere on the full circle, so the views leave no gap wider
+    # than 72 deg between turns seen in training.
+    turns = sorted(v.azimuth_deg % 360 for v in views)
+    assert max(np.diff([*turns, turns[0] + 360])) <= 72 + 1e-9
     # The centre view is exactly the camera the env renders its observation with.
     env = MassLiftEnv(obs_mode="rgbd")
     try:
