@@ -129,8 +129,12 @@ class DatagenConfig:
             raise ValueError(f"surface_points must be >= 1, got {self.surface_points}")
 
     def to_json_dict(self) -> dict:
-        # Through JSON: tuples become lists, as dataset.json reads back.
-        return json.loads(json.dumps({"format_version": FORMAT_VERSION, **asdict(self)}))
+        # Through JSON: tuples become lists, as dataset.json reads back. The turns exist only in
+        # the tabletop scene, so object-view datasets made before they did still resume.
+        d = {"format_version": FORMAT_VERSION, **asdict(self)}
+        if self.scene != "tabletop":
+            d.pop("table_azimuths_deg")
+        return json.loads(json.dumps(d))
 
     def fingerprint(self) -> str:
         # test_fraction only affects the split, which is rebuilt at the end of every run.

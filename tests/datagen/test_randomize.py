@@ -238,9 +238,13 @@ def test_other_randomisation_settings_render_again(tmp_path, library_factory):
         DatagenConfig(randomize=None).fingerprint(),
         DatagenConfig(randomize=other).fingerprint(),
         DatagenConfig(noise="none").fingerprint(),
-        DatagenConfig(table_azimuths_deg=(0.0, 90.0)).fingerprint(),
+        DatagenConfig(scene="tabletop").fingerprint(),
+        DatagenConfig(scene="tabletop", table_azimuths_deg=(0.0, 90.0)).fingerprint(),
     }
-    assert len(fingerprints) == 5
+    assert len(fingerprints) == 6
+    # Object views have no turns: their datasets keep the fingerprint they had before.
+    object_only = DatagenConfig(table_azimuths_deg=(0.0, 90.0))
+    assert object_only.fingerprint() == DatagenConfig().fingerprint()
     with pytest.raises(ValueError, match="table_azimuths_deg"):
         DatagenConfig(table_azimuths_deg=(0.0, 0.0))
     lib = library_factory(tmp_path / "objects", BOX)
