@@ -59,6 +59,7 @@ from masslift.datagen.scene import (
 from masslift.datagen.views import (
     DISTANCE_MODES,
     TABLE_AZIMUTHS_DEG,
+    TABLE_AZIMUTHS_V1_DEG,
     VIEW_SETS,
     View,
     check_clip_range,
@@ -129,10 +130,11 @@ class DatagenConfig:
             raise ValueError(f"surface_points must be >= 1, got {self.surface_points}")
 
     def to_json_dict(self) -> dict:
-        # Through JSON: tuples become lists, as dataset.json reads back. The turns exist only in
-        # the tabletop scene, so object-view datasets made before they did still resume.
+        # Through JSON: tuples become lists, as dataset.json reads back. The turns are left out
+        # where they do not apply (object views) or are the +-30 deg every tabletop dataset had
+        # before they were an option, so the datasets made before still resume.
         d = {"format_version": FORMAT_VERSION, **asdict(self)}
-        if self.scene != "tabletop":
+        if self.scene != "tabletop" or tuple(self.table_azimuths_deg) == TABLE_AZIMUTHS_V1_DEG:
             d.pop("table_azimuths_deg")
         return json.loads(json.dumps(d))
 

@@ -24,7 +24,7 @@ from masslift.datagen.randomize import (
 from masslift.datagen.reader import RGBDDataset
 from masslift.datagen.run import RunOptions, generate_dataset
 from masslift.datagen.scene import CAMERA_NAME, build_scene, scene_table_top_z_m
-from masslift.datagen.views import object_views, tabletop_views
+from masslift.datagen.views import TABLE_AZIMUTHS_V1_DEG, object_views, tabletop_views
 from masslift.sensor.camera import KinectCamera, RGBDRenderer
 from masslift.sensor.geometry import backproject
 
@@ -242,9 +242,13 @@ def test_other_randomisation_settings_render_again(tmp_path, library_factory):
         DatagenConfig(scene="tabletop", table_azimuths_deg=(0.0, 90.0)).fingerprint(),
     }
     assert len(fingerprints) == 6
-    # Object views have no turns: their datasets keep the fingerprint they had before.
+    # Object views have no turns, and +-30 deg were every tabletop dataset's before the option:
+    # those datasets keep the options they recorded.
     object_only = DatagenConfig(table_azimuths_deg=(0.0, 90.0))
     assert object_only.fingerprint() == DatagenConfig().fingerprint()
+    old_turns = DatagenConfig(scene="tabletop", table_azimuths_deg=TABLE_AZIMUTHS_V1_DEG)
+    assert "table_azimuths_deg" not in old_turns.to_json_dict()
+    assert "table_azimuths_deg" in DatagenConfig(scene="tabletop").to_json_dict()
     with pytest.raises(ValueError, match="table_azimuths_deg"):
         DatagenConfig(table_azimuths_deg=(0.0, 0.0))
     lib = library_factory(tmp_path / "objects", BOX)
