@@ -118,10 +118,9 @@ class DatagenConfig:
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name} {getattr(self, name)!r} not in {allowed}")
-        if not self.table_azimuths_deg or len(set(self.table_azimuths_deg)) != len(
-            self.table_azimuths_deg
-        ):
-            raise ValueError(f"table_azimuths_deg must be distinct, got {self.table_azimuths_deg}")
+        turns = self.table_azimuths_deg
+        if not turns or len(set(turns)) != len(turns):
+            raise ValueError(f"table_azimuths_deg must be non-empty and distinct: {turns}")
         if not self.distance_factor > 0:
             raise ValueError(f"distance_factor must be positive, got {self.distance_factor}")
         if not 0 <= self.test_fraction < 1:
