@@ -14,7 +14,10 @@ commands a researcher would type):
    the headroom table and the success-vs-prior-error plot;
 6. ``bench grasp --safety-factor S`` for each of the profile's ``safety_factors``: the same
    episodes for oracle, estimators and constant with a larger grip margin (the controller's
-   default s = 2 is tuned for an exact mass; an estimator's under-estimates need more).
+   default s = 2 is tuned for an exact mass; an estimator's under-estimates need more);
+7. ``bench grasp --grip-z best`` (``risk_aware``): the same episodes with the risk-aware grip,
+   F from m exp(z sigma) at the z each prior does best with on the training objects, next to
+   the best fixed force and no prior: the comparison a user of the estimator's sigma makes.
 
 ``<out>/demo_state.json`` records each finished stage with its exact command; rerunning skips
 a stage whose command is unchanged (and every command resumes its own partial work, so an
@@ -56,6 +59,9 @@ class DemoProfile:
     # Also render the objects on the table from robot-mounted cameras and train on both sets:
     # the grasp benchmark runs the estimator on the robot's view, not on turntable views.
     tabletop: bool = True
+    # Also run the risk-aware grip study (stage 7). At s = 2 alone the demo's estimator slips
+    # where its mass is low and falls below maximum force; its sigma is what fixes that.
+    risk_aware: bool = True
 
     def __post_init__(self) -> None:
         if self.n_objects < 4:
@@ -187,6 +193,15 @@ def demo_stages(
                                                workers=workers, safety_factor=factor,
                                                out=out / f"grasp_s{factor:g}", no_progress=quiet))
         )  # fmt: skip
+    if profile.risk_aware:
+        stages.append(
+            ("bench grasp z=best", _cmd("bench grasp", objects=objects, data=data,
+                                        priors=["oracle", "constant", "fixed:best", "none"],
+                                        runs=runs, episodes=profile.grasp_episodes, seed=seed,
+                                        workers=workers, grip_z="best",
+                                        tune_episodes=profile.grasp_tune_episodes,
+                                        out=out / "grasp_zbest", no_progress=quiet))
+        )  # fmt: skip
     return stages
 
 
@@ -294,6 +309,9 @@ def run_demo(
         + _first_table(out / f"grasp_s{f:g}" / "grasp.md")
         for f in profile.safety_factors
     )
+    if profile.risk_aware:
+        studies += "## Grasp success with the risk-aware grip (z tuned on the training objects)\n\n"
+        studies += _first_table(out / "grasp_zbest" / "grasp.md")
     stage_table = markdown_table(
         ["stage", "wall s", ""], [[n, round(w, 1), how] for n, w, how in timings]
     )

@@ -57,6 +57,7 @@ def test_every_stage_is_a_valid_command(name, tmp_path):
     stages = demo_stages(PROFILES[name], tmp_path, seed=3, workers=2, progress=False)
     names = [s for s, _ in stages]
     studies = [f"bench grasp s={f:g}" for f in PROFILES[name].safety_factors]
+    studies += ["bench grasp z=best"] if PROFILES[name].risk_aware else []
     assert names[:3] == ["objects", "dataset", "tabletop dataset"]
     assert names[-2 - len(studies) :] == ["bench mass", "bench grasp", *studies]
     assert [n for n in names if n.startswith("train ")] == [
@@ -101,11 +102,13 @@ def test_demo_resumes_finished_stages(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(demo, "_run_stage", fake_stage)
     profile = PROFILES["default"]
     n_stages = len(demo_stages(profile, tmp_path, 0, 1, False))
-    assert n_stages == 3 + len(profile.variants) + 2 + len(profile.safety_factors)
+    assert profile.risk_aware
+    assert n_stages == 3 + len(profile.variants) + 2 + len(profile.safety_factors) + 1
     run_demo(profile, tmp_path, seed=0, workers=1, progress=False)
     assert len(ran) == n_stages
     text = capsys.readouterr().out
     assert "## Grasp success with safety factor s = 3" in text
+    assert "## Grasp success with the risk-aware grip" in text
     assert "| mass table |" in text and "| grasp table |" in text
     assert f"Results are in {tmp_path}/" in text
     state = json.loads((tmp_path / "demo_state.json").read_text())
@@ -146,3 +149,14 @@ def test_safety_factor_study_stage(tmp_path):
     args = build_parser().parse_args(stages["bench grasp s=3"])
     assert args.safety_factor == 3.0 and args.priors == ["oracle", "constant"]
     assert len(args.runs) == 2 and str(args.out) == str(tmp_path / "grasp_s3")
+
+
+def test_risk_aware_study_stage(tmp_path):
+    stages = dict(demo_stages(PROFILES["default"], tmp_path, 0, 2, False))
+    args = build_parser().parse_args(stages["bench grasp z=best"])
+    assert args.grip_z == "best" and args.safety_factor is None
+    # The estimators are judged against the baselines a user would otherwise pick.
+    assert {"oracle", "fixed:best", "none"} <= set(args.priors) and len(args.runs) == 2
+    assert str(args.out) == str(tmp_path / "grasp_zbest")
+    off = DemoProfile("x", 10, 0.2, ("densenet",), "cpu", 5, (), risk_aware=False)
+    assert "bench grasp z=best" not in dict(demo_stages(off, tmp_path, 0, 2, False))
