@@ -25,7 +25,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         choices=("default", "large", "full"),
         default="default",
         help="default: 120 objects, 2 variants, <= 15 min on 2 cores; large: 440 objects "
-        "(>= 300 train, >= 100 held out), all five variants, cpu preset, ~1 h; full: the "
+        "(>= 300 train, >= 100 held out), all five variants, cpu preset, ~75 min; full: the "
         "paper's sizes (1000 objects, paper preset), for a GPU",
     )
     p.add_argument("--full", action="store_true", help="same as --profile full")

@@ -90,8 +90,9 @@ PROFILES = {
     ),
     # The issue's "larger run": at least 300 training and 100 held-out objects (440 objects,
     # a quarter held out, leaves margin for objects the renderer rejects), all five variants
-    # at the cpu preset (~8 min each at their step budgets on 2 idle cores), 200 grasp episodes
-    # per prior, and the s = 3 study. About an hour on 2 idle cores.
+    # at the cpu preset (~8.4 min of steps each on 2 idle cores), 200 grasp episodes per
+    # prior, the s = 3 and risk-aware studies: about 75 minutes from the stages' budgets (not
+    # timed since the budgets were re-sized).
     "large": DemoProfile(
         name="large",
         n_objects=440,

@@ -126,18 +126,16 @@ class TrainConfig:
 
 
 # Per point encoder, for the cpu preset: points read, and the step budget that keeps a large
-# training under ~10 minutes on 2 idle cores: about 8 minutes of steps at
-# the samples/s that ``masslift bench train --threads 2`` measured (batch 32), leaving time to
-# read the views and evaluate.
+# training under ~10 minutes on 2 idle cores: about 8.4 minutes of steps at the samples/s that
+# ``masslift bench train --preset cpu --threads 2`` measured (batch 32; benchmarks/RESULTS.md,
+# issue 19 part 5), leaving time to read the views and evaluate.
 CPU_POINT_BUDGET = {
-    None: (512, 450),  # densenet: no cloud; 33 samples/s
-    # 390 steps at the 26.5 samples/s first measured; training on robot views at 50.8 samples/s
-    # (0.63 s a step, benchmarks/RESULTS.md issue 19 part 4) fits 720 in the same 8 minutes.
-    "pointnet": (512, 720),  # half the paper's 1024 points halves its cost
-    "dgcnn": (256, 220),  # 14.7 samples/s; edge tensors scale with points x k
-    "pointtransformer": (256, 300),  # 20.6 samples/s; attention scales with points x k
+    None: (512, 1150),  # densenet: no cloud; 73.7 samples/s
+    "pointnet": (512, 720),  # 45.7 samples/s; half the paper's 1024 points halves its cost
+    "dgcnn": (256, 360),  # 23.3 samples/s; edge tensors scale with points x k
+    "pointtransformer": (256, 490),  # 31.4 samples/s; attention scales with points x k
 }
-CPU_FOLDINGNET_STEPS = 270  # 18.5 samples/s: the two folds' 512 x 512 layers per output point
+CPU_FOLDINGNET_STEPS = 460  # 29.7 samples/s: the two folds' 512 x 512 layers per output point
 # standard = cpu x 6 steps: densenet+pointnet's 4,320 take ~45 minutes plus reading the views on
 # the 2-core box (0.63 s a step at batch 32, benchmarks/RESULTS.md, issue 19 part 4).
 STANDARD_STEP_FACTOR = 6
