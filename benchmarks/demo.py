@@ -74,7 +74,7 @@ class DemoProfile:
 
 PROFILES = {
     # 120 objects with 20% held out: 96 training objects (~1300 paper + 480 tabletop views)
-    # train the cpu preset's models in ~5 and ~4 minutes, and 24 held-out objects give the
+    # train the cpu preset's models in ~4 and ~3 minutes, and 24 held-out objects give the
     # grasp benchmark distinct objects to fail on. 80 episodes per prior keep the Wilson
     # intervals near +-0.1. 10.8 minutes on 2 quiet cores, 13.7-15.7 from scratch while the
     # host ran slow (benchmarks/RESULTS.md, issue 19 part 5).
