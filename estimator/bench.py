@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from masslift.estimator.config import preset
+from masslift.estimator.config import preset, with_overrides
 from masslift.estimator.data import ViewCache, make_batch
 from masslift.estimator.inference import MassEstimator
 from masslift.estimator.model import build_model
@@ -117,13 +117,18 @@ def random_cache(
 
 
 def bench_train(
-    variants: list[str], preset_name: str, steps: int, views: int
+    variants: list[str],
+    preset_name: str,
+    steps: int,
+    views: int,
+    overrides: dict[str, Any] | None = None,
 ) -> Iterator[dict[str, Any]]:
     """Samples/s of full training steps (batch assembly + augmentation + forward/backward/Adam)
     per variant, one record each, yielded as soon as that variant is measured; ``views`` sizes
-    the projected epoch and training time. ``train_table`` prints them."""
+    the projected epoch and training time; ``overrides`` (``with_overrides`` keys) change the
+    preset first. ``train_table`` prints them."""
     for variant in variants:
-        config = preset(preset_name, variant)
+        config = with_overrides(preset(preset_name, variant), **(overrides or {}))
         p = config.preprocess
         model = build_model(config.model, seed=0, load_weights=False).train()
         optimizer = torch.optim.Adam(model.parameters(), lr=1e-4)

@@ -79,6 +79,7 @@ def register_bench(sub: argparse._SubParsersAction) -> None:
         default=3780,
         help="training views to project epoch time for (300 objects x 14 views x 0.9)",
     )
+    add_set_argument(p, "a field of the preset (model.rgb.precision=fp32) before timing it")
     p.set_defaults(func=run_bench_train)
 
 
@@ -434,7 +435,8 @@ def run_bench_train(args: argparse.Namespace) -> int:
     from masslift.estimator.bench import bench_train, train_row, train_table
 
     _set_threads(args.threads)
+    overrides = parse_overrides(args.overrides)
     print("\n".join(train_table(args.preset, args.views)), flush=True)
-    for record in bench_train(args.models, args.preset, args.steps, args.views):
+    for record in bench_train(args.models, args.preset, args.steps, args.views, overrides):
         print(train_row(record), flush=True)
     return 0

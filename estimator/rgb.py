@@ -11,6 +11,15 @@ import torch
 import torch.nn as nn
 import torchvision
 
+PRECISIONS = ("fp32", "bf16")
+
+
+def native_bf16_cpu() -> bool:
+    """Whether this CPU computes bfloat16 natively (AVX-512 BF16 or AMX); elsewhere oneDNN
+    emulates it and bf16 is slower than float32."""
+    probes = ("_is_avx512_bf16_supported", "_is_amx_tile_supported")
+    return any(bool(getattr(torch.cpu, name, lambda: False)()) for name in probes)
+
 
 @dataclass(frozen=True)
 class RGBEncoderConfig:
@@ -22,10 +31,16 @@ class RGBEncoderConfig:
 
     # NHWC layout: oneDNN's CPU convolutions run ~10-15% faster on it (training and inference).
     channels_last: bool = True
+    # "bf16": DenseNet runs under torch.autocast in bfloat16 (weights, gradients and the heads
+    # stay float32), in training and at inference alike so both see the same numerics. On a
+    # CPU with AVX-512 BF16 a step takes ~0.7x the float32 time (benchmarks/RESULTS.md).
+    precision: str = "fp32"
 
     def __post_init__(self) -> None:
         if self.weights is not None and not self.weights:
             raise ValueError("weights must be None, 'imagenet' or a file path, got ''")
+        if self.precision not in PRECISIONS:
+            raise ValueError(f"precision={self.precision!r}: expected one of {PRECISIONS}")
 
 
 # torchvision's published DenseNet files use pre-1.0 key names ("norm.1"); this maps them.
@@ -64,10 +79,13 @@ class RGBEncoder(nn.Module):
         self.memory_format = (
             torch.channels_last if config.channels_last else torch.contiguous_format
         )
+        self.bf16 = config.precision == "bf16"
         self.backbone.to(memory_format=self.memory_format)
         # The seed code keeps DenseNet's 1000-way classifier and projects its output.
         self.project = nn.Sequential(nn.Linear(1000, out_dim), nn.BatchNorm1d(out_dim), nn.ReLU())
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
         x = images.contiguous(memory_format=self.memory_format)
-        return self.project(self.backbone(x))  # (B, out_dim)
+        with torch.autocast(x.device.type, dtype=torch.bfloat16, enabled=self.bf16):
+            features = self.backbone(x)  # (B, 1000)
+        return self.project(features.float())  # (B, out_dim)

@@ -138,6 +138,9 @@ def test_bench_commands_print_timings(capsys):
     args = ["bench", "train", "--models", "densenet", "densenet", "--steps", "1", "--threads", "1"]
     assert main(args) == 0
     assert capsys.readouterr().out.count("| densenet | 64 | - | 32 |") == 2
+    args = ["bench", "train", "--models", "densenet", "--steps", "1", "--threads", "1"]
+    assert main([*args, "--set", "preprocess.image_size=32", "--set", "batch_size=4"]) == 0
+    assert "| densenet | 32 | - | 4 |" in capsys.readouterr().out
 
 
 @pytest.mark.slow  # ~20-40 s: two processes each import torch and train DenseNet-121

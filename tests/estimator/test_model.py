@@ -143,3 +143,34 @@ def test_build_model_is_deterministic_and_leaves_global_rng_alone():
     sa, sb, sc = a.state_dict(), b.state_dict(), c.state_dict()
     assert all(torch.equal(sa[k], sb[k]) for k in sa)
     assert not all(torch.equal(sa[k], sc[k]) for k in sa)
+
+
+def test_bf16_precision_runs_densenet_in_bfloat16_and_trains():
+    from dataclasses import replace
+
+    from masslift.estimator.rgb import RGBEncoderConfig
+
+    fp32 = build_model(ModelConfig(variant="densenet+pointnet"), seed=3).eval()
+    config = replace(fp32.config, rgb=RGBEncoderConfig(precision="bf16"))
+    bf16 = build_model(config, seed=3).eval()
+    images, points = _inputs(b=4, seed=5)
+    with torch.no_grad():
+        a, b = fp32.rgb(images), bf16.rgb(images)
+        again = bf16.rgb(images)
+    assert b.dtype == torch.float32  # the heads see float32 whatever the backbone ran in
+    assert torch.equal(b, again)  # deterministic
+    assert not torch.equal(a, b), "autocast changed nothing: the backbone did not run in bf16"
+    assert (a - b).abs().max() <= 0.05 * a.abs().max()  # bf16 keeps ~3 significant digits
+    bf16.train()
+    _, loss = bf16(images, points, mass_kg=torch.full((4,), 0.5))
+    loss.backward()
+    grad = bf16.rgb.backbone.features.conv0.weight.grad
+    assert grad.dtype == torch.float32 and bool(torch.isfinite(grad).all())
+    assert float(grad.abs().sum()) > 0
+
+
+def test_unknown_precision_is_rejected_by_name():
+    from masslift.estimator.rgb import RGBEncoderConfig
+
+    with pytest.raises(ValueError, match="precision='fp16'"):
+        RGBEncoderConfig(precision="fp16")
