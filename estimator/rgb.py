@@ -33,7 +33,7 @@ class RGBEncoderConfig:
     channels_last: bool = True
     # "bf16": DenseNet runs under torch.autocast in bfloat16 (weights, gradients and the heads
     # stay float32), in training and at inference alike so both see the same numerics. On a
-    # CPU with AVX-512 BF16 a step takes ~0.7x the float32 time (benchmarks/RESULTS.md).
+    # CPU with AVX-512 BF16 DenseNet-121 alone steps 1.4x faster (benchmarks/RESULTS.md).
     precision: str = "fp32"
 
     def __post_init__(self) -> None:
