@@ -24,7 +24,6 @@ from masslift.estimator.heads import HeadConfig
 from masslift.estimator.model import ModelConfig
 from masslift.estimator.point_transformer import PointTransformerConfig
 from masslift.estimator.preprocess import PreprocessConfig
-from masslift.estimator.rgb import RGBEncoderConfig, native_bf16_cpu
 
 PRESETS = ("paper", "cpu", "standard")
 DENSITY_SOURCES = ("config", "data")
@@ -129,9 +128,7 @@ class TrainConfig:
 # Per point encoder, for the cpu preset: points read, and the step budget that keeps a large
 # training under ~10 minutes on 2 idle cores: about 8.4 minutes of steps at the samples/s that
 # ``masslift bench train --preset cpu --threads 2`` measured (batch 32; benchmarks/RESULTS.md,
-# issue 19 part 5, float32), leaving time to read the views and evaluate. bf16 is not counted
-# in: its gain measured 0.9-1.7x by variant on this host (part 6), and 960 bf16 steps of
-# densenet+pointnet (1.33x) ran 11 minutes, with no better ALDE than 720.
+# issue 19 part 5), leaving time to read the views and evaluate.
 CPU_POINT_BUDGET = {
     None: (512, 1150),  # densenet: no cloud; 73.7 samples/s
     "pointnet": (512, 720),  # 45.7 samples/s; half the paper's 1024 points halves its cost
@@ -140,7 +137,7 @@ CPU_POINT_BUDGET = {
 }
 CPU_FOLDINGNET_STEPS = 460  # 29.7 samples/s: the two folds' 512 x 512 layers per output point
 # standard = cpu x 6 steps: densenet+pointnet's 4,320 take ~45 minutes plus reading the views on
-# the 2-core box (0.63 s a step at batch 32 in float32, benchmarks/RESULTS.md, issue 19 part 4).
+# the 2-core box (0.63 s a step at batch 32, benchmarks/RESULTS.md, issue 19 part 4).
 STANDARD_STEP_FACTOR = 6
 
 
@@ -180,10 +177,6 @@ def preset(name: str, variant: str) -> TrainConfig:
         # network from scratch learns neither in a few hundred steps (benchmarks/RESULTS.md).
         geometry=encoder is not None,
         label_weight=0.5,
-        # bfloat16 DenseNet where the CPU has it natively: 1.1-1.4x the samples/s at the same
-        # training losses (benchmarks/RESULTS.md, issue 19 part 6). Resolved here, so the run's
-        # config.json records which one trained.
-        rgb=RGBEncoderConfig(precision="bf16" if native_bf16_cpu() else "fp32"),
     )
     return TrainConfig(
         model=model,

@@ -14,13 +14,6 @@ import torchvision
 PRECISIONS = ("fp32", "bf16")
 
 
-def native_bf16_cpu() -> bool:
-    """Whether this CPU computes bfloat16 natively (AVX-512 BF16 or AMX); elsewhere oneDNN
-    emulates it and bf16 is slower than float32."""
-    probes = ("_is_avx512_bf16_supported", "_is_amx_tile_supported")
-    return any(bool(getattr(torch.cpu, name, lambda: False)()) for name in probes)
-
-
 @dataclass(frozen=True)
 class RGBEncoderConfig:
     """DenseNet-121 image encoder (its output width is set by the model: E, or 2E alone)."""

@@ -271,14 +271,3 @@ def test_the_standard_preset_is_cpu_trained_six_times_longer(variant):
     assert replace(standard, max_steps=cpu.max_steps, epochs=cpu.epochs, preset="cpu") == cpu
     with pytest.raises(ValueError, match="expected one of"):
         preset("huge", variant)
-
-
-@pytest.mark.parametrize("native", [True, False])
-def test_the_cpu_preset_trains_in_bf16_only_where_the_cpu_has_it(monkeypatch, native):
-    import masslift.estimator.config as config_module
-
-    monkeypatch.setattr(config_module, "native_bf16_cpu", lambda: native)
-    expected = "bf16" if native else "fp32"
-    assert preset("cpu", "densenet+pointnet").model.rgb.precision == expected
-    assert preset("standard", "densenet").model.rgb.precision == expected
-    assert preset("paper", "densenet+pointnet").model.rgb.precision == "fp32"
