@@ -66,7 +66,8 @@ def mass_properties(parts: list[SolidPart]) -> MassProperties:
     inertia = np.zeros((3, 3))
     for m, c, i_c in zip(masses, coms, inertias, strict=True):
         r = c - com
-        inertia += i_c + m * (np.dot(r, r) * np.eye(3) - np.outer(r, r))
+        # (r * r).sum(), not np.dot: a BLAS dot's last bits depend on the machine's kernel.
+        inertia += i_c + m * ((r * r).sum() * np.eye(3) - np.outer(r, r))
     inertia = 0.5 * (inertia + inertia.T)
     return MassProperties(
         mass_kg=mass,

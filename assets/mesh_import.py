@@ -151,7 +151,8 @@ def input_files(item: ImportItem) -> list[Path]:
 
 
 def _transformed(part: VisualPart, matrix: np.ndarray, offset: np.ndarray) -> VisualPart:
-    vertices = part.mesh.vertices @ matrix.T - offset
+    # einsum, not @: a BLAS product's last bits depend on the machine's kernel.
+    vertices = np.einsum("ij,kj->ik", part.mesh.vertices, matrix) - offset
     mesh = trimesh.Trimesh(vertices, part.mesh.faces.copy(), process=False)
     return VisualPart(
         part.name,

@@ -218,7 +218,10 @@ def box(lo: Sequence[float], hi: Sequence[float]) -> dict:
 
 def _place(vertices: np.ndarray, geometry: Mapping[str, Any]) -> np.ndarray:
     rot = rotation_to(geometry.get("axis", "z"))
-    return vertices @ rot.T + np.asarray(geometry.get("origin", (0.0, 0.0, 0.0)))
+    # einsum, not @: a BLAS product's last bits depend on the machine's kernel.
+    return np.einsum("ij,kj->ik", vertices, rot) + np.asarray(
+        geometry.get("origin", (0.0, 0.0, 0.0))
+    )
 
 
 def _placed(mesh: trimesh.Trimesh, geometry: Mapping[str, Any]) -> trimesh.Trimesh:

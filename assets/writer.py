@@ -5,13 +5,17 @@ Every importer and generator ends here, so the guarantees live in one place:
   ``mujoco.MjSpec``) compiles standalone, and its compiled body mass equals ``mass_kg`` (checked);
 - visual geoms are group 2 without collision or mass, collision hulls group 3 without mass;
   the body's explicit ``<inertial>`` carries mass, centre of mass and full inertia;
-- the folder appears atomically (built in a scratch directory and renamed).
+- the folder appears atomically (built in a scratch directory and renamed);
+- every float the record and the MJCF carry is rounded to ``SIG_DIGITS`` significant digits, so
+  the same object gives the same bytes on every machine (see ``round_sig``).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from decimal import Decimal
 from pathlib import Path
 from typing import Any
 from xml.etree import ElementTree as ET
@@ -27,6 +31,9 @@ from masslift.assets.object_spec import COLLISION_GROUP, VISUAL_GROUP
 from masslift.fileio import atomic_directory
 
 MASS_RTOL = 1e-6
+# The last bits of a computed float follow the machine's BLAS kernel and SIMD paths; 1e-10 of a
+# value is far below anything the physics can feel, and well above that round-off.
+SIG_DIGITS = 10
 
 
 @dataclass(frozen=True)
@@ -88,6 +95,33 @@ def _dominant_material(build: ObjectBuild, masses: tuple[float, ...]) -> str:
         if p.name not in build.contents_parts
     ]
     return max(body or [(m, p.material) for p, m in zip(build.solids, masses, strict=True)])[1]
+
+
+def round_sig(x: float, digits: int = SIG_DIGITS, scale: float | None = None) -> float:
+    """``x`` rounded to ``digits`` significant digits of ``scale`` (default: of ``x`` itself).
+
+    With a ``scale`` (an object's size for its centre of mass, its largest moment for its
+    inertia), round-off noise around zero becomes 0.0. The rounding is done in exact decimal
+    arithmetic, so it depends only on ``x``; it is idempotent, and -0.0 comes back as 0.0.
+    """
+    x = float(x)
+    ref = abs(x if scale is None else float(scale))
+    if not (math.isfinite(x) and math.isfinite(ref)) or ref == 0.0:
+        return x + 0.0
+    exponent = Decimal(ref).adjusted() - digits + 1
+    units = round(Decimal(x).scaleb(-exponent))  # an int, half to even
+    return float(Decimal(units).scaleb(exponent)) + 0.0
+
+
+def round_floats(value: Any, digits: int = SIG_DIGITS) -> Any:
+    """``value`` (nested dicts, lists and tuples) with every float passed through round_sig."""
+    if isinstance(value, float):
+        return round_sig(value, digits)
+    if isinstance(value, Mapping):
+        return {k: round_floats(v, digits) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return type(value)(round_floats(v, digits) for v in value)
+    return value
 
 
 def _fmt(values) -> str:
@@ -172,14 +206,15 @@ def write_object(build: ObjectBuild, out_dir: str | Path) -> ObjectAsset:
     bounds = np.array(
         [m.bounds for m in (*[s.mesh for s in build.solids], *[v.mesh for v in build.visuals])]
     )
-    dims = bounds[:, 1].max(axis=0) - bounds[:, 0].min(axis=0)
+    dims = [round_sig(x) for x in bounds[:, 1].max(axis=0) - bounds[:, 0].min(axis=0)]
+    inertia_scale = float(np.abs(np.diag(props.inertia_kgm2)).max())
     parts = tuple(
         PartRecord(
             name=p.name,
             material=p.material,
-            density_kg_m3=float(p.density_kg_m3),
-            volume_m3=v,
-            mass_kg=m,
+            density_kg_m3=round_sig(p.density_kg_m3),
+            volume_m3=round_sig(v),
+            mass_kg=round_sig(m),
         )
         for p, v, m in zip(build.solids, props.part_volumes_m3, props.part_masses_kg, strict=True)
     )
@@ -188,18 +223,22 @@ def write_object(build: ObjectBuild, out_dir: str | Path) -> ObjectAsset:
         source=build.source,
         category=build.category,
         material=_dominant_material(build, props.part_masses_kg),
-        mass_kg=props.mass_kg,
-        dims_m=tuple(float(x) for x in dims),
-        friction=float(build.friction),
-        volume_m3=props.volume_m3,
-        com_m=tuple(float(x) for x in props.com_m),
-        inertia_kgm2=tuple(tuple(float(x) for x in row) for row in props.inertia_kgm2),
-        crush_force_n=float(build.crush_force_n),
+        mass_kg=round_sig(props.mass_kg),
+        dims_m=(dims[0], dims[1], dims[2]),
+        friction=round_sig(build.friction),
+        volume_m3=round_sig(props.volume_m3),
+        com_m=tuple(round_sig(x, scale=max(dims)) for x in props.com_m),
+        # Products of inertia on the scale of the largest moment: their noise around 0 is 0.
+        inertia_kgm2=tuple(
+            tuple(round_sig(x, scale=None if i == j else inertia_scale) for j, x in enumerate(row))
+            for i, row in enumerate(props.inertia_kgm2)
+        ),
+        crush_force_n=round_sig(build.crush_force_n),
         visual_meshes=tuple(f"visual_{i}.obj" for i in range(len(build.visuals))),
         collision_meshes=tuple(f"hull_{i}.obj" for i in range(len(build.hulls))),
         decomposition=build.decomposition,
         parts=parts,
-        provenance=dict(build.provenance),
+        provenance=round_floats(dict(build.provenance)),
     )
     with atomic_directory(out_dir) as tmp:
         for i, part in enumerate(build.visuals):

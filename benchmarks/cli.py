@@ -40,7 +40,7 @@ def _protocol_option(p: argparse.ArgumentParser, what: str) -> None:
     p.add_argument(
         "--protocol",
         metavar="VERSION",
-        help=f"a frozen benchmark, e.g. v2: {what}; no headline if versions or libraries drift",
+        help=f"a frozen benchmark, e.g. v3: {what}; no headline if versions or libraries drift",
     )
 
 

@@ -1,6 +1,6 @@
 """Benchmark protocols: one frozen definition of the grasp benchmark whose numbers can be quoted.
 
-``masslift bench grasp --protocol v2 --priors ... --out DIR`` builds (or reuses) the protocol's
+``masslift bench grasp --protocol v3 --priors ... --out DIR`` builds (or reuses) the protocol's
 object libraries under ``DIR/libraries``, checks their content hashes and the pinned versions,
 checks that the tasks' env and controller defaults are those the protocol was defined with,
 runs ``bench grasp`` on every (library, task) with the protocol's split, episodes and baselines, and reports one headline per prior: the success rate on the test objects
@@ -98,8 +98,31 @@ _V2 = replace(
     ),  # fmt: skip
     task_settings_sha256="25c5a9704d5cc259bafe4c86bcf1cf278dd078abaaebf4c0712b0cb670f0a7ea",
 )
-PROTOCOLS: Mapping[str, ProtocolDef] = MappingProxyType({"v1": _V1, "v2": _V2})
-LATEST = "v2"  # the protocol the current code reproduces
+# v3: v2's libraries, tasks and settings with every float of the object files rounded to 10
+# significant digits, so that they build to the same bytes on every machine. v2's pins are the
+# full-precision files of the code before v3, which only some BLAS kernels reproduce.
+_V3 = replace(
+    _V2,
+    version="v3",
+    libraries=(
+        LibraryDef(
+            "default",
+            "default",
+            200,
+            0,
+            "b07d51725771632f18ec5506a3646bc1020212f18b0f67eb41a97ca5269ae6b6",
+        ),
+        LibraryDef(
+            "household",
+            "household",
+            280,
+            0,
+            "96a64ffef3cbe453b14ab2b8ac3debb735bb010ded3a6691546a044d14372754",
+        ),
+    ),  # fmt: skip
+)
+PROTOCOLS: Mapping[str, ProtocolDef] = MappingProxyType({"v1": _V1, "v2": _V2, "v3": _V3})
+LATEST = "v3"  # the protocol the current code reproduces
 
 
 def library_sha256(folder: Path) -> str:

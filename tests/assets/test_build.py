@@ -220,3 +220,35 @@ def test_cli_builds_the_hard_preset_and_rejects_an_unknown_one(tmp_path, capsys)
     rc = main(["assets", "build", "--source", "procedural", "--preset", "easy", "--count", "1",
                "--out", str(tmp_path / "x"), "--no-progress"])  # fmt: skip
     assert rc == 2 and "--preset 'easy'" in capsys.readouterr().err
+
+
+_BUILD_AND_HASH = """
+import sys
+from pathlib import Path
+from masslift.assets.build import BuildConfig, ProceduralJob, build_library
+from masslift.benchmarks.protocol import library_sha256
+out = Path(sys.argv[1])
+build_library([ProceduralJob(i, 0, None, "household") for i in (0, 1, 98)],
+              BuildConfig(out, workers=1, progress=False))
+print(library_sha256(out))
+"""
+
+
+@pytest.mark.slow
+def test_library_bytes_do_not_depend_on_the_blas_kernel(tmp_path):
+    # Object 98 is a two-part knife: its inertia sums parallel-axis terms, which a BLAS dot
+    # computed to kernel-dependent last bits before the writer rounded them.
+    import subprocess
+    import sys
+
+    hashes = {}
+    for kernel in ("Haswell", "SkylakeX", None):
+        env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_CORETYPE"}
+        env |= {"OPENBLAS_CORETYPE": kernel} if kernel else {}
+        out = tmp_path / str(kernel)
+        done = subprocess.run([sys.executable, "-c", _BUILD_AND_HASH, str(out)], env=env,
+                              capture_output=True, text=True, check=True, timeout=300)  # fmt: skip
+        hashes[kernel] = done.stdout.split()[-1]
+    knife = read_json(tmp_path / "None" / "household_0_00098_knife" / "object.json")
+    assert len(knife["parts"]) == 2
+    assert len(set(hashes.values())) == 1, hashes

@@ -92,3 +92,39 @@ def test_load_errors_name_file_and_field(tmp_path):
     assert [a.id for a in load_library(tmp_path)] == ["box"]
     with pytest.raises(FileNotFoundError, match="no objects"):
         load_library(tmp_path / "box")
+
+
+def test_round_sig_rounds_to_digits_of_a_scale_and_is_idempotent():
+    from decimal import Decimal
+
+    from masslift.assets.writer import round_floats, round_sig
+
+    assert round_sig(6.354795914726766e-06) == round_sig(6.354795914726736e-06) == 6.354795915e-06
+    assert round_sig(0.1 + 0.2) == 0.3
+    # On a scale: noise around zero becomes a plain 0.0 (never -0.0).
+    zero = round_sig(-1.6467284367242333e-22, scale=9.5e-4)
+    assert zero == 0.0 and str(zero) == "0.0"
+    assert round_sig(2.9028969166697156e-05, scale=9.5e-4) == 2.90289692e-05
+    for x in (1.0 / 3.0, -7.25e-13, 123456.789012345, 5e-3):
+        once = round_sig(x)
+        assert round_sig(once) == once and len(Decimal(repr(once)).as_tuple().digits) <= 10
+    assert round_floats({"a": [0.1 + 0.2, 3], "b": (True, "x")}) == {
+        "a": [0.3, 3],
+        "b": (True, "x"),
+    }
+
+
+def test_object_files_carry_rounded_floats(tmp_path):
+    import json
+
+    from masslift.assets.procedural import build_procedural
+    from masslift.assets.writer import round_floats
+
+    asset = build_procedural(0, 0, tmp_path, None, "household", None)
+    record = json.loads((asset.folder / "object.json").read_text())
+    assert round_floats(record) == record
+    inertial = mujoco.MjSpec.from_file(str(asset.mjcf_path)).body("object")
+    assert list(inertial.fullinertia) == [
+        *np.diag(asset.inertia_kgm2),
+        *(asset.inertia_kgm2[0][1], asset.inertia_kgm2[0][2], asset.inertia_kgm2[1][2]),
+    ]

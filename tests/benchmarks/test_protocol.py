@@ -129,3 +129,13 @@ def test_the_latest_protocol_is_defined_with_the_current_task_settings():
     # v1 is frozen with the controller it was measured with: it now reports drift.
     assert protocol.PROTOCOLS["v1"].task_settings_sha256 != latest.task_settings_sha256
     assert latest.libraries[1].preset == "household"
+
+
+def test_the_latest_protocol_libraries_build_to_their_pins(tmp_path):
+    # The protocol's own builder, from nothing: a pin the code no longer builds fails here.
+    latest = protocol.PROTOCOLS[protocol.LATEST]
+    built = {}
+    for lib in latest.libraries:
+        protocol._build_library(lib, tmp_path / lib.name, workers=2)
+        built[lib.name] = library_sha256(tmp_path / lib.name)
+    assert built == {lib.name: lib.sha256 for lib in latest.libraries}

@@ -9,6 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import masslift.benchmarks.protocol as protocol
 from masslift.cli import main
 
 DOCS = Path(__file__).parents[2] / "docs"
@@ -31,22 +32,20 @@ def tutorial_commands() -> list[list[str]]:
     return commands
 
 
-def _tiny_v2(tmp_path, monkeypatch) -> None:
-    """Protocol v2 shrunk to a 4-object library and 2 episodes, pinned to this machine, so
-    that the tutorial's protocol command runs in seconds."""
+def _tiny_latest(tmp_path, monkeypatch) -> None:
+    """The latest protocol shrunk to a 4-object library and 2 episodes, pinned to this
+    machine, so that the tutorial's protocol command runs in seconds."""
     import dataclasses
     from types import MappingProxyType
 
-    import masslift.benchmarks.protocol as protocol
-
     lib = protocol.LibraryDef("default", "default", 4, 0, sha256="")
-    protocol._build_library(lib, tmp_path / "v2ref", workers=1)
-    lib = dataclasses.replace(lib, sha256=protocol.library_sha256(tmp_path / "v2ref"))
+    protocol._build_library(lib, tmp_path / "ref", workers=1)
+    lib = dataclasses.replace(lib, sha256=protocol.library_sha256(tmp_path / "ref"))
     tiny = dataclasses.replace(
-        protocol.PROTOCOLS["v2"], libraries=(lib,), episodes=2, tune_episodes=1,
+        protocol.PROTOCOLS[protocol.LATEST], libraries=(lib,), episodes=2, tune_episodes=1,
         pins=MappingProxyType(protocol.current_versions()),
     )  # fmt: skip
-    monkeypatch.setattr(protocol, "PROTOCOLS", MappingProxyType({"v2": tiny}))
+    monkeypatch.setattr(protocol, "PROTOCOLS", MappingProxyType({protocol.LATEST: tiny}))
 
 
 def test_the_tutorial_runs_from_install_to_a_score(tmp_path, monkeypatch):
@@ -56,9 +55,10 @@ def test_the_tutorial_runs_from_install_to_a_score(tmp_path, monkeypatch):
         ["masslift", "bench", "grasp"],
         ["masslift", "bench", "export-views"],
         ["masslift", "bench", "grasp"],
-        ["masslift", "bench", "grasp"],  # --protocol v2
+        ["masslift", "bench", "grasp"],  # --protocol LATEST
     ]
-    _tiny_v2(tmp_path, monkeypatch)
+    assert commands[-1][commands[-1].index("--protocol") + 1] == protocol.LATEST
+    _tiny_latest(tmp_path, monkeypatch)
     shutil.copytree(DOCS, tmp_path / "docs")
     monkeypatch.chdir(tmp_path)
     for argv in commands:
@@ -73,5 +73,5 @@ def test_the_tutorial_runs_from_install_to_a_score(tmp_path, monkeypatch):
     assert (
         "python docs/examples/box_density.py:make" in (tmp_path / "tut/grasp/grasp.md").read_text()
     )
-    v2 = (tmp_path / "tut" / "v2" / "protocol.md").read_text()
-    assert "headline success" in v2 and "python:docs/examples/box_density.py:make" in v2
+    report = (tmp_path / "tut" / protocol.LATEST / "protocol.md").read_text()
+    assert "headline success" in report and "python:docs/examples/box_density.py:make" in report
