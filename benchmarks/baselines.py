@@ -35,6 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from masslift.core.split import median_mass_kg
 from masslift.estimator.pointcloud import points_from_depth
 
 _LO_PCT, _HI_PCT = 0.5, 99.5
@@ -104,14 +105,7 @@ class MedianMassBaseline:
 
     @classmethod
     def fit(cls, train_masses_kg: Iterable[float]) -> MedianMassBaseline:
-        m = np.asarray(list(train_masses_kg), dtype=float)
-        if m.size == 0:
-            raise ValueError("MedianMassBaseline.fit: no training masses")
-        if not np.all(np.isfinite(m) & (m > 0)):
-            raise ValueError("MedianMassBaseline.fit: training masses must be positive and finite")
-        # Median in log space: identical for an odd count, and for an even count the geometric
-        # mean of the middle pair, which (unlike their arithmetic mean) is still ALDE-optimal.
-        return cls(mass_kg=float(np.exp(np.median(np.log(m)))))
+        return cls(mass_kg=median_mass_kg(train_masses_kg))
 
     def predict(self, depth_m: np.ndarray, K: np.ndarray, mask: np.ndarray) -> float:
         """The median mass; the image is ignored (same signature as the other predictors)."""

@@ -275,7 +275,8 @@ def run_demo(
     profile: DemoProfile, out: Path, seed: int = 0, workers: int = 2, progress: bool = True
 ) -> dict[str, Any]:
     """Run (or resume) every stage; print the tables and where the results are."""
-    from masslift.benchmarks.report import machine_info, machine_line, markdown_table
+    from masslift.benchmarks.report import markdown_table
+    from masslift.core.machine import machine_info, machine_line
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -36,7 +36,7 @@ def export_views(
     objects: Path, out: Path, data: Path | None = None, seed: int = 0, test_fraction: float = 0.5
 ) -> dict[str, Any]:
     """Write the views and ``views.csv`` under ``out``; returns ``{"objects": n, "csv": path}``."""
-    from masslift.benchmarks.grasp import select_objects
+    from masslift.datagen.split import select_objects
     from masslift.envs.lift import MassLiftEnv
     from masslift.envs.priors import isolated
     from masslift.envs.rollout import episode_plan

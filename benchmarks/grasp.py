@@ -52,7 +52,9 @@ from masslift.benchmarks.grasp_table import (
 )
 from masslift.benchmarks.plots import PriorPoint, plot_success_vs_alde
 from masslift.benchmarks.report import to_jsonable, write_report
-from masslift.benchmarks.stats import bootstrap_ci
+from masslift.core.split import ObjectSplit
+from masslift.core.stats import bootstrap_ci
+from masslift.datagen.split import select_objects
 from masslift.envs.rollout import TASKS
 from masslift.fileio import atomic_write_json, derive_seed, read_json, sha256_file
 
@@ -155,67 +157,6 @@ class GraspBenchConfig:
 
 def _slug(label: str) -> str:
     return re.sub(r"[^A-Za-z0-9._+-]+", "_", label).strip("_") or "prior"
-
-
-@dataclass(frozen=True)
-class ObjectSplit:
-    """Evaluation (test) objects, and the training objects baselines may be fitted on."""
-
-    test: list[Any]  # assets, sorted by id
-    train: list[Any]  # assets in the library (those fixed:best is tuned on)
-    constant_kg: float  # median mass of the training objects
-    source: str  # where the split comes from, for the report
-    constant_sigma_log: float  # their spread: the std of ln mass (mass_spread_log)
-
-
-def select_objects(
-    objects_dir: Path, data: Path | None, seed: int = 0, test_fraction: float = 0.5
-) -> ObjectSplit:
-    """The split of ``objects_dir``: the dataset's with ``data``, else a seeded object split."""
-    from masslift.assets.object_asset import load_library
-    from masslift.benchmarks.baselines import MedianMassBaseline
-    from masslift.datagen.index import split_objects
-    from masslift.envs.priors import mass_spread_log
-
-    assets = sorted(load_library(objects_dir), key=lambda a: a.id)
-    if not assets:
-        raise ValueError(f"{objects_dir}: no objects in the library")
-    by_id = {a.id: a for a in assets}
-    if data is None:
-        if len(assets) < 2:
-            raise ValueError(f"{objects_dir}: a train/test split needs at least 2 objects")
-        split = split_objects(list(by_id), seed, test_fraction)
-        train = [by_id[i] for i in split["train"]]
-        masses = [a.mass_kg for a in train]
-        return ObjectSplit(
-            test=[by_id[i] for i in split["test"]],
-            train=train,
-            constant_kg=MedianMassBaseline.fit(masses).mass_kg,
-            source=f"a seeded split of {objects_dir} (seed {seed}, test fraction {test_fraction:g})",
-            constant_sigma_log=mass_spread_log(masses),
-        )
-    from masslift.datagen.reader import RGBDDataset
-
-    table = RGBDDataset(data, split="all").objects
-    test_ids = set(table.loc[table["split"] == "test", "object_id"])
-    train_ids = set(table.loc[table["split"] == "train", "object_id"])
-    train_mass = table.loc[table["split"] == "train", "mass_kg"].to_numpy()
-    chosen = [a for a in assets if a.id in test_ids]
-    missing = sorted(test_ids - {a.id for a in chosen})
-    if missing:
-        raise ValueError(
-            f"{objects_dir}: {len(missing)} test objects of {data} are not in the library "
-            f"(first: {missing[0]}); pass the --objects folder the dataset was rendered from"
-        )
-    if not chosen:
-        raise ValueError(f"{data}: the test split is empty")
-    return ObjectSplit(
-        test=chosen,
-        train=[a for a in assets if a.id in train_ids],
-        constant_kg=MedianMassBaseline.fit(train_mass).mass_kg,
-        source=f"the split of {data}",
-        constant_sigma_log=mass_spread_log(train_mass),
-    )
 
 
 def parse_priors(

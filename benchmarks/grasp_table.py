@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from masslift.benchmarks.report import format_ci, format_number, markdown_table, pivot_rows
-from masslift.benchmarks.stats import mean_summary, rate_summary
+from masslift.core.stats import mean_summary, rate_summary
 
 RATE_KEYS = ("success", "grasped", "slipped", "crushed")
 CAUSES = ("crushed", "slipped", "not grasped", "grasped, not held", "not placed in time")

@@ -47,7 +47,7 @@ from masslift.benchmarks.mass_table import (
 )
 from masslift.benchmarks.plots import plot_cumulative_alde, plot_pred_vs_true, plot_reliability
 from masslift.benchmarks.report import write_report
-from masslift.benchmarks.stats import DEFAULT_RESAMPLES
+from masslift.core.stats import DEFAULT_RESAMPLES
 from masslift.fileio import atomic_write_text, derive_seed
 
 

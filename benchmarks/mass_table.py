@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from masslift.benchmarks.report import format_ci, markdown_table, pivot_rows
-from masslift.benchmarks.stats import DEFAULT_CONFIDENCE, DEFAULT_RESAMPLES, bootstrap_ci
+from masslift.core.stats import DEFAULT_CONFIDENCE, DEFAULT_RESAMPLES, bootstrap_ci
 from masslift.estimator import metrics
 from masslift.fileio import derive_seed
 

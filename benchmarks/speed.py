@@ -23,7 +23,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from masslift.benchmarks.report import machine_info, machine_line, markdown_table, write_report
+from masslift.benchmarks.report import markdown_table, write_report
+from masslift.core.machine import machine_info, machine_line
 
 TRAIN_VARIANTS = ("densenet", "densenet+pointnet")
 

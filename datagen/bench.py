@@ -13,7 +13,7 @@ import os
 import tempfile
 from pathlib import Path
 
-from masslift.benchmarks.report import machine_info
+from masslift.core.machine import machine_info
 from masslift.datagen.encode import PNG_COMPRESS_LEVEL
 from masslift.datagen.generate import DatagenConfig
 from masslift.datagen.run import RASTERISER_THREADS, RunOptions, generate_dataset

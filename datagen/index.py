@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from masslift.core.split import split_objects
 from masslift.datagen.generate import (
     CAMERAS_JSON,
     META_JSON,
@@ -20,27 +21,12 @@ from masslift.datagen.generate import (
     DatagenConfig,
     view_png,
 )
-from masslift.fileio import atomic_write_bytes, atomic_write_json, derive_seed
+from masslift.fileio import atomic_write_bytes, atomic_write_json
 
 OBJECTS_DIR = "objects"
 MANIFEST = "manifest.parquet"
 SPLIT_JSON = "split.json"
 SPLITS = ("train", "test")
-
-
-def split_objects(object_ids: list[str], seed: int, test_fraction: float) -> dict[str, list[str]]:
-    """Object-level split: the ``round(test_fraction * n)`` ids ranked first by a seeded hash.
-
-    Ranking by a per-object hash keeps an object's side stable as objects are added; at least
-    one test object is kept whenever there are two objects and ``test_fraction`` > 0.
-    """
-    ids = sorted(set(object_ids))
-    n_test = int(round(test_fraction * len(ids)))
-    if test_fraction > 0 and len(ids) >= 2:
-        n_test = min(max(n_test, 1), len(ids) - 1)
-    ranked = sorted(ids, key=lambda i: (derive_seed(seed, "split", i), i))
-    test = set(ranked[:n_test])
-    return {"train": [i for i in ids if i not in test], "test": [i for i in ids if i in test]}
 
 
 def build_index(out_dir: Path, config: DatagenConfig) -> dict:

@@ -19,6 +19,7 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
+from masslift.core.fusion import MassEstimate
 from masslift.envs.base import MujocoSceneEnv
 from masslift.envs.config import (
     GRAVITY_M_S2,
@@ -31,7 +32,6 @@ from masslift.envs.objects import ObjectPool, ObjectSource
 from masslift.envs.priors import MassPrior, PriorContext, checked_estimate, make_prior
 from masslift.envs.progress import Measurement, Progress, measure
 from masslift.envs.scene import FINGER_OPEN_HALF_WIDTH_M, orbit_pose
-from masslift.estimator.fusion import MassEstimate
 from masslift.sensor.camera import RGBDFrame
 from masslift.sensor.geometry import mujoco_to_pose
 

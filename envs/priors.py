@@ -38,7 +38,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from masslift.assets.object_asset import ObjectAsset
-from masslift.estimator.fusion import MassEstimate, fuse_views
+from masslift.core.fusion import MassEstimate, fuse_views
 from masslift.sensor.camera import RGBDFrame
 
 
@@ -52,15 +52,6 @@ class PriorContext:
     # ``MassLiftEnv``'s ``prior_views``) now, 640 x 480; mask = the object's pixels.
     observe: Callable[..., RGBDFrame]
     views: int = 1  # how many views a view-based prior fuses (the env's prior_views)
-
-
-def mass_spread_log(masses_kg) -> float:
-    """The spread of a set of masses: the (population) standard deviation of ln(mass), the
-    ``sigma_log`` of a constant prior fitted to them."""
-    m = np.asarray(list(masses_kg), dtype=np.float64)
-    if m.size == 0 or not np.all(np.isfinite(m) & (m > 0)):
-        raise ValueError(f"mass_spread_log: need positive finite masses, got {m.tolist()}")
-    return float(np.std(np.log(m)))
 
 
 def is_sigma_log(value: float) -> bool:

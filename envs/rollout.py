@@ -101,7 +101,7 @@ def resolve_prior(spec: str, masses_kg: Sequence[float]) -> str:
     """``constant`` without a mass becomes the median of ``masses_kg`` with their spread
     (``mass_spread_log``) as its sigma; others pass through."""
     if spec.strip().lower() == "constant":
-        from masslift.envs.priors import mass_spread_log
+        from masslift.core.split import mass_spread_log
 
         return f"constant:{statistics.median(masses_kg)!r}:{mass_spread_log(masses_kg)!r}"
     return spec

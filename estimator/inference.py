@@ -21,10 +21,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from masslift.core.fusion import MassEstimate, fuse_views
 from masslift.estimator.checkpoint import load_checkpoint, model_from_checkpoint
 from masslift.estimator.config import TrainConfig
 from masslift.estimator.evaluate import prediction_columns
-from masslift.estimator.fusion import MassEstimate, fuse_views
 from masslift.estimator.model import MassModel, MassPrediction
 from masslift.estimator.pointcloud import keys_from_seeds, pad_point_sets, sample_point_cloud
 from masslift.estimator.preprocess import normalize_images, prepare_view

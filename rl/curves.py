@@ -44,7 +44,7 @@ def _histories(runs: list[Path]) -> dict[str, dict[int, list[dict[str, Any]]]]:
 
 
 def _point(x_key: str, x: float, rates: list[float]) -> dict[str, Any]:
-    from masslift.benchmarks.stats import t_interval
+    from masslift.core.stats import t_interval
 
     mean, lo, hi = t_interval(rates)
     return {x_key: x, "mean": mean, "lo": None if math.isnan(lo) else lo,

@@ -177,7 +177,7 @@ def evaluate_run(
     held out; "train"), and again under each of ``probes``; writes ``eval.json``/``eval.md``.
     With ``video`` (.mp4 or .gif) the first ``video_episodes`` of them run once more, rendered,
     and are filmed into it."""
-    from masslift.benchmarks.stats import bootstrap_ci, rate_summary
+    from masslift.core.stats import bootstrap_ci, rate_summary
     from masslift.envs.rollout import episode_plan, summarize
     from masslift.envs.video import check_video_path
 

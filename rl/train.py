@@ -152,7 +152,7 @@ def latest_checkpoint(run: Path) -> tuple[Path, Path | None, int] | None:
 
 
 def _split(cfg: RLTrainConfig):
-    from masslift.benchmarks.grasp import select_objects
+    from masslift.datagen.split import select_objects
 
     return select_objects(cfg.objects, cfg.data, cfg.split_seed, cfg.test_fraction)
 

@@ -90,7 +90,7 @@ def test_median_mass_baseline():
     assert MedianMassBaseline.fit([1.0, 4.0]).mass_kg == pytest.approx(2.0)  # geometric middle
     with pytest.raises(ValueError, match="positive"):
         MedianMassBaseline.fit([1.0, -1.0])
-    with pytest.raises(ValueError, match="no training"):
+    with pytest.raises(ValueError, match=r"positive finite masses, got \[\]"):
         MedianMassBaseline.fit([])
 
 

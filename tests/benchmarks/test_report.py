@@ -9,12 +9,11 @@ import pytest
 from masslift.benchmarks.report import (
     format_ci,
     format_number,
-    machine_info,
-    machine_line,
     markdown_table,
     to_jsonable,
     write_report,
 )
+from masslift.core.machine import machine_info, machine_line
 
 
 def test_to_jsonable_converts_numpy_and_missing_numbers():

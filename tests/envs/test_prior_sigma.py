@@ -11,6 +11,8 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import masslift.envs  # noqa: F401 - registers the ids
+from masslift.core.fusion import MassEstimate, fuse_views
+from masslift.core.split import mass_spread_log
 from masslift.envs.config import PRIOR_VIEW_AZIMUTHS_DEG
 from masslift.envs.grasp import SIGMA_LOG_BOUND
 from masslift.envs.lift import MassLiftEnv
@@ -19,11 +21,9 @@ from masslift.envs.priors import (
     CsvPrior,
     EstimatorPrior,
     make_prior,
-    mass_spread_log,
 )
 from masslift.envs.registration import ENV_IDS
 from masslift.envs.rollout import resolve_prior
-from masslift.estimator.fusion import MassEstimate, fuse_views
 
 
 class FixedEstimator:

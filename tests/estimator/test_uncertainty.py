@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import torch
 
+from masslift.core.fusion import MassEstimate, fuse_views
 from masslift.estimator.checkpoint import load_checkpoint
-from masslift.estimator.fusion import MassEstimate, fuse_views
 from masslift.estimator.inference import MassEstimator
 from masslift.estimator.metrics import (
     calibration_scale,

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from masslift.benchmarks.stats import (
+from masslift.core.stats import (
     bootstrap_ci,
     mean_summary,
     rate_summary,
