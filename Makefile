@@ -25,9 +25,16 @@ $(STAMP): $(LOCK) pyproject.toml
 
 install: $(STAMP)
 
+# Import-linter and mypy find modules on disk, so they read a link tree of the installed layout
+# (masslift.envs is envs/ there); pyproject's mypy_path names the same folder.
+LAYOUT := build/layout
+
 lint: install
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
+	$(BIN)/python .ci/layout_tree.py $(LAYOUT)
+	cd $(LAYOUT) && $(abspath $(BIN))/lint-imports --no-logo $(CURDIR)/pyproject.toml
+	$(BIN)/mypy
 
 format: install
 	$(BIN)/ruff check --fix .
@@ -60,4 +67,4 @@ lock: test-latest
 	mv $(LOCK).tmp $(LOCK)
 
 clean:
-	rm -rf $(VENV) $(LATEST) results .pytest_cache .ruff_cache
+	rm -rf $(VENV) $(LATEST) results build .pytest_cache .ruff_cache .mypy_cache

@@ -224,7 +224,7 @@ def run_job(job: Job, key: str, out_root: Path, settings: ImportSettings) -> dic
                 "files": _object_files(asset.folder),
             },
         )
-        status = {"status": "built", "id": asset.id, "folder": asset.folder.name}
+        status: dict[str, Any] = {"status": "built", "id": asset.id, "folder": asset.folder.name}
     except (ValueError, FileNotFoundError) as e:
         # Bad input: the same input fails the same way, so a re-run may report it from cache.
         status = {"status": "failed", "reason": str(e), "input_error": True}
@@ -252,7 +252,7 @@ def _died(job: Job, key: str) -> dict[str, Any]:
 def _run_pool(todo: Sequence[tuple[Job, str]], config: BuildConfig) -> Iterator[dict[str, Any]]:
     """Results of ``todo`` in completion order, surviving workers that die."""
     ctx = get_context(config.start_method)
-    normal, suspects = deque(todo), deque()
+    normal, suspects = deque(todo), deque[tuple[Job, str]]()
     while normal or suspects:
         isolated = bool(suspects)
         queue = deque([suspects.popleft()]) if isolated else normal
@@ -365,6 +365,7 @@ def build_library(
     interrupted = False
     bar = tqdm(total=len(keyed), initial=len(results), unit="obj", disable=not config.progress)
     try:
+        stream: Iterator[dict[str, Any]]
         if config.n_workers == 1 or len(todo) <= 1:
             stream = (run_job(j, k, out_root, config.settings) for j, k in todo)
         else:

@@ -127,8 +127,8 @@ def plan_jobs(args) -> tuple[list, dict]:
 
         if args.preset not in PRESETS:
             raise ValueError(f"--preset {args.preset!r}: choose from {', '.join(PRESETS)}")
-        masses = (args.min_mass_kg, args.max_mass_kg)
-        masses = None if masses == MASS_RANGE_KG else masses  # the default: as built before
+        masses: tuple[float, float] | None = (args.min_mass_kg, args.max_mass_kg)
+        masses = None if masses == MASS_RANGE_KG else masses  # default: the job key of no range
         jobs = [
             ProceduralJob(i, args.seed, args.category, args.preset, masses)
             for i in range(args.count)

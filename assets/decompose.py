@@ -3,7 +3,7 @@
 CoACD is native code that can hang or crash on bad input, so it never runs in the caller's
 process: each call starts ``python -m masslift.assets.decompose IN OUT`` with a timeout, and the
 mesh and the pieces travel through ``.npz`` files. (trimesh is imported lazily so that this child,
-which needs only numpy and coacd, starts in a fraction of a second.) When CoACD fails, times out or returns no
+which needs only numpy and coacd, starts quickly.) When CoACD fails, times out or returns no
 usable piece, the mesh's convex hull is used instead and the reason is recorded.
 
 Results are cached under ``cache_dir`` keyed by SHA-256 of the mesh arrays, the CoACD parameters
@@ -153,7 +153,7 @@ def cache_key(vertices: np.ndarray, faces: np.ndarray, params: CoacdParams) -> s
 
 def _npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
     buf = io.BytesIO()
-    np.savez(buf, **arrays)
+    np.savez(buf, allow_pickle=False, **arrays)  # numeric arrays only
     return buf.getvalue()
 
 

@@ -113,7 +113,7 @@ def row_to_item(row: dict[str, str], csv_dir: Path, materials: frozenset[str]) -
         mass_kg=mass_kg,
         category=(row.get("category") or "").strip() or "uncategorized",
         material=material,
-        rotation=tuple(tuple(float(x) for x in r) for r in rotation),
+        rotation=tuple((float(r[0]), float(r[1]), float(r[2])) for r in rotation),
         scale_m=scale_m,
         crush_force_n=crush,
         friction=friction,

@@ -62,7 +62,7 @@ def mass_properties(parts: list[SolidPart]) -> MassProperties:
         inertias.append(np.asarray(props["inertia"], dtype=float) / props["mass"] * masses[-1])
         volumes.append(volume)
     mass = float(sum(masses))
-    com = sum(m * c for m, c in zip(masses, coms, strict=True)) / mass
+    com = np.asarray(sum(m * c for m, c in zip(masses, coms, strict=True))) / mass
     inertia = np.zeros((3, 3))
     for m, c, i_c in zip(masses, coms, inertias, strict=True):
         r = c - com

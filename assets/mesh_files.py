@@ -108,7 +108,8 @@ def parse_mtl(
                     f"{what}: texture file {d['map_kd']!r} of material {name!r} in {mtl_path} "
                     f"not found (looked next to the .mtl and in {[str(p) for p in texture_dirs]})"
                 )
-        rgba = tuple(float(np.clip(c, 0.0, 1.0)) for c in (*kd, alpha))
+        r, g, b, a = (float(np.clip(c, 0.0, 1.0)) for c in (*kd, alpha))
+        rgba = (r, g, b, a)
         ks = d.get("ks", [0.3, 0.3, 0.3])
         materials[name] = MtlMaterial(
             name=name,
@@ -171,7 +172,7 @@ def _visual_appearance(
 def _wants_texture(geom: trimesh.Trimesh, mtl: Mapping[str, MtlMaterial]) -> bool:
     material = getattr(geom.visual, "material", None)
     name = getattr(material, "name", None)
-    return name in mtl and mtl[name].texture_path is not None
+    return isinstance(name, str) and name in mtl and mtl[name].texture_path is not None
 
 
 def load_surfaces(
@@ -213,6 +214,8 @@ def load_surfaces(
         scene = trimesh.load(str(path), force="scene")
     except Exception as e:  # trimesh raises many types on malformed files
         raise ValueError(f"{what}: cannot read mesh {path} ({type(e).__name__}: {e})") from None
+    if not isinstance(scene, trimesh.Scene):  # force="scene" always gives one
+        raise TypeError(f"{what}: trimesh read {path} as a {type(scene).__name__}, not a Scene")
     geoms = [g for g in scene.dump() if isinstance(g, trimesh.Trimesh) and len(g.faces) > 0]
     if not geoms:
         raise ValueError(f"{what}: mesh {path} has no triangles (empty or unreadable file)")

@@ -256,6 +256,7 @@ def build_import(item: ImportItem, settings: ImportSettings) -> ObjectBuild:
             f"(open meshes are rejected for source {item.source!r}; --open-meshes hulls "
             "spreads the mass over the convex collision pieces instead)"
         )
+    hulls: tuple[trimesh.Trimesh, ...]
     if watertight and geometry.is_convex:
         hulls, decomposition = (geometry,), None
         method = "exact-convex-parts"

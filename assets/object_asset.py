@@ -15,10 +15,10 @@ from it and the compiled body mass equals ``mass_kg`` (checked by the writer and
 
 from __future__ import annotations
 
-import functools
 import math
+import os
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -85,8 +85,9 @@ class ObjectAsset:
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
                 raise ValueError(f"{where}: {name} must be a positive finite number, got {value!r}")
-        # On Python floats: numpy's checks were ~30 us of every load (datagen loads each
-        # object in its worker). NaN fails every comparison.
+        # On Python floats, not numpy: these checks run on every load (datagen loads each
+        # object in its worker), and numpy's per-call overhead dwarfs 3-vector checks. NaN
+        # fails every comparison.
         try:
             dims = [float(x) for x in self.dims_m]
             rows = [[float(x) for x in row] for row in self.inertia_kgm2]
@@ -129,7 +130,7 @@ class ObjectAsset:
     @classmethod
     def from_json_dict(cls, d: Mapping[str, Any], root: Path | None = None) -> ObjectAsset:
         where = f"{root / ASSET_JSON if root else 'object record'}"
-        known = _record_fields(cls)
+        known = cls.__dataclass_fields__.keys() - {"root"}
         missing = sorted(
             n for n in known if n not in d and n not in ("parts", "mjcf", "provenance")
         )
@@ -158,12 +159,7 @@ class ObjectAsset:
         return cls.from_json_dict(read_json(folder / ASSET_JSON), root=folder)
 
 
-@functools.cache
-def _record_fields(cls) -> frozenset[str]:
-    return frozenset(f.name for f in fields(cls)) - {"root"}
-
-
-def load_library(root: str | Path) -> list[ObjectAsset]:
+def load_library(root: str | os.PathLike[str]) -> list[ObjectAsset]:
     """All assets under ``root`` (one sub-folder each with an object.json), sorted by id."""
     root = Path(root)
     if not root.is_dir():

@@ -1,7 +1,8 @@
 """Read an object folder's MJCF as an ``mujoco.MjSpec``, to compose scenes from it.
 
 Kept apart from the writer so that readers (datagen workers, environments) do not import the
-mesh libraries the writer needs (trimesh and scipy took ~0.8 s of a worker's start-up).
+mesh libraries the writer needs (importing trimesh and scipy is a large share of a worker's
+start-up).
 """
 
 from __future__ import annotations

@@ -158,9 +158,9 @@ def sample_look(
     lo = np.asarray(hsv.get("hsv_lo", app.hsv_lo))
     hi = np.asarray(hsv.get("hsv_hi", app.hsv_hi))
     h, s, v = lo + (hi - lo) * rng.random(3)
-    rgb = tuple(float(c) for c in colorsys.hsv_to_rgb(h % 1.0, s, v))
+    r, g, b = colorsys.hsv_to_rgb(h % 1.0, s, v)
     return Look(
-        rgb=rgb,
+        rgb=(float(r), float(g), float(b)),
         alpha=uniform(rng, *app.alpha),
         specular=uniform(rng, *app.specular),
         shininess=uniform(rng, *app.shininess),

@@ -1,9 +1,9 @@
 """Samplers for shapes that are hard to grasp: flat things, tools, fragile-but-heavy produce.
 
-Real household objects the lift task used to fail on, with the true mass: knives, scissors and
-cutting boards lying flat (1-3 cm tall), hammers and wrenches whose mass sits in a head at one
-end of a long handle, and pans. Fruit and eggs are light-to-medium and fragile, so no single
-grip force is safe for them and for a full bottle. Dimensions are from real objects (each
+Real household objects that are hard for a parallel-jaw lift, with the true mass: knives,
+scissors and cutting boards lying flat (1-3 cm tall), hammers and wrenches whose mass sits in a
+head at one end of a long handle, and pans. Fruit and eggs are light-to-medium and fragile, so
+no single grip force is safe for them and for a full bottle. Dimensions are from real objects (each
 sampler's docstring); every part is an exact convex box or revolved 32-gon, lying on z = 0.
 Crush forces of produce are measured values (see ``_EGG`` and ``_FRUIT``), not the material model.
 """

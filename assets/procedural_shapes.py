@@ -264,16 +264,16 @@ def revolve_surface(
         [s * r * np.cos(a), s * r * np.sin(a), np.broadcast_to(z, (len(rows), n + 1))], axis=-1
     ).reshape(-1, 3)
     uv = np.stack(np.meshgrid(np.arange(n + 1) / n, v_coord[rows]), axis=-1).reshape(-1, 2)
-    faces = []
+    strips: list[np.ndarray] = []
     j = np.arange(n)
     for i in range(m):
         k = (i + 1) % m
         if poly[i, 0] == 0.0 and poly[k, 0] == 0.0:
             continue
         p, q = row_out[i] * (n + 1) + j, row_in[k] * (n + 1) + j
-        faces.append(np.stack([p, q, q + 1], axis=1))
-        faces.append(np.stack([p, q + 1, p + 1], axis=1))
-    faces = np.concatenate(faces)
+        strips.append(np.stack([p, q, q + 1], axis=1))
+        strips.append(np.stack([p, q + 1, p + 1], axis=1))
+    faces = np.concatenate(strips)
     tri = vertices[faces]  # (F, 3, 3)
     area2 = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
     faces = faces[area2 > 1e-14]
@@ -311,7 +311,9 @@ def box_piece(lo: Sequence[float], hi: Sequence[float]) -> trimesh.Trimesh:
 def box_surface(lo, hi) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Box surface with 4 vertices per face, each face mapping the whole texture (uv 0..1)."""
     lo, hi = np.asarray(lo, float), np.asarray(hi, float)
-    vertices, faces, uv = [], [], []
+    quads: list[np.ndarray] = []
+    triangles: list[list[int]] = []
+    uv: list[np.ndarray] = []
     square = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], dtype=float)
     for axis in range(3):
         u_ax, v_ax = [a for a in range(3) if a != axis]
@@ -320,12 +322,12 @@ def box_surface(lo, hi) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             corners[:, axis] = (lo, hi)[side][axis]
             corners[:, u_ax] = lo[u_ax] + square[:, 0] * (hi - lo)[u_ax]
             corners[:, v_ax] = lo[v_ax] + square[:, 1] * (hi - lo)[v_ax]
-            base = len(vertices) * 4
-            vertices.append(corners)
+            base = len(quads) * 4
+            quads.append(corners)
             uv.append(square)
-            faces += [[base, base + 1, base + 2], [base, base + 2, base + 3]]
-    vertices = np.vstack(vertices)
-    faces = np.array(faces)
+            triangles += [[base, base + 1, base + 2], [base, base + 2, base + 3]]
+    vertices = np.vstack(quads)
+    faces = np.array(triangles)
     # Orient each face outward individually: the face's normal must point away from the centre.
     centre = (lo + hi) / 2
     tri = vertices[faces]
@@ -390,19 +392,21 @@ def arc_surface(
     corners = [(r_in_m, -half_width_m), (r_out_m, -half_width_m), (r_out_m, half_width_m),
                (r_in_m, half_width_m)]  # fmt: skip
     cx, cy, cz = center
-    vertices, faces, uv = [], [], []
+    strip_vertices: list[np.ndarray] = []
+    strip_faces: list[np.ndarray] = []
+    uv: list[np.ndarray] = []
     for c in range(4):
         strip = []
         for rho, y in (corners[c], corners[(c + 1) % 4]):
             strip.append(np.stack([cx + s * rho * np.cos(phi), np.full(n + 1, cy + y),
                                    cz + s * rho * np.sin(phi)], axis=1))  # fmt: skip
-        base = sum(len(v) for v in vertices)
-        vertices.append(np.vstack(strip))  # (2 (n + 1), 3): edge a then edge b
+        base = sum(len(v) for v in strip_vertices)
+        strip_vertices.append(np.vstack(strip))  # (2 (n + 1), 3): edge a then edge b
         uv.append(np.column_stack([np.tile(np.arange(n + 1) / n, 2), np.repeat([0.0, 1.0], n + 1)]))
         k = np.arange(n)
         a, b = base + k, base + n + 1 + k
-        faces += [np.stack([a, a + 1, b + 1], axis=1), np.stack([a, b + 1, b], axis=1)]
-    vertices, faces = np.vstack(vertices), np.vstack(faces)
+        strip_faces += [np.stack([a, a + 1, b + 1], axis=1), np.stack([a, b + 1, b], axis=1)]
+    vertices, faces = np.vstack(strip_vertices), np.vstack(strip_faces)
     # Outward: away from the cross-section's centre line at the face's own angle.
     tri = vertices[faces]  # (F, 3, 3)
     centroid = tri.mean(axis=1)

@@ -203,7 +203,7 @@ def tool(rng: np.random.Generator) -> Design:
         hz = uniform(rng, 0.02, 0.035)
         head = box((L, -hy / 2, 0.0), (L + hx, hy / 2, hz))
         parts.append(part(rng, "head", head_mat, "box", head))
-        head_dims = {"head_size_m": (hx, hy, hz)}
+        head_dims: dict[str, float | tuple[float, float, float]] = {"head_size_m": (hx, hy, hz)}
     else:
         Rm, length = uniform(rng, 0.02, 0.035), uniform(rng, 0.06, 0.11)
         levels = [(-length / 2, 0.0, Rm), (length / 2, 0.0, Rm)]

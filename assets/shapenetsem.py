@@ -11,17 +11,18 @@ uses ``defaultModelUp = (0, 0, 1)`` and ``defaultModelFront = (0, -1, 0)`` for m
 an annotation. The metadata file itself shows two deviations from the README, which
 ``tests/assets/test_shapenetsem.py`` checks on the real file:
 
-- ``aligned.dims`` are centimetres (seed_notes.md), and their order is (right, up, depth): the
-  middle value is the height (bottles and vases are longest there, plates and bowls shortest,
-  annotated or not) and TVs are wide in the first value and thin in the last, whatever their
-  ``front``. So in our frame the expected box is (dims[0], dims[2], dims[1]) / 100 m.
+- ``aligned.dims`` are centimetres (docs/paper_notes.md, "ShapeNetSem metadata"), and their
+  order is (right, up, depth): the middle value is the height (bottles and vases are longest
+  there, plates and bowls shortest, annotated or not) and TVs are wide in the first value and
+  thin in the last, whatever their ``front``. So in our frame the expected box is
+  (dims[0], dims[2], dims[1]) / 100 m.
 - Vectors are written ``0\\,0\\,1``; an empty ``up``/``front`` means the default above.
 
 Our canonical frame is +Z up, -Y front (X right, Y back): the mesh is rotated by its up/front,
 scaled by ``unit`` and centred on its bounding box, and its box must then match ``aligned.dims``
 (a mismatch means a wrong orientation or unit; the object is skipped with both boxes in the
 message). ``.mtl`` dissolve values are inverted in ShapeNetSem (``d 0`` means opaque; see
-seed_notes.md) and are read as ``1 - d``.
+docs/paper_notes.md, "ShapeNetSem metadata") and are read as ``1 - d``.
 """
 
 from __future__ import annotations
@@ -106,10 +107,12 @@ def category_of(row: dict[str, str]) -> str:
 
 
 @lru_cache(maxsize=1024)
-def _rotation(up: tuple[float, ...], front: tuple[float, ...]) -> tuple[tuple[float, ...], ...]:
-    # A few hundred distinct (up, front) pairs among 12k rows: computing each once keeps a scan
-    # of the metadata file well under a second.
-    return tuple(tuple(float(x) for x in r) for r in canonical_rotation(up, front))
+def _rotation(
+    up: tuple[float, ...], front: tuple[float, ...]
+) -> tuple[tuple[float, float, float], ...]:
+    # The metadata repeats few distinct (up, front) pairs over many rows: computing each once
+    # keeps a scan of the file cheap.
+    return tuple((float(r[0]), float(r[1]), float(r[2])) for r in canonical_rotation(up, front))
 
 
 @lru_cache(maxsize=16)

@@ -1,11 +1,11 @@
 """The visual part of an object MJCF, built straight into an ``mujoco.MjSpec``.
 
-A render scene needs the object's visual meshes, textures, materials and geoms only. Writing
-the tree without the collision geoms out again and handing it to MuJoCo's parser took ~0.8 ms
-an object with the parse; building the spec from the tree takes ~0.4. Only the elements and
-attributes that assets/writer.py writes are read here: for anything else
-:func:`spec_from_tree` returns None and the caller hands MuJoCo's parser the tree. The tests
-check that both give the same compiled model.
+A render scene needs the object's visual meshes, textures, materials and geoms only. Building
+the spec straight from the parsed tree skips writing the tree out again for MuJoCo's parser to
+read, which datagen would otherwise pay on every object. Only the elements and attributes that
+assets/writer.py writes are read here: for anything else :func:`spec_from_tree` returns None
+and the caller hands MuJoCo's parser the tree. The tests check that both give the same
+compiled model.
 """
 
 from __future__ import annotations

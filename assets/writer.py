@@ -165,7 +165,7 @@ def build_mjcf(build: ObjectBuild, asset: ObjectAsset) -> str:
         if part.texture_rgb is not None:
             ET.SubElement(assets, "texture", name=f"tex_{i}", type="2d", file=f"texture_{i}.png")
             material["texture"] = f"tex_{i}"
-        ET.SubElement(assets, "material", **material)
+        ET.SubElement(assets, "material", attrib=material)
         ET.SubElement(
             body,
             "geom",
@@ -208,6 +208,12 @@ def write_object(build: ObjectBuild, out_dir: str | Path) -> ObjectAsset:
     )
     dims = [round_sig(x) for x in bounds[:, 1].max(axis=0) - bounds[:, 0].min(axis=0)]
     inertia_scale = float(np.abs(np.diag(props.inertia_kgm2)).max())
+    com = [round_sig(x, scale=max(dims)) for x in props.com_m]
+    # Products of inertia on the scale of the largest moment: their noise around 0 is 0.
+    inertia = [
+        [round_sig(x, scale=None if i == j else inertia_scale) for j, x in enumerate(row)]
+        for i, row in enumerate(props.inertia_kgm2)
+    ]
     parts = tuple(
         PartRecord(
             name=p.name,
@@ -227,12 +233,8 @@ def write_object(build: ObjectBuild, out_dir: str | Path) -> ObjectAsset:
         dims_m=(dims[0], dims[1], dims[2]),
         friction=round_sig(build.friction),
         volume_m3=round_sig(props.volume_m3),
-        com_m=tuple(round_sig(x, scale=max(dims)) for x in props.com_m),
-        # Products of inertia on the scale of the largest moment: their noise around 0 is 0.
-        inertia_kgm2=tuple(
-            tuple(round_sig(x, scale=None if i == j else inertia_scale) for j, x in enumerate(row))
-            for i, row in enumerate(props.inertia_kgm2)
-        ),
+        com_m=(com[0], com[1], com[2]),
+        inertia_kgm2=tuple((row[0], row[1], row[2]) for row in inertia),
         crush_force_n=round_sig(build.crush_force_n),
         visual_meshes=tuple(f"visual_{i}.obj" for i in range(len(build.visuals))),
         collision_meshes=tuple(f"hull_{i}.obj" for i in range(len(build.hulls))),

@@ -10,6 +10,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from masslift.core.executor import add_executor_args
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -122,6 +124,7 @@ def register_bench(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--episodes", type=int, default=100, help="episodes per prior")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=0, help="processes (0: all cores)")
+    add_executor_args(p)
     p.add_argument("--out", type=Path, default=Path("results/bench-grasp"))
     p.add_argument("--safety-factor", type=float, default=None, help="controller s (default 2)")
     p.add_argument("--friction-guess", type=float, default=None, help="controller mu_hat")
@@ -244,6 +247,8 @@ def _run_bench_grasp(args: argparse.Namespace) -> int:
             out=args.out,
             workers=_workers(args.workers),
             progress=not args.no_progress,
+            executor=args.executor,
+            ray_address=args.ray_address,
         )
         print(result["markdown"])
         print(f"wrote {args.out}/protocol.json, protocol.md")
@@ -279,6 +284,8 @@ def _run_bench_grasp(args: argparse.Namespace) -> int:
         tune_grip_z=tune_grip_z,
         prior_views=args.prior_views,
         workers=_workers(args.workers),
+        executor=args.executor,
+        ray_address=args.ray_address,
         controller=ControllerParams(
             args.safety_factor, args.friction_guess, args.lift_accel, grip_z
         ),

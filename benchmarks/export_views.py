@@ -37,9 +37,9 @@ def export_views(
 ) -> dict[str, Any]:
     """Write the views and ``views.csv`` under ``out``; returns ``{"objects": n, "csv": path}``."""
     from masslift.datagen.split import select_objects
+    from masslift.envs.episodes import episode_plan
     from masslift.envs.lift import MassLiftEnv
-    from masslift.envs.priors import isolated
-    from masslift.envs.rollout import episode_plan
+    from masslift.envs.view_priors import isolated
 
     split = select_objects(Path(objects), data, seed, test_fraction)
     plan = episode_plan([a.id for a in split.test], len(split.test), seed)

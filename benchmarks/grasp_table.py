@@ -20,6 +20,7 @@ from masslift.benchmarks.report import format_ci, format_number, markdown_table,
 from masslift.core.stats import mean_summary, rate_summary
 
 RATE_KEYS = ("success", "grasped", "slipped", "crushed")
+# The tasks' failure causes (evaluate()["failure_cause"]: lift and carry), in table order.
 CAUSES = ("crushed", "slipped", "not grasped", "grasped, not held", "not placed in time")
 PRIOR_BUCKETS = ("prior < true/2", "within 2x", "prior > 2 x true", "no prior")
 
@@ -46,7 +47,7 @@ def summarize_prior(records: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
         raise ValueError("summarize_prior: no episodes")
     out: dict[str, Any] = {"n": len(records)}
     for key in RATE_KEYS:
-        out[key] = rate_summary([bool(_value(r, key)) for r in records])
+        out[key] = rate_summary([bool(r[key]) for r in records])
     out["peak_grip_force_n"] = mean_summary([float(r["peak_grip_force_n"]) for r in records])
     errors = prior_alde(records)
     given = np.isfinite(errors)
@@ -107,26 +108,6 @@ def grasp_table(summaries: Mapping[str, Mapping[str, Any]]) -> str:
     return markdown_table(header, rows)
 
 
-def _value(record: Mapping[str, Any], key: str) -> Any:
-    """``record[key]``; a carry episode (it has ``placed``) ends with the fingers open, so its
-    ``grasped`` is whether it was ever lifted off in a grasp."""
-    if key == "grasped" and "placed" in record:
-        return record["lifted_off"]
-    return record[key]
-
-
-def failure_cause(record: Mapping[str, Any]) -> str:
-    """Why an unsuccessful episode failed, in the order that decides it (a crushed object may
-    also have slipped; crushing is the cause)."""
-    if record["crushed"]:
-        return "crushed"
-    if record["slipped"]:
-        return "slipped"
-    if not _value(record, "grasped"):
-        return "not grasped"
-    return "not placed in time" if "placed" in record else "grasped, not held"
-
-
 def prior_bucket(record: Mapping[str, Any]) -> str:
     """Where the prior mass fell relative to the truth (the same factor of two as q)."""
     m = record["mass_prior_kg"]
@@ -146,7 +127,7 @@ def failure_breakdown(records: Sequence[Mapping[str, Any]]) -> dict[str, dict[st
     for r in records:
         if r["success"]:
             continue
-        cell = out.setdefault(failure_cause(r), {})
+        cell = out.setdefault(str(r["failure_cause"]), {})
         bucket = prior_bucket(r)
         cell[bucket] = cell.get(bucket, 0) + 1
     return {

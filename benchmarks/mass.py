@@ -63,8 +63,8 @@ class MassBenchConfig:
     # Views per predict() call; bigger batches amortise the per-call overhead of DenseNet.
     batch_size: int = 16
     # Training views used to fit the box-density and structured baselines (a seeded subset:
-    # the fits are stable long before all views are read, and reading a view costs ~10 ms;
-    # the structured model has ~40 coefficients).
+    # the fits are stable long before all views are read, and reading the views is the fit's
+    # cost; the structured model has ~40 coefficients).
     fit_views: int = 1500
     n_resamples: int = DEFAULT_RESAMPLES
     # A metric `masslift depth train` run: every true-depth run is also scored on its
@@ -87,7 +87,7 @@ class MassBenchConfig:
 class _Predictor:
     name: str
     kind: str  # "estimator" or "baseline"
-    predict_batch: Callable[[list[dict[str, Any]]], np.ndarray]
+    predict_batch: Callable[[list[dict[str, Any]], Sequence[int]], np.ndarray]  # items, indices
     source: str  # checkpoint path or a description of the fit
     masses: dict[int, float] = field(default_factory=dict)  # view index -> kg
     failures: list[dict[str, str]] = field(default_factory=list)
@@ -115,7 +115,7 @@ def _estimator_predictor(run: Path, taken: set[str], depth_source: str | None = 
     predictor = _Predictor(
         name,
         "estimator",
-        lambda items: np.empty(0),
+        lambda items, indices: np.empty(0),  # replaced by predict below
         str(ckpt),
         family=est.config.model.heads.uncertainty,
         excluded=est.config.exclude_categories,
@@ -126,7 +126,7 @@ def _estimator_predictor(run: Path, taken: set[str], depth_source: str | None = 
         stack = [np.stack([it[k] for it in items]) for k in ("rgb", "depth_m", "K", "mask")]
         details = est.predict_details(*stack)
         for row, i in enumerate(indices):
-            extra = {
+            extra: dict[str, Any] = {
                 k: details[k][row] for k in ("sigma_log", "category", "material") if k in details
             }
             if extra:
@@ -189,7 +189,7 @@ def fit_baselines(
     if not fit:
         raise ValueError("bench mass: no training view gave a usable box for the baselines")
     boxes_, cats, mats, masses = zip(*fit, strict=True)
-    box = BoxDensityBaseline.from_boxes(boxes_, masses)
+    box_density = BoxDensityBaseline.from_boxes(boxes_, masses)
     structured = StructuredBaseline.fit(boxes_, cats, mats, masses)
     test_boxes: dict[int, Any] = {}
     predictors = [
@@ -197,7 +197,9 @@ def fit_baselines(
             median, f"median of {len(objects)} training objects: {median.mass_kg:.4g} kg"
         ),
         _baseline_predictor(
-            box, f"{box.n_fit_views} training views: {box.density_kg_m3:.4g} kg/m^3 x box volume"
+            box_density,
+            f"{box_density.n_fit_views} training views: "
+            f"{box_density.density_kg_m3:.4g} kg/m^3 x box volume",
         ),
         _structured_predictor(structured, test_boxes),
     ]
@@ -298,7 +300,7 @@ def run_mass_bench(cfg: MassBenchConfig) -> dict[str, Any]:
         for p in predictors:
             _run_batch(p, idx, items)
 
-    if structured is not None:
+    if structured is not None and test_boxes is not None:
         runs = [p for p in predictors if p.kind == "estimator"]
         predictors += [q for r in runs if (q := _with_predicted_labels(structured, test_boxes, r))]
 

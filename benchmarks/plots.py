@@ -17,24 +17,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from masslift.fileio import atomic_write_bytes
+from masslift.fileio import save_figure
 
 LN2 = math.log(2.0)
-_DPI = 120
-# PNG metadata without the matplotlib version string, so figures depend only on the data.
-_PNG_METADATA = {"Software": None}
-
-
-def save_figure(fig: Figure, path: str | os.PathLike) -> Path:
-    import io
-
-    FigureCanvasAgg(fig)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=_DPI, metadata=_PNG_METADATA)
-    return atomic_write_bytes(path, buf.getvalue())
 
 
 def plot_pred_vs_true(
@@ -165,6 +152,13 @@ class PriorPoint:
             raise ValueError(f"PriorPoint {self.label!r}: prior_alde must be >= 0")
 
 
+def _alde_of(p: PriorPoint) -> float:
+    """The ALDE of a prior that gives a mass (the oracle's and noisy oracles' curve)."""
+    if p.prior_alde is None:
+        raise ValueError(f"PriorPoint {p.label!r}: a {p.kind!r} prior needs prior_alde")
+    return p.prior_alde
+
+
 def plot_success_vs_alde(
     path: str | os.PathLike,
     points: Sequence[PriorPoint],
@@ -179,7 +173,7 @@ def plot_success_vs_alde(
         raise ValueError("plot_success_vs_alde: no points")
     fig = Figure(figsize=(6.5, 4.4), layout="constrained")
     ax = fig.subplots()
-    curve = sorted((p for p in points if p.kind in ("oracle", "noisy")), key=lambda p: p.prior_alde)
+    curve = sorted((p for p in points if p.kind in ("oracle", "noisy")), key=_alde_of)
     if curve:
         x = np.array([p.prior_alde for p in curve])
         y = np.array([p.success for p in curve])
@@ -214,7 +208,7 @@ def plot_success_vs_alde(
         if p.kind in ("oracle", "noisy"):
             continue
         color = next(colors, "k")
-        err = [[p.success - p.success_lo], [p.success_hi - p.success]]
+        bar = [[p.success - p.success_lo], [p.success_hi - p.success]]
         if p.kind in MASSLESS or p.prior_alde is None:
             ax.axhspan(p.success_lo, p.success_hi, color=color, alpha=0.12)
             ax.axhline(p.success, color=color, ls=":", lw=1.2, label=p.label)
@@ -223,7 +217,7 @@ def plot_success_vs_alde(
         ax.errorbar(
             [p.prior_alde],
             [p.success],
-            yerr=err,
+            yerr=bar,
             color=color,
             marker=marker,
             ms=ms,

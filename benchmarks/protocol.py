@@ -143,13 +143,13 @@ def library_sha256(folder: Path) -> str:
 # left out of the hash at that value (so a new option does not move every protocol), hashed at
 # any other. The v1 observation's mass_prior_sigma is not read by the scripted controller at
 # grip_z 0, and one prior view is the view the protocols were measured with.
-_NEUTRAL_OPTIONS = {
+_NEUTRAL_OPTIONS: dict[str, dict[str, Any]] = {
     "env": {"prior_views": 1, "include_prior_sigma": True},
     "controller": {"grip_z": 0.0},
 }
 
 
-def _hashed(part: str, config) -> dict:
+def _hashed(part: str, config: Any) -> dict[str, Any]:
     return {k: v for k, v in asdict(config).items() if _NEUTRAL_OPTIONS[part].get(k, ...) != v}
 
 
@@ -198,7 +198,9 @@ def _build_library(lib: LibraryDef, folder: Path, workers: int) -> None:
     build_library(jobs, BuildConfig(out_root=folder, workers=workers, progress=False))
 
 
-def _prepare(proto: ProtocolDef, out: Path, workers: int):
+def _prepare(
+    proto: ProtocolDef, out: Path, workers: int
+) -> tuple[dict[str, str], dict[str, str], list[str]]:
     """Build (or reuse) the protocol's libraries under ``out/libraries``; (their hashes, the
     installed versions, what drifts from the protocol)."""
     hashes = {}
@@ -241,11 +243,13 @@ def drift(proto: ProtocolDef, hashes: Mapping[str, str], versions: Mapping[str, 
     return problems
 
 
-def _success(records: Sequence[dict]) -> dict[int, float]:
+def _success(records: Sequence[dict[str, Any]]) -> dict[int, float]:
     return {r["episode"]: float(r["success"]) for r in records if "error" not in r}
 
 
-def _stratified(runs: Sequence[dict[int, float]], rng: np.random.Generator, n: int = 2000):
+def _stratified(
+    runs: Sequence[dict[int, float]], rng: np.random.Generator, n: int = 2000
+) -> tuple[float, float, float]:
     """(mean over runs of the run means, 2.5 and 97.5 percentiles over bootstrap resamples of
     the episodes within each run)."""
     values = [np.array(list(r.values())) for r in runs]
@@ -283,8 +287,11 @@ def run_protocol(
     out: Path,
     workers: int = 2,
     progress: bool = True,
+    executor: str = "local",
+    ray_address: str | None = None,
 ) -> dict[str, Any]:
-    """Run protocol ``version`` for ``priors`` (the baselines are always included)."""
+    """Run protocol ``version`` for ``priors`` (the baselines are always included), its
+    episodes on ``executor`` (masslift.core.executor)."""
     import time
 
     from masslift.benchmarks.grasp import GraspBenchConfig, run_grasp_bench
@@ -310,6 +317,8 @@ def run_protocol(
                 test_fraction=proto.test_fraction,
                 tune_episodes=proto.tune_episodes,
                 workers=workers,
+                executor=executor,
+                ray_address=ray_address,
                 progress=progress,
             )
             result = run_grasp_bench(cfg)
@@ -359,7 +368,13 @@ def run_protocol(
     return _write(out, "protocol", {"protocol": version, "priors": specs}, results, md, t0)
 
 
-def _results(proto, problems, versions, hashes, scores) -> dict[str, Any]:
+def _results(
+    proto: ProtocolDef,
+    problems: list[str],
+    versions: Mapping[str, str],
+    hashes: Mapping[str, str],
+    scores: Mapping[str, Any],
+) -> dict[str, Any]:
     """What every protocol report records; the headline only for an official run."""
     return {
         "protocol": _record(proto),
@@ -371,7 +386,14 @@ def _results(proto, problems, versions, hashes, scores) -> dict[str, Any]:
     }
 
 
-def _write(out: Path, name: str, settings: dict, results: dict, md: list[str], t0: float):
+def _write(
+    out: Path,
+    name: str,
+    settings: dict[str, Any],
+    results: dict[str, Any],
+    md: list[str],
+    t0: float,
+) -> dict[str, Any]:
     import time
 
     from masslift.benchmarks.report import write_report
@@ -382,7 +404,7 @@ def _write(out: Path, name: str, settings: dict, results: dict, md: list[str], t
     return {"results": results, "markdown": markdown}
 
 
-def _gap(g: dict | None) -> str:
+def _gap(g: dict[str, float] | None) -> str:
     if g is None or not all(math.isfinite(g[k]) for k in ("diff", "lo", "hi")):
         return "-"
     return f"{g['diff']:+.3f} [{g['lo']:+.3f}, {g['hi']:+.3f}]"

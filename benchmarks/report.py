@@ -12,7 +12,6 @@ Every benchmark writes ``<out>/<name>.json`` and ``<out>/<name>.md`` through
 
 from __future__ import annotations
 
-import dataclasses
 import datetime as _dt
 import math
 import os
@@ -24,37 +23,9 @@ from typing import Any
 import numpy as np
 
 from masslift.core.machine import machine_info, machine_line
-from masslift.fileio import atomic_write_json, atomic_write_text
+from masslift.fileio import atomic_write_json, atomic_write_text, to_jsonable
 
 SCHEMA_VERSION = 1
-
-
-def to_jsonable(obj: Any) -> Any:
-    """Convert numpy types, dataclasses, paths and tuples to plain JSON; NaN/inf become None.
-
-    ``json.dumps`` would write NaN as a bare ``NaN`` token, which is not JSON and breaks
-    strict readers (``jq``, browsers), so missing numbers are ``null``.
-    """
-    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        return to_jsonable(dataclasses.asdict(obj))
-    if isinstance(obj, Mapping):
-        return {str(k): to_jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [to_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return to_jsonable(obj.tolist())
-    if isinstance(obj, np.bool_ | bool):
-        return bool(obj)
-    if isinstance(obj, np.integer | int):
-        return int(obj)
-    if isinstance(obj, np.floating | float):
-        value = float(obj)
-        return value if math.isfinite(value) else None
-    if isinstance(obj, Path):
-        return str(obj)
-    if obj is None or isinstance(obj, str):
-        return obj
-    raise TypeError(f"to_jsonable: cannot serialise {type(obj).__name__} value {obj!r}")
 
 
 def format_number(value: Any, digits: int = 3) -> str:

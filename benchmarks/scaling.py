@@ -45,10 +45,11 @@ def run_point(run: Path) -> dict[str, Any]:
 
 
 def _train_s(history: list[dict[str, Any]]) -> float | None:
-    """The run's training seconds; None where unknown: no timing, or a run resumed before
-    checkpoints carried the time (its ``elapsed_s`` restarted at the resume, so it drops)."""
-    times = [row.get("elapsed_s") for row in history]
-    if not times or any(t is None or not math.isfinite(t) for t in times):
+    """The run's training seconds; None where unknown: no timing, or an ``elapsed_s`` that
+    drops (a resume from a checkpoint without the time restarts it)."""
+    logged = [row.get("elapsed_s") for row in history]
+    times: list[float] = [t for t in logged if t is not None]
+    if not times or len(times) < len(logged) or not all(math.isfinite(t) for t in times):
         return None
     if any(b < a for a, b in zip(times, times[1:], strict=False)):
         return None
@@ -126,7 +127,7 @@ def _plot(path: Path, lines: dict[str, list]) -> None:
     from matplotlib.figure import Figure
     from matplotlib.ticker import NullFormatter
 
-    from masslift.benchmarks.plots import save_figure
+    from masslift.fileio import save_figure
 
     labels = {
         "train_objects": "training objects",

@@ -31,7 +31,7 @@ TRAIN_VARIANTS = ("densenet", "densenet+pointnet")
 
 @dataclass(frozen=True)
 class SpeedBenchConfig:
-    """Sizes of the speed probes (small: the whole benchmark takes a few minutes on 2 cores)."""
+    """Sizes of the speed probes (small: a quick check of every stage on 2 cores, not a study)."""
 
     out: Path
     run: Path | None = None  # checkpoint for the inference timing; None: random weights

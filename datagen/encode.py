@@ -12,7 +12,7 @@ import numpy as np
 from PIL import Image
 
 DEPTH_PNG_SCALE = 1000.0  # uint16 millimetres, the Kinect convention
-# zlib level 1: the fastest that still compresses (level 0 stores the rows raw, ~10x bigger).
+# zlib level 1: the fastest that still compresses (level 0 stores the rows uncompressed).
 PNG_COMPRESS_LEVEL = 1
 # (dtype, channels) of the images a PNG can hold: 1-bit, 8-bit grey, 8-bit RGB, 16-bit grey.
 _PNG_KINDS = {("bool", 1), ("uint8", 1), ("uint8", 3), ("uint16", 1)}

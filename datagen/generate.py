@@ -70,9 +70,9 @@ from masslift.fileio import atomic_directory, derive_seed, sha256_bytes, sha256_
 from masslift.sensor.camera import KinectCamera, RGBDFrame, RGBDRenderer, bounding_box
 from masslift.sensor.geometry import invert_pose
 
-# Changed whenever the bytes of an object folder change: meta.json records it, so a folder
-# of another format counts as unfinished and is rendered again. 8: randomisation and Kinect
-# noise by default, their draws in cameras.json.
+# Bumped whenever the bytes of an object folder change: meta.json records it, so a folder
+# of another format counts as unfinished and is rendered again. Format 8: randomisation and
+# Kinect noise on by default, their draws in cameras.json.
 FORMAT_VERSION = 8
 META_JSON = "meta.json"
 CAMERAS_JSON = "cameras.json"
@@ -130,8 +130,8 @@ class DatagenConfig:
 
     def to_json_dict(self) -> dict:
         # Through JSON: tuples become lists, as dataset.json reads back. The turns are left out
-        # where they do not apply (object views) or are the +-30 deg every tabletop dataset had
-        # before they were an option, so the datasets made before still resume.
+        # where they do not apply (object views) or are TABLE_AZIMUTHS_V1_DEG: a dataset.json
+        # without them means those turns, so such datasets keep their fingerprint and resume.
         d = {"format_version": FORMAT_VERSION, **asdict(self)}
         if self.scene != "tabletop" or tuple(self.table_azimuths_deg) == TABLE_AZIMUTHS_V1_DEG:
             d.pop("table_azimuths_deg")
@@ -384,6 +384,8 @@ def warm_up(pool: RendererPool, config: DatagenConfig) -> None:
 def _scene_views(table_top_z_m: float | None, dims_m, config: DatagenConfig) -> tuple[View, ...]:
     # The tabletop scene's views look at an object standing on the table at that height.
     if config.scene == "tabletop":
+        if table_top_z_m is None:
+            raise ValueError("tabletop views need the table top's height")
         return tabletop_views(table_top_z_m, dims_m[2], config.table_azimuths_deg)
     options = (config.view_set, config.distance_mode, config.distance_factor)
     return object_views(dims_m, *options, znear_m=config.camera.znear_m)

@@ -1,6 +1,7 @@
 """An optional Kinect v1 depth noise model (``noise="kinect_v1"``); ``"none"`` is clean depth.
 
-Applied to a clean planar depth image, in this order (facts in shared/reference/seed_notes.md):
+Applied to a clean planar depth image, in this order (facts in docs/paper_notes.md, "Kinect v1
+sensor facts"):
 1. lateral noise: every pixel reads the depth of a neighbour displaced by N(0, 0.8 px) in u and
    v (rounded to whole pixels), which frays silhouettes the way the structured-light pattern
    matching does;

@@ -237,7 +237,7 @@ def draw_view(config: RandomizeConfig, seed: int, object_id: str, view: str) -> 
                 azimuth_deg=azimuth,
                 elevation_deg=elevation,
                 temperature_k=temperature,
-                rgb=tuple(float(c) for c in rgb),
+                rgb=(float(rgb[0]), float(rgb[1]), float(rgb[2])),
                 diffuse=diffuse,
                 specular=config.light_specular_ratio * diffuse,
             )
@@ -251,8 +251,8 @@ def draw_view(config: RandomizeConfig, seed: int, object_id: str, view: str) -> 
     return ViewDraw(
         lights=tuple(lights),
         ambient=ambient,
-        camera_offset_m=tuple(float(x) for x in offset),
-        camera_rotation_axis=tuple(float(x) for x in axis),
+        camera_offset_m=(float(offset[0]), float(offset[1]), float(offset[2])),
+        camera_rotation_axis=(float(axis[0]), float(axis[1]), float(axis[2])),
         camera_rotation_deg=angle,
     )
 

@@ -23,14 +23,15 @@ import shutil
 import sys
 import time
 from collections import Counter
-from collections.abc import Callable, Iterator
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from collections.abc import Callable, Generator, Iterator
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from contextlib import closing, contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
 from masslift.assets.object_asset import ASSET_JSON, ObjectAsset
+from masslift.core.executor import check_executor, ray_session
 from masslift.datagen.generate import (
     DatagenConfig,
     RendererPool,
@@ -41,14 +42,12 @@ from masslift.datagen.generate import (
 from masslift.datagen.index import OBJECTS_DIR, build_index
 from masslift.fileio import atomic_write_json, read_json
 
-EXECUTORS = ("local", "ray")
 DATASET_JSON = "dataset.json"
 REPORT_JSON = "report.json"
 LOCK_FILE = ".lock"
 # Errors that will hit every later object too: stop instead of failing them one by one.
 FATAL_ERRNOS = {errno.ENOSPC, errno.EROFS, errno.EDQUOT, errno.EACCES, errno.EPERM}
 RASTERISER_THREADS = "0"  # workers' LP_NUM_THREADS unless the environment sets it
-LOCAL_RAY_STARTS = 3
 WORKER_DIED = "the worker process died while rendering it (killed, or crashed e.g. out of memory)"
 
 
@@ -64,12 +63,9 @@ class RunOptions:
     crash_retries: int = 1
 
     def __post_init__(self) -> None:
-        if self.executor not in EXECUTORS:
-            raise ValueError(f"executor {self.executor!r} not in {EXECUTORS}")
+        check_executor(self.executor, self.ray_address)
         if self.workers is not None and self.workers < 1:
             raise ValueError(f"workers must be >= 1, got {self.workers}")
-        if self.ray_address is not None and self.executor != "ray":
-            raise ValueError("--ray-address needs --executor ray")
 
     @property
     def n_workers(self) -> int:
@@ -127,7 +123,9 @@ def discover_objects(objects_dir: Path) -> tuple[list[ObjectAsset], list[dict]]:
     """The objects ``<id>/object.json`` under ``objects_dir``, and failures for unreadable ones."""
     if not objects_dir.is_dir():
         raise FileNotFoundError(f"{objects_dir}: object library folder not found")
-    assets, failures, seen = [], [], {}
+    assets: list[ObjectAsset] = []
+    failures: list[dict] = []
+    seen: dict[str, Path] = {}
     # Hidden folders are left out: scratch directories of unfinished writes.
     for path in sorted(objects_dir.glob(f"[!.]*/{ASSET_JSON}")):
         folder = path.parent
@@ -189,7 +187,7 @@ def remove_scratch(out_dir: Path) -> None:
 
 def _serial(
     assets: list[ObjectAsset], out_root: str, config: DatagenConfig, _options: RunOptions
-) -> Iterator[ObjectResult]:
+) -> Generator[ObjectResult, None, None]:
     try:
         warm_up(_POOL, config)
         for asset in assets:
@@ -200,20 +198,21 @@ def _serial(
 
 def _local_pool(
     assets: list[ObjectAsset], out_root: str, config: DatagenConfig, options: RunOptions
-) -> Iterator[ObjectResult]:
+) -> Generator[ObjectResult, None, None]:
     """Worker processes (spawned: a forked GL or thread state is unsafe) with crash recovery.
 
     When a worker dies, every job in flight fails with the pool and any of them may be the
     culprit. They become suspects and are rerun one at a time, so that an object that kills
     its worker again takes only itself down; it is recorded as failed after ``crash_retries``.
     """
-    pending, suspects, crashes = list(assets), [], Counter()
+    pending, suspects, crashes = list(assets), list[ObjectAsset](), Counter[str]()
     ctx = multiprocessing.get_context("spawn")
     while pending or suspects:
         pool = ProcessPoolExecutor(
             options.n_workers, ctx, initializer=_init_worker, initargs=(config,)
         )
-        in_flight, broken = {}, False
+        in_flight: dict[Future[ObjectResult], ObjectAsset] = {}
+        broken = False
         try:
             while (pending or suspects or in_flight) and not broken:
                 # Few jobs in flight, since all of them become suspects when a worker dies.
@@ -242,21 +241,12 @@ def _local_pool(
 
 def _ray(
     assets: list[ObjectAsset], out_root: str, config: DatagenConfig, options: RunOptions
-) -> Iterator[ObjectResult]:
+) -> Generator[ObjectResult, None, None]:
     """Ray tasks of a few objects each (one GL context per task); on a cluster every node needs
     masslift installed and the object and output folders at the same paths (shared storage)."""
     if not assets:
         return  # no Ray start for a run with nothing left to render
-    try:
-        import ray
-    except ImportError:
-        raise RuntimeError("--executor ray needs Ray: pip install 'masslift[ray]'") from None
-    started = not ray.is_initialized()
-    if started and options.ray_address:
-        ray.init(address=options.ray_address, log_to_driver=False)
-    elif started:
-        _start_local_ray(ray, options.n_workers)
-    try:
+    with ray_session(options.n_workers, options.ray_address) as ray:
         # A few tasks per CPU, so that objects of uneven cost still keep every CPU busy.
         n_tasks = max(1, min(len(assets), 4 * int(ray.cluster_resources().get("CPU", 1))))
         chunks = [assets[i::n_tasks] for i in range(n_tasks)]
@@ -271,28 +261,9 @@ def _ray(
                 error = f"Ray task failed: {str(e).strip().splitlines()[0][:300]}"
                 for asset in by_ref[ready[0]]:
                     yield ObjectResult(asset.id, str(asset.folder), error=error)
-    finally:
-        if started:
-            ray.shutdown()
 
 
-def _start_local_ray(ray, num_cpus: int) -> None:
-    """Start a local Ray node, trying again after a failed start: on a loaded machine a fresh
-    node can miss Ray's start-up deadlines. Nothing has been rendered yet, so no work is lost."""
-    for attempt in range(1, LOCAL_RAY_STARTS + 1):
-        try:
-            ray.init(num_cpus=num_cpus, include_dashboard=False, log_to_driver=False)
-            return
-        except Exception as e:  # Ray raises bare Exception, RuntimeError or RpcError here
-            ray.shutdown()
-            if attempt == LOCAL_RAY_STARTS:
-                raise RuntimeError(
-                    f"could not start a local Ray node in {LOCAL_RAY_STARTS} tries: {e}"
-                ) from e
-            print(f"Ray failed to start ({e}); trying again", file=sys.stderr)
-
-
-def _executor(options: RunOptions) -> Callable[..., Iterator[ObjectResult]]:
+def _executor(options: RunOptions) -> Callable[..., Generator[ObjectResult, None, None]]:
     if options.executor == "ray":
         return _ray
     in_process = options.in_process if options.in_process is not None else options.n_workers == 1

@@ -27,9 +27,10 @@ VIEW_SETS = ("paper", "turntable", "canonical")
 DISTANCE_MODES = ("bbox_diag", "max_dim")
 TURNTABLE_ELEVATION_DEG = 30.0
 # The object's turn in the tabletop views: the full circle in 72 deg steps, because the lift
-# envs draw the object's yaw from the full turn (EnvConfig.object_yaw_range_rad). The earlier
-# +-30 deg (still what the mass protocols render) left a wrench seen end-on unseen in training:
-# 4x under-estimated in the env (benchmarks/RESULTS.md, issue 19 part 4).
+# envs draw the object's yaw from the full turn (LiftConfig.object_yaw_range_rad): turns kept
+# within +-30 deg leave most sides of an object unseen in training, and a wrench seen end-on
+# in the env is then badly under-estimated (benchmarks/RESULTS.md). TABLE_AZIMUTHS_V1_DEG are
+# those +-30 deg turns, which the mass protocols render.
 TABLE_AZIMUTHS_DEG = (-144.0, -72.0, 0.0, 72.0, 144.0)
 TABLE_AZIMUTHS_V1_DEG = (-30.0, -15.0, 0.0, 15.0, 30.0)
 NEAR_MARGIN_M = 0.02  # clearance between the near clip plane and a tiny object's bounding sphere
@@ -100,8 +101,8 @@ def object_views(
         for name, (direction, up) in _CANONICAL.items():
             d = np.asarray(direction)
             elevation = math.degrees(math.asin(d[2]))
-            azimuth = math.degrees(math.atan2(d[0], -d[1])) % 360 if abs(d[2]) < 1 else 0.0
-            views.append(View(name, _pose_at(d, up, distance), azimuth, elevation, distance))
+            azimuth_deg = math.degrees(math.atan2(d[0], -d[1])) % 360 if abs(d[2]) < 1 else 0.0
+            views.append(View(name, _pose_at(d, up, distance), azimuth_deg, elevation, distance))
     return tuple(views)
 
 

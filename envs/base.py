@@ -25,11 +25,12 @@ from masslift.sensor.camera import KinectCamera, RGBDFrame, RGBDRenderer
 # Everything mj_step reads: time, qpos, qvel, act, warm start, ctrl and applied forces.
 STATE_SPEC = int(mujoco.mjtState.mjSTATE_INTEGRATION)
 # MuJoCo's state vector leaves out which trees sleep; a resting object that sleeps in one run
-# and wakes in its replay drifts by ~1e-7 m, so the sleep bookkeeping travels with the state.
+# and wakes in its replay drifts away from it, and a replay must match bit for bit, so the
+# sleep bookkeeping travels with the state.
 # A sleeping tree also keeps the smooth acceleration of its last awake step: MuJoCo (4.2 at
 # least) does not recompute it while the tree sleeps and the next mj_step carries it into qacc
-# and the warm start, so a restored env that recomputed it from the awake state diverges by
-# ~1e-13 once the object wakes.
+# and the warm start, so a restored env that recomputed it from the awake state would diverge
+# in the last bits once the object wakes.
 _SLEEP_ARRAYS = (
     "tree_asleep", "tree_awake", "body_awake", "body_awake_ind", "parent_awake_ind",
     "dof_awake_ind", "qacc_smooth",
@@ -56,7 +57,7 @@ class MujocoSceneEnv(gymnasium.Env):
         self._cache = SceneCache(config.model_cache_size, config.max_grip_force_n, self.cameras)
         self._scene: Scene | None = None
         self._renderers: dict[str, RGBDRenderer] = {}
-        self._viewer = None
+        self._viewer: Any = None  # mujoco.viewer.Handle, opened by the first human render
 
     # -- the current scene ---------------------------------------------------------------
     @property
@@ -228,8 +229,16 @@ class MujocoSceneEnv(gymnasium.Env):
         }
 
     def __setstate__(self, pickled: dict[str, Any]) -> None:
-        self.__init__(**pickled["init_kwargs"])
+        type(self).__init__(self, **pickled["init_kwargs"])
         self._np_random = pickled["np_random"]
         self._np_random_seed = pickled["np_random_seed"]
         if pickled["state"] is not None:
             self.set_state(pickled["state"])
+
+
+def unwrap_scene_env(env: gymnasium.Env) -> MujocoSceneEnv:
+    """``env.unwrapped``, checked to be a masslift env (with ``config``, ``asset``, ...)."""
+    base = env.unwrapped
+    if not isinstance(base, MujocoSceneEnv):
+        raise TypeError(f"{type(base).__name__} is not a masslift env (MujocoSceneEnv)")
+    return base

@@ -18,6 +18,7 @@ reported too because a shared machine's load inflates wall time.
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import subprocess
@@ -36,7 +37,7 @@ TARGET_STATE_STEPS_PER_S = 1500.0
 
 
 def _pinned() -> Callable[[], None]:
-    """Pin to the current core; returns the function restoring the old affinity."""
+    """Pin to the current core; returns the function restoring the caller's affinity."""
     if not hasattr(os, "sched_setaffinity"):
         return lambda: None
     old = os.sched_getaffinity(0)
@@ -163,6 +164,7 @@ def run_benchmark(
     import gymnasium
 
     import masslift.envs  # noqa: F401 - registers the ids
+    from masslift.envs.base import unwrap_scene_env
 
     if steps < 1 or n_objects < 1:
         raise ValueError(f"bench env: steps ({steps}) and n_objects ({n_objects}) must be >= 1")
@@ -178,7 +180,7 @@ def run_benchmark(
             # Warm-up: compile every object's scene once, outside the timings.
             for a in assets:
                 state.reset(seed=seed, options={"object_id": a.id})
-            substeps = state.unwrapped.config.substeps
+            substeps = unwrap_scene_env(state).config.substeps
             controls: list[tuple[np.ndarray, np.ndarray]] = []
 
             def one_episode() -> int:
@@ -198,7 +200,7 @@ def run_benchmark(
             ]
             for mode, fn, per_env_step in runs:
                 done, wall, cpu = _timed(fn)
-                row = {
+                row: dict[str, Any] = {
                     "mode": mode,
                     "steps": done // per_env_step,
                     "steps_per_s": done / per_env_step / wall,
@@ -223,7 +225,7 @@ def run_benchmark(
                     disable_env_checker=True,
                 )
                 env.reset(seed=seed)  # GL context and scene upload outside the timing
-                done, wall, cpu = _timed(lambda env=env: _random_steps(env, rgbd_steps, seed))
+                done, wall, cpu = _timed(functools.partial(_random_steps, env, rgbd_steps, seed))
                 modes.append(
                     {
                         "mode": f"rgbd {width}x{height}, random actions",

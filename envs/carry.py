@@ -35,10 +35,12 @@ not crushed, not dropped (lost from the grasp before the fingers opened) and
 when the object leaves the table.
 
 ## Version History
-- v0 and v1: the finger drive fixed in place, as MassLift's (see ``lift.py``).
-- v1: adds ``mass_prior_sigma`` (the prior's uncertainty, as in MassLift-v1) to the observation
-  and ``mass_prior_sigma_log`` to ``info``; otherwise as v0. ``MassCarry-v1``; the class default.
-- v0: initial version (``include_prior_sigma=False``). ``MassCarry-v0``.
+- v0 and v1 share MassLift's finger drive (see ``lift.py``).
+- v1: the observation adds ``mass_prior_sigma`` (the prior's uncertainty, as in MassLift-v1)
+  and ``info`` adds ``mass_prior_sigma_log``; otherwise as v0. ``MassCarry-v1``; the class
+  default.
+- v0: the observation without ``mass_prior_sigma`` (``include_prior_sigma=False``).
+  ``MassCarry-v0``.
 """
 
 from __future__ import annotations
@@ -69,7 +71,8 @@ class CarryConfig(LiftConfig):
     # At rest on the table: origin within this of its rest height, slower than rest_speed_m_s.
     place_height_tolerance_m: float = 0.01
     rest_speed_m_s: float = 0.05
-    # 5 s: the carry controller at 2.5 m/s^2 makes it in 4.4 s at most; 1 m/s^2 does not.
+    # 5 s: the carry controller at 2.5 m/s^2 makes it with time to spare; at 1 m/s^2 it does
+    # not, so a carry must be brisk.
     time_limit_s: float = 5.0
 
     def __post_init__(self) -> None:
@@ -101,6 +104,8 @@ class Placement:
 class MassCarryEnv(GraspTaskEnv):
     """The carry task; see the module docstring for spaces, rewards and success."""
 
+    config: CarryConfig  # checked in __init__
+
     def __init__(self, objects=None, prior="oracle", *, config=None, render_mode=None, **kw):
         super().__init__(
             objects, prior, config=config or CarryConfig(), render_mode=render_mode, **kw
@@ -115,7 +120,7 @@ class MassCarryEnv(GraspTaskEnv):
 
     def _task_reset(self, rng: np.random.Generator) -> None:
         cfg = self.config
-        start = self._measurement.object_pos_m
+        start = self.measurement.object_pos_m
         for _ in range(DIRECTION_DRAWS):
             phi = rng.uniform(-math.pi, math.pi)
             xy = start[:2] + cfg.carry_distance_m * np.array([math.cos(phi), math.sin(phi)])
@@ -152,12 +157,19 @@ class MassCarryEnv(GraspTaskEnv):
         in_time = p.placed and p.time_to_place_s <= cfg.time_limit_s + 1e-9
         return {
             "success": bool(in_time and not self._progress.crushed and not p.dropped),
+            # The carry ends with the fingers open: grasped is whether it was ever lifted off
+            # in a grasp.
+            "grasped": self._progress.lifted_off,
             "placed": p.placed,
             "dropped": p.dropped,
             "released": p.released,
             "time_to_place_s": p.time_to_place_s,
             "target_distance_m": math.dist(m.object_pos_m[:2], self._target_m[:2]),
         }
+
+    def _failure_cause(self, ev: dict[str, Any]) -> str:
+        cause = super()._failure_cause(ev)
+        return "not placed in time" if cause == "grasped, not held" else cause
 
     def _task_obs(self) -> dict[str, np.ndarray]:
         return {"target_pos_m": self._target_m.astype(np.float32)}

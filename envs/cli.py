@@ -10,6 +10,8 @@ import json
 import sys
 from pathlib import Path
 
+from masslift.core.executor import add_executor_args
+
 
 def _controller_args(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("scripted controller (F = s m (g + a) / (2 mu))")
@@ -34,7 +36,7 @@ def video_args(p: argparse.ArgumentParser) -> None:
 
 
 def _controller_config(args, task: str = "lift"):
-    from masslift.envs.rollout import task_parts
+    from masslift.envs.episodes import task_parts
 
     given = {
         "safety_factor": args.safety_factor,
@@ -67,6 +69,7 @@ def register(subparsers) -> None:
     p.add_argument("--episodes", type=int, default=0, help="number of episodes (0: one/object)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=1, help="worker processes")
+    add_executor_args(p)
     p.add_argument("--out", type=Path, help="folder for episodes/ and rollout.json (resumable)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -110,6 +113,8 @@ def _rollout(args) -> int:
         episodes=args.episodes,
         seed=args.seed,
         workers=args.workers,
+        executor=args.executor,
+        ray_address=args.ray_address,
         out=args.out,
         controller=_controller_config(args, args.task),
         video=args.video,

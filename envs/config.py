@@ -1,6 +1,6 @@
 """Configuration of the MassLift environment: frozen, validated dataclasses.
 
-``gymnasium.make("MassLift-v0", ...)`` and the CLI only fill these; every default carries the
+``gymnasium.make("MassLift-v1", ...)`` and the CLI only fill these; every default carries the
 reason it was chosen. Ranges are ``(low, high)`` tuples.
 """
 
@@ -70,7 +70,7 @@ class LiftConfig:
     reward_weights: RewardWeights = field(default_factory=RewardWeights)
     # 25 Hz is the usual manipulation control rate; 20 physics steps of 2 ms each.
     control_hz: float = 25.0
-    # Task: lift 10 cm and hold 2 s (the issue).
+    # Task: lift 10 cm and hold 2 s (the benchmark's task definition).
     lift_height_m: float = 0.10
     hold_time_s: float = 2.0
     # Gripper: 150 N covers 5 kg objects at friction 0.3 (needs ~90 N per finger) with margin.
@@ -81,7 +81,7 @@ class LiftConfig:
     # The servo target may lead the measured position by this much; beyond it a blocked gripper
     # would wind up its target and push with full force.
     max_target_lead_m: float = 0.03
-    # A squeeze counts as a grasp only above this force per finger (contact noise is ~1e-6 N).
+    # A squeeze counts as a grasp only above this force per finger (far above contact noise).
     grasp_force_threshold_n: float = 0.01
     # Slipped: the object moved this far relative to the pinch point after lift-off, or the
     # grasp was lost for this many control steps in a row (one step is contact noise).

@@ -10,7 +10,7 @@ Risk-aware grip (``ControllerConfig.grip_z``): the prior is a log-normal belief,
 m_prior, sigma^2) with sigma the observation's ``mass_prior_sigma`` (0 in the v0 envs, which
 lack it), and the controller grips for its quantile ``m_hat = m_prior exp(z sigma)``: z standard
 deviations heavier than the prior. z = 0 is the plain prior; unlike a larger ``s``, the margin
-grows only where the prior is unsure, so a certain prior (oracle) is gripped as before.
+grows only where the prior is unsure, so a certain prior (oracle) is gripped as with z = 0.
 
 It reads the observation (proprioception, the prior and the privileged object box and pose)
 and, when ``reset`` is given the episode's asset, that asset's collision pieces, where it plans
@@ -72,8 +72,9 @@ class ControllerConfig:
     friction_guess: float = 0.4
     # r: the pads' effective arm against twisting about the closing axis. A pinch a distance d
     # from the centre of mass carries the torque m g d as well as the weight; by the combined
-    # friction limit the force grows by sqrt(1 + (d / r)^2). 2 cm: a 1.8 kg cast-iron pan
-    # pinched 4.2 cm off its centre of mass slipped at 46 N and held at 69 N.
+    # friction limit the force grows by sqrt(1 + (d / r)^2). 2 cm: the arm at which the grip
+    # holds a heavy cast-iron pan pinched well off its centre of mass, which slips without the
+    # torque term.
     torsion_arm_m: float = 0.02
     # Below this the grasp would not register (LiftConfig.grasp_force_threshold_n = 0.01 N).
     min_grip_force_n: float = 0.05
@@ -88,7 +89,7 @@ class ControllerConfig:
     hover_clearance_m: float = 0.03  # fingertips above the object's top while approaching
     top_margin_m: float = 0.01  # palm underside above the object's top at the grasp
     # Fingertips above the table at the grasp: low enough to pinch a 1.5 mm knife blade lying
-    # flat (at 3 mm the pads closed over it), high enough not to drag on the table.
+    # flat (pads a few mm higher close over it), high enough not to drag on the table.
     fingertip_clearance_m: float = 0.0005
     pos_tolerance_m: float = 0.004
     yaw_tolerance_rad: float = 0.05
@@ -232,6 +233,12 @@ class ScriptedLiftController:
         self.phase = phase
         self._phase_steps = 0
 
+    def _planned_goal(self) -> np.ndarray:
+        """The gripper's goal (4,), which the first observation's plan set."""
+        if self._goal is None:
+            raise RuntimeError("the controller has no plan yet: call it with an observation")
+        return self._goal
+
     def __call__(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         """The action (5,) float32 for ``obs``; advances the controller's phase."""
         cfg, env_cfg = self.config, self.env_config
@@ -240,7 +247,7 @@ class ScriptedLiftController:
         pos = obs["gripper_pos_m"].astype(float)
         yaw = float(obs["gripper_yaw_rad"][0])
         width = float(obs["finger_width_m"][0])
-        goal = self._goal
+        goal = self._planned_goal()
         max_force = env_cfg.max_grip_force_n
         touch = min(self.grip_force_n, cfg.touch_force_n)
         grip = OPEN_COMMAND
@@ -294,7 +301,7 @@ class ScriptedLiftController:
 
 
 def carry_controller_config(**overrides) -> ControllerConfig:
-    """The carry's defaults: a brisk 2.5 m/s^2 and 0.6 m/s that make MassCarry's 6 s with time to
+    """The carry's defaults: a brisk 2.5 m/s^2 and 0.6 m/s that make MassCarry's 5 s with time to
     spare (the lift's gentle 0.5 m/s^2 would not), and a 12 cm lift that clears the table."""
     return replace(
         ControllerConfig(lift_accel_m_s2=2.5, lift_speed_m_s=0.6, lift_m=0.12), **overrides
@@ -338,7 +345,7 @@ class ScriptedCarryController(ScriptedLiftController):
             action = super().__call__(obs)
             if self.phase < Phase.TRANSPORT:
                 return action
-        cfg, env_cfg, goal = self.config, self.env_config, self._goal
+        cfg, env_cfg, goal = self.config, self.env_config, self._planned_goal()
         dt = env_cfg.control_dt_s
         grip = self.grip_force_n / env_cfg.max_grip_force_n
         self._phase_steps += 1

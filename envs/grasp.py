@@ -64,7 +64,7 @@ def _split_like(space: spaces.Dict, parts: dict[str, Any]) -> dict[str, np.ndarr
     obs, offset = {}, 0
     for key, value in zip(parts, values, strict=True):
         shape = space[key].shape
-        if value.size != math.prod(shape):
+        if shape is None or value.size != math.prod(shape):
             raise RuntimeError(f"observation {key!r}: {value.size} values for shape {shape}")
         obs[key] = flat[offset : offset + value.size].reshape(shape)
         offset += value.size
@@ -112,6 +112,13 @@ class GraspTaskEnv(MujocoSceneEnv):
         self.control_observer: Callable[[dict[str, Any], bool], None] | None = None
 
     @property
+    def measurement(self) -> Measurement:
+        """What the sensors report now (set by reset and every control step)."""
+        if self._measurement is None:
+            raise RuntimeError("call reset() before using the environment")
+        return self._measurement
+
+    @property
     def grip_command_n(self) -> float:
         """The finger force commanded now (N); 0 while the command opens the fingers."""
         return max(self._grip_command, 0.0) * self.config.max_grip_force_n
@@ -129,7 +136,7 @@ class GraspTaskEnv(MujocoSceneEnv):
         # Finite bounds, generous enough for anything short of a diverged simulation (which
         # raises): positions within 2 m of the table centre, a thrown object's speeds.
         f_max = cfg.max_grip_force_n
-        obs = {
+        obs: dict[str, spaces.Space] = {
             "gripper_pos_m": _box((3,), -POS_BOUND_M, POS_BOUND_M),
             "gripper_vel_m_s": _box((3,), -VEL_BOUND_M_S, VEL_BOUND_M_S),
             "gripper_yaw_rad": _box((1,), -math.pi, math.pi),
@@ -286,7 +293,8 @@ class GraspTaskEnv(MujocoSceneEnv):
         """The episode's outcome so far; reward, ``info`` and the benchmarks read this dict.
 
         The grasp entries are the lift's (``progress.py``); a task's ``_task_evaluate`` may
-        add entries and redefine ``success``."""
+        add entries and redefine ``success`` and ``grasped``. ``failure_cause`` (None on
+        success) is the task's ``_failure_cause``: the one classification reports count."""
         m, p, cfg = self._measurement, self._progress, self.config
         if m is None:
             raise RuntimeError("call reset() before evaluate()")
@@ -295,7 +303,7 @@ class GraspTaskEnv(MujocoSceneEnv):
         thr = cfg.grasp_force_threshold_n
         com = scene.views.xipos[idx.object_body].copy()
         com[2] -= idx.table_z_m
-        return {
+        ev = {
             "success": p.success,
             "grasped": m.squeeze_force_n > thr,
             "lifted": m.height_m >= cfg.lift_height_m,
@@ -320,6 +328,8 @@ class GraspTaskEnv(MujocoSceneEnv):
             "mass_prior_sigma_log": math.nan if self._prior is None else self._prior.sigma_log,
             "prior": self.prior.spec(),
         } | self._task_evaluate(m)
+        ev["failure_cause"] = None if ev["success"] else self._failure_cause(ev)
+        return ev
 
     def _get_rew(self, ev: dict[str, Any]) -> tuple[float, dict[str, float]]:
         """(total, terms) with total == sum(terms.values()): the shared dense terms (reach,
@@ -360,7 +370,7 @@ class GraspTaskEnv(MujocoSceneEnv):
         """Smooth in each finger's force and scale-free across objects: 0.76 per finger at the
         force that just holds the object's weight, m g / (2 mu)."""
         hold_n = ev["object_mass_kg"] * GRAVITY_M_S2 / (2.0 * ev["object_friction"])
-        m = self._measurement
+        m = self.measurement
         return 0.5 * (math.tanh(m.left_force_n / hold_n) + math.tanh(m.right_force_n / hold_n))
 
     # -- task hooks ----------------------------------------------------------------------------
@@ -378,6 +388,15 @@ class GraspTaskEnv(MujocoSceneEnv):
     def _task_evaluate(self, m: Measurement) -> dict[str, Any]:
         """Entries ``evaluate()`` adds or overrides for the task."""
         return {}
+
+    def _failure_cause(self, ev: dict[str, Any]) -> str:
+        """Why an unsuccessful episode failed (so far), in the order that decides it: a crushed
+        object may also have slipped, and crushing is the cause."""
+        if ev["crushed"]:
+            return "crushed"
+        if ev["slipped"]:
+            return "slipped"
+        return "grasped, not held" if ev["grasped"] else "not grasped"
 
     def _task_obs(self) -> dict[str, np.ndarray]:
         """The task's observation entries (fresh arrays)."""
@@ -399,7 +418,9 @@ class GraspTaskEnv(MujocoSceneEnv):
         prior = self._prior
         valid = prior is not None
         log_mass = (
-            min(max(math.log(prior.mass_kg), -LOG_MASS_BOUND), LOG_MASS_BOUND) if valid else 0.0
+            min(max(math.log(prior.mass_kg), -LOG_MASS_BOUND), LOG_MASS_BOUND)
+            if prior is not None
+            else 0.0
         )
         parts = {
             "gripper_pos_m": gq[:3],
@@ -409,7 +430,7 @@ class GraspTaskEnv(MujocoSceneEnv):
             "finger_width_m": self._finger_width_m(),
             "finger_force_n": (
                 data.actuator_force[idx.grip_actuator],
-                self._measurement.squeeze_force_n,
+                self.measurement.squeeze_force_n,
             ),
             "mass_prior": log_mass,
             "mass_prior_valid": float(valid),
@@ -417,7 +438,7 @@ class GraspTaskEnv(MujocoSceneEnv):
         if cfg.include_prior_sigma:
             # 0 without a prior and when the prior gives no sigma (NaN > 0 is False);
             # info["mass_prior_sigma_log"] tells an unknown sigma (NaN) from a certain prior.
-            sigma = prior.sigma_log if valid and prior.sigma_log > 0 else 0.0
+            sigma = prior.sigma_log if prior is not None and prior.sigma_log > 0 else 0.0
             parts["mass_prior_sigma"] = min(sigma, SIGMA_LOG_BOUND)
         if cfg.privileged:
             q, v = idx.object_qpos, idx.object_dof

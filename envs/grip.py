@@ -29,17 +29,14 @@ asks whether a prior helps a policy that does not see the object's true box.
 MassLift's ``evaluate()["success"]`` at the end of the scripted lift and hold.
 
 ## Version History
-- v0 and v1: the finger drive fixed in place, as MassLift's (see ``lift.py``); the scripted
-  close runs at 2 N, where the old drive worked.
-- v1: adds ``mass_prior_sigma`` (as MassLift-v1) to the observation and
-  ``mass_prior_sigma_log`` to ``info``. Also records a change that landed in v0 without a
-  version bump: the scripted approach plans the pinch on the object's collision pieces
-  (``pinch.py``, where both pads face its outline, and grips for the torque of a pinch off the
-  centre of mass) instead of pinching at the centre of mass. Results of v0 runs made before
-  that change are not comparable with later ones. ``MassLiftGrip-v1``; the class default.
-  The ``policy_privileged`` option (default True, the observation above) came later, to both
-  versions; it changes nothing unless set.
-- v0: initial version (``include_prior_sigma=False``). ``MassLiftGrip-v0``.
+- v0 and v1 share MassLift's finger drive (see ``lift.py``; the scripted close runs at 2 N) and
+  the scripted approach, which plans the pinch on the object's collision pieces (``pinch.py``:
+  where both pads face its outline, gripping for the torque of a pinch off the centre of mass).
+  Both take ``policy_privileged`` (default True, the observation above).
+- v1: the observation adds ``mass_prior_sigma`` (as MassLift-v1) and ``info`` adds
+  ``mass_prior_sigma_log``. ``MassLiftGrip-v1``; the class default.
+- v0: the observation without ``mass_prior_sigma`` (``include_prior_sigma=False``).
+  ``MassLiftGrip-v0``.
 """
 
 from __future__ import annotations
@@ -71,7 +68,7 @@ class MassLiftGripEnv(MassLiftEnv):
         self.policy_privileged = policy_privileged
         if not policy_privileged:
             self.observation_space = spaces.Dict(
-                {k: v for k, v in self.observation_space.items() if k not in PRIVILEGED_KEYS}
+                {k: v for k, v in self._full_obs_space.items() if k not in PRIVILEGED_KEYS}
             )
         self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
         self.controller_config = controller or ControllerConfig()
@@ -131,6 +128,8 @@ class MassLiftGripEnv(MassLiftEnv):
         """The scripted controller from the decision observation for at most ``max_steps``
         control steps: (the last observation, whether the episode is over). It is over on
         termination, at the scripted episode's ``INNER_STEPS`` and when ``_settled``."""
+        if self._obs is None:
+            raise RuntimeError("call reset() before step()")
         obs, over = self._obs, False
         for _ in range(max_steps):
             if over or self._steps >= INNER_STEPS:

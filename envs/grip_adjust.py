@@ -38,9 +38,8 @@ the object slips (a slip is final: success needs the hold without one), when it 
 and at the end of the scripted episode (200 control steps from the reset, as MassLiftGrip).
 
 ## Version History
-- v1: initial version, with MassLift-v1's observation (``mass_prior_sigma`` included); there is
-  no v0. ``MassLiftGripAdjust-v1``. The finger drive was later fixed in place, as MassLift's
-  (see ``lift.py``).
+- v1: MassLift-v1's observation (``mass_prior_sigma`` included) and MassLift's finger drive
+  (see ``lift.py``); there is no v0. ``MassLiftGripAdjust-v1``.
 """
 
 from __future__ import annotations

@@ -78,21 +78,18 @@ definition. The episode terminates on success, on crushing and when the object l
 the registered ids truncate it after 200 steps (8 s).
 
 ## Version History
-- v0 and v1, fixed in place before the first release: the finger drive. It was a velocity servo
-  whose force limit the env set per step, and MuJoCo's implicit solve mis-integrated it while
-  the force sat at that limit: in free air the fingers stalled at 9-30 N and shut at 1.6-4.7 m/s
-  at 75-150 N. It is now a motor with back-EMF damping (``assets/scene/gripper.xml``): the same
-  speed for every force. The scripted controller closes at 2 N, where the old drive worked, so
-  its results stand; policies that closed harder (the full-control RL runs before this fix)
-  were held back by it, and their results are not comparable with later ones.
-- v1: adds ``mass_prior_sigma`` (oracle 0, ``noisy:S`` S, ``constant`` the spread of the
-  training masses, an estimator its own prediction; see ``priors.py``) and ``info`` adds
-  ``mass_prior_sigma_log``; dynamics, rewards and success as v0 (``reward_mode="staged"``
-  came later, as an option: the default reward is unchanged). ``MassLift-v1``,
-  ``MassLiftSparse-v1``, ``MassLiftRGBD-v1``, ``MassLiftRGBD640-v1``; the class default.
-- v0: initial version (``include_prior_sigma=False``: the observation without
-  ``mass_prior_sigma``). ``MassLift-v0``, ``MassLiftSparse-v0``, ``MassLiftRGBD-v0``,
-  ``MassLiftRGBD640-v0``.
+- v0 and v1 share the finger drive: a motor with back-EMF damping (``assets/scene/gripper.xml``),
+  so the fingers close at the same speed whatever the commanded force (MuJoCo's implicit solve
+  mis-integrates a velocity servo whose force limit is set per step while the force sits at
+  that limit). The scripted controller closes at 2 N.
+- v1: the observation adds ``mass_prior_sigma`` (oracle 0, ``noisy:S`` S, ``constant`` the
+  spread of the training masses, an estimator its own prediction; see ``priors.py``) and
+  ``info`` adds ``mass_prior_sigma_log``; dynamics, rewards and success as v0. Both versions
+  take ``reward_mode="staged"`` as an option; the default reward is ``"dense"``.
+  ``MassLift-v1``, ``MassLiftSparse-v1``, ``MassLiftRGBD-v1``, ``MassLiftRGBD640-v1``; the
+  class default.
+- v0: the observation without ``mass_prior_sigma`` (``include_prior_sigma=False``).
+  ``MassLift-v0``, ``MassLiftSparse-v0``, ``MassLiftRGBD-v0``, ``MassLiftRGBD640-v0``.
 """
 
 from __future__ import annotations

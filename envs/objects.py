@@ -1,6 +1,6 @@
 """Where the environment's objects come from: a list, a library folder or a sampler.
 
-``objects=`` of ``gymnasium.make("MassLift-v0", objects=...)`` accepts
+``objects=`` of ``gymnasium.make("MassLift-v1", objects=...)`` accepts
 - a sequence of ``ObjectAsset`` (or of object folder paths),
 - a library folder (``load_library``: one ``<id>/object.json`` sub-folder per object),
 - a callable ``sampler(np_random) -> ObjectAsset``, called once per reset;
@@ -38,7 +38,7 @@ class ProceduralSampler:
     """Procedural object ``index``, drawn uniformly from ``[0, count)``, built on first use.
 
     Deterministic: the object of an index depends only on (``seed``, index), and the index on
-    the env's generator. Building takes a fraction of a second; the folder is reused.
+    the env's generator. An object is built once; later episodes reuse its folder.
     """
 
     seed: int = 0

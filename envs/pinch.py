@@ -34,7 +34,12 @@ def _pieces(root: str, files: tuple[str, ...]) -> tuple[trimesh.Trimesh, ...]:
     """Each convex collision piece as a closed hull, object frame; loaded once per asset, not
     on every episode's reset."""
     meshes = (trimesh.load(Path(root) / f, force="mesh", process=False) for f in files)
-    return tuple(trimesh.convex.convex_hull(m.vertices) for m in meshes if len(m.vertices) >= 4)
+    # force="mesh" always gives a Trimesh; the isinstance is for the type checker.
+    return tuple(
+        trimesh.convex.convex_hull(m.vertices)
+        for m in meshes
+        if isinstance(m, trimesh.Trimesh) and len(m.vertices) >= 4
+    )
 
 
 def _outline(pieces, z_min: float, along: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

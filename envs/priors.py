@@ -1,44 +1,47 @@
-"""Mass priors: what the robot believes the object weighs before it touches it.
+"""Mass priors: what the robot believes the object weighs before it touches it, and the one
+grammar that names them.
 
 A prior is asked once per episode, at reset, after the object has settled on the table. It may
-use the object's record (the oracles), nothing (constant, none), or the robot's Kinect views
-(``EstimatorPrior``, which renders the scene exactly as a robot camera would see it and runs the
-trained estimator). Its answer is a ``MassEstimate``: the mass and ``sigma_log``, the standard
-deviation of ln(mass) the prior believes it has (NaN: the prior does not say). It goes into the
-observation (``mass_prior`` in log-kg with a ``mass_prior_valid`` flag, and in the v1 envs
-``mass_prior_sigma``) and into ``info``.
+use the object's record (the oracles), nothing (constant, none), a file (csv) or the robot's
+Kinect views (``view_priors``: a trained estimator or one of your own). Its answer is a
+``MassEstimate``: the mass and ``sigma_log``, the standard deviation of ln(mass) the prior
+believes it has (NaN: the prior does not say). It goes into the observation (``mass_prior`` in
+log-kg with a ``mass_prior_valid`` flag, and in the v1 envs ``mass_prior_sigma``) and into
+``info``.
 
-Per prior, ``sigma_log`` is: ``oracle`` 0; ``noisy:S`` S; ``constant:KG:S`` S (``constant``
-alone, in the CLIs: the spread of the training masses, ``mass_spread_log``; ``constant:KG``:
-unknown); ``estimator`` / ``python`` the estimator's (fused over ``prior_views`` views; unknown
-for an estimator that returns a plain mass); ``csv`` the optional ``sigma_log`` column; ``none``
-gives no estimate at all.
+The grammar (``PRIOR_SPECS``), parsed here and nowhere else:
 
-``make_prior`` turns the strings used by the CLI and ``gymnasium.make(prior=...)`` into priors:
-``none``, ``oracle``, ``noisy:SIGMA_LOG``, ``constant:MASS_KG[:SIGMA_LOG]``,
-``estimator:CHECKPOINT`` (a checkpoint file or a ``masslift train`` run folder), and two ways to
-plug in an estimator of your own: ``python:MODULE:FACTORY`` (``MODULE`` a module name or a
-``.py`` file; ``FACTORY()`` returns an object following ``MassEstimatorLike``) and ``csv:PATH``
-(masses predicted elsewhere, a row per object: ``object_id,mass_kg[,sigma_log]``).
+| spec | the env's prior | the controller | sigma_log |
+|---|---|---|---|
+| ``oracle`` | the true mass | from the prior | 0 |
+| ``none`` | no prior | its maximum force | - |
+| ``noisy:S`` | true mass x exp(S N(0, 1)) | from the prior | S |
+| ``constant[:KG[:S]]`` | KG for every object; bare: the training objects' median (``ObjectSplit``) | from the prior | S (bare: their spread); unknown without S |
+| ``fixed:N[@A]`` | no prior | squeezes N newtons (moves at A m/s^2) | - |
+| ``fixed:best`` | no prior | the fixed force that does best on the training objects (``bench grasp`` tunes it) | - |
+| ``estimator:RUN`` | a ``masslift train`` checkpoint or run folder on the robot's view | from the prior | the estimator's |
+| ``python:MODULE:FACTORY`` | ``FACTORY()``, a ``MassEstimatorLike``, on the robot's view | from the prior | its own, if it returns one |
+| ``csv:PATH`` | rows ``object_id,mass_kg[,sigma_log]`` | from the prior | the column's |
+
+``parse_prior`` turns a spec into a ``PriorChoice`` (the env's prior spec, the controller's
+overrides, the label of the reports and a fingerprint); ``make_prior`` builds the env's
+``MassPrior`` from an env spec (what ``gymnasium.make(prior=...)`` takes).
 """
 
 from __future__ import annotations
 
 import csv
 import hashlib
-import importlib
-import importlib.util
 import math
 from abc import ABC, abstractmethod
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
 from masslift.assets.object_asset import ObjectAsset
-from masslift.core.fusion import MassEstimate, fuse_views
+from masslift.core.fusion import MassEstimate
 from masslift.sensor.camera import RGBDFrame
 
 
@@ -68,7 +71,7 @@ def _check_sigma_log(sigma_log: float, who: str) -> float:
 
 
 def checked_estimate(
-    mass_kg: float, sigma_log: float, source: str, about: str = ""
+    mass_kg: float | np.ndarray, sigma_log: float | np.ndarray, source: str, about: str = ""
 ) -> MassEstimate:
     """A ``MassEstimate`` of floats from what ``source`` computed (``about``: e.g. " for
     'mug_3'"); RuntimeError "``source`` returned ..." unless the mass is positive and finite
@@ -166,188 +169,6 @@ class ConstantPrior(MassPrior):
         return f"constant:{self.mass_kg!r}{sigma}"
 
 
-@runtime_checkable
-class MassEstimatorLike(Protocol):
-    """What a visual mass estimator plugged in as a prior provides; ``MassEstimator`` is one.
-
-    ``predict`` gets one 640 x 480 Kinect view: ``rgb`` (H, W, 3) uint8, ``depth_m`` (H, W)
-    float32 planar depth in metres (0 = no return), ``K`` (3, 3) intrinsics in pixels and
-    ``mask`` (H, W) bool, the object's pixels (outside it: white RGB, zero depth). It returns the
-    mass in kg: a float, or any object with a ``mass_kg`` attribute and optionally a
-    ``sigma_log`` one (``MassEstimate``: the standard deviation of ln mass; missing or NaN:
-    unknown).
-    """
-
-    def predict(
-        self, rgb: np.ndarray, depth_m: np.ndarray, K: np.ndarray, mask: np.ndarray
-    ) -> Any: ...
-
-
-def isolated(frame: RGBDFrame) -> tuple[np.ndarray, np.ndarray]:
-    """(rgb (H, W, 3) uint8, depth_m (H, W) float32), new arrays: the object's pixels kept, the
-    rest set to the dataset's background (white, no depth), as a robot's segmentation would."""
-    rgb = np.where(frame.mask[..., None], frame.rgb, np.uint8(255))
-    depth_m = np.where(frame.mask, frame.depth_m, np.float32(0.0))
-    return rgb, depth_m
-
-
-def _scalar(value: Any) -> float:
-    """A float from a number or a one-element array; TypeError or ValueError otherwise."""
-    return float(np.asarray(value, dtype=np.float64).reshape(()))
-
-
-def _estimate_from_prediction(result: Any, who: str, object_id: str) -> MassEstimate:
-    """The ``MassEstimate`` (sigma NaN when not given) of a ``predict`` result: a float, or an
-    object with ``mass_kg`` and optionally ``sigma_log``; RuntimeError naming what came back
-    otherwise."""
-    try:
-        mass_kg = _scalar(getattr(result, "mass_kg", result))
-        sigma = getattr(result, "sigma_log", None)
-        sigma_log = math.nan if sigma is None else _scalar(sigma)
-    except (TypeError, ValueError):
-        raise RuntimeError(
-            f"{who}: predict returned {result!r} ({type(result).__name__}) for {object_id!r}; "
-            "expected a mass in kg (a float, or an object with a mass_kg attribute)"
-        ) from None
-    return checked_estimate(mass_kg, sigma_log, f"{who}: estimator", f" for {object_id!r}")
-
-
-class ViewPrior(MassPrior):
-    """A prior that runs a ``MassEstimatorLike`` on the robot's Kinect views at reset, one
-    ``predict`` per view (``ctx.views`` of them, fused by ``fuse_views``; one view is returned
-    as the estimator gave it); a subclass says where its estimator comes from (``estimator``)
-    and how it rebuilds (``spec``)."""
-
-    isolate: bool = True
-
-    @property
-    @abstractmethod
-    def estimator(self) -> MassEstimatorLike:
-        """The estimator, built on first use in this process."""
-
-    def estimate(self, ctx: PriorContext) -> MassEstimate:
-        estimator = self.estimator  # loaded on first use (torch is imported only then)
-        who = type(self).__name__
-        views = []
-        for view in range(ctx.views):
-            frame = ctx.observe(view)
-            if not frame.mask.any():
-                raise RuntimeError(
-                    f"{who}: object {ctx.asset.id!r} is not visible from the Kinect (view {view})"
-                )
-            rgb, depth_m = isolated(frame) if self.isolate else (frame.rgb, frame.depth_m)
-            result = estimator.predict(rgb, depth_m, frame.K, frame.mask)
-            views.append(_estimate_from_prediction(result, who, ctx.asset.id))
-        if len(views) == 1:
-            return views[0]
-        return fuse_views(
-            np.array([v.mass_kg for v in views]), np.array([v.sigma_log for v in views])
-        )
-
-
-class EstimatorPrior(ViewPrior):
-    """The trained visual estimator, run on the robot's Kinect view of the scene at reset.
-
-    The view is rendered by the env (640 x 480, the sensor the estimator was trained with), the
-    object's mask comes from MuJoCo's segmentation render, and ``MassEstimator.predict(rgb,
-    depth_m, K, mask)`` gives the mass. With ``isolate`` (default) pixels outside the mask are
-    set to the dataset's background (white RGB, zero depth), as a robot's segmentation would
-    before calling a model trained on isolated objects. The checkpoint is loaded lazily, once
-    per process, so the prior pickles (for async vector envs) as its path.
-    """
-
-    name = "estimator"
-
-    def __init__(
-        self, checkpoint: str | Path, *, device: str = "cpu", isolate: bool = True, estimator=None
-    ) -> None:
-        self.checkpoint = Path(checkpoint)
-        self.device = device
-        self.isolate = isolate
-        # Tests and callers may inject any object with the MassEstimator.predict signature.
-        self._estimator = estimator
-        if estimator is None:
-            from masslift.estimator.runs import resolve_checkpoint
-
-            self.checkpoint = resolve_checkpoint(self.checkpoint)
-
-    @property
-    def estimator(self):
-        if self._estimator is None:
-            from masslift.estimator.inference import MassEstimator
-
-            self._estimator = MassEstimator.from_checkpoint(self.checkpoint, device=self.device)
-        return self._estimator
-
-    def spec(self) -> str:
-        return f"estimator:{self.checkpoint}"
-
-    def __getstate__(self) -> dict[str, Any]:
-        state = dict(self.__dict__)
-        if state["checkpoint"].is_file():
-            state["_estimator"] = None  # reloaded from the file in the receiving process
-        return state
-
-
-def load_factory(target: str) -> Callable[[], Any]:
-    """``MODULE:FACTORY`` -> the callable; MODULE is a module name or a path to a ``.py`` file."""
-    module_name, sep, attr = target.rpartition(":")
-    if not sep or not module_name or not attr:
-        raise ValueError(f"prior 'python:{target}': expected python:MODULE:FACTORY")
-    if module_name.endswith(".py"):
-        path = Path(module_name)
-        if not path.is_file():
-            raise ValueError(f"prior 'python:{target}': file {path} not found")
-        spec = importlib.util.spec_from_file_location(f"masslift_plugin_{path.stem}", path)
-        module = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(module)
-    else:
-        try:
-            module = importlib.import_module(module_name)
-        except ModuleNotFoundError as e:
-            raise ValueError(f"prior 'python:{target}': cannot import {module_name!r} ({e})") from e
-    factory = getattr(module, attr, None)
-    if factory is None:
-        raise ValueError(f"prior 'python:{target}': {module_name!r} has no function {attr!r}")
-    if not callable(factory):
-        raise ValueError(f"prior 'python:{target}': {attr!r} is not callable")
-    return factory
-
-
-class PluginPrior(ViewPrior):
-    """Your own estimator: ``FACTORY()`` from ``python:MODULE:FACTORY``, run like the trained
-    one on the robot's view. The factory is called once per process (here at once, so that a
-    bad plug-in fails before any episode); the prior pickles as its target."""
-
-    name = "python"
-
-    def __init__(self, target: str, *, isolate: bool = True) -> None:
-        self.target = target
-        self.isolate = isolate
-        self._estimator = self._build()
-
-    def _build(self):
-        estimator = load_factory(self.target)()
-        if not isinstance(estimator, MassEstimatorLike):
-            raise ValueError(
-                f"prior 'python:{self.target}': the factory returned a "
-                f"{type(estimator).__name__} without predict(rgb, depth_m, K, mask)"
-            )
-        return estimator
-
-    @property
-    def estimator(self):
-        if self._estimator is None:
-            self._estimator = self._build()
-        return self._estimator
-
-    def spec(self) -> str:
-        return f"python:{self.target}"
-
-    def __getstate__(self) -> dict[str, Any]:
-        return {"target": self.target, "isolate": self.isolate, "_estimator": None}
-
-
 class CsvPrior(MassPrior):
     """Masses predicted elsewhere: a CSV with a header and a row per object, ``object_id,mass_kg``
     and optionally ``sigma_log`` (the standard deviation of ln mass; an empty cell or no column:
@@ -411,37 +232,195 @@ class CsvPrior(MassPrior):
 
 
 PRIOR_SPECS = (
-    "none", "oracle", "noisy:SIGMA_LOG", "constant:MASS_KG[:SIGMA_LOG]", "estimator:CHECKPOINT",
-    "python:MODULE:FACTORY", "csv:PATH",
+    "oracle", "none", "noisy:SIGMA_LOG", "constant[:MASS_KG[:SIGMA_LOG]]", "fixed:N[@A]",
+    "fixed:best", "estimator:RUN", "python:MODULE:FACTORY", "csv:PATH",
 )  # fmt: skip
+# Kinds whose grip can depend on their sigma (oracle's is 0; fixed and none give no mass).
+SIGMA_KINDS = ("noisy", "constant", "estimator", "python", "csv")
+
+
+@dataclass(frozen=True)
+class PriorChoice:
+    """One parsed prior spec: what the env gets, what the controller changes, how reports name
+    it, and a fingerprint that changes whenever the prior's answers could change."""
+
+    label: str
+    kind: str  # oracle, none, noisy, constant, fixed, fixed-best, estimator, python, csv, policy
+    env_spec: str  # canonical spec of the env's prior (make_prior); "none" for the fixed forces
+    fingerprint: str
+    # Controller overrides of this prior alone (the fixed-force baseline sets its force).
+    controller: tuple[tuple[str, float], ...] = ()
+    # A masslift rl train run folder whose policy acts instead of the scripted controller.
+    policy: str | None = None
+    # The policy's env and training seed: policies that share it differ only in their prior.
+    policy_group: str | None = None
+
+
+def _split(spec: str) -> tuple[str, str]:
+    if not isinstance(spec, str):
+        raise ValueError(
+            f"prior must be a MassPrior or a spec ({', '.join(PRIOR_SPECS)}), got {spec!r}"
+        )
+    kind, _, arg = spec.strip().partition(":")
+    return kind.strip().lower(), arg.strip()
+
+
+def _number(spec: str, text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise ValueError(f"prior {spec!r}: {text!r} is not a number") from None
+    if not (math.isfinite(value) and value >= 0):
+        raise ValueError(f"prior {spec!r}: needs a finite non-negative number")
+    return value
+
+
+def fixed_force(
+    force_n: float, accel_m_s2: float | None = None, prefix: str = "fixed"
+) -> PriorChoice:
+    """The fixed-force baseline: no prior in the observation, a controller squeezing
+    ``force_n`` (and moving at ``accel_m_s2`` if given, else at the task controller's)."""
+    if not (math.isfinite(force_n) and force_n > 0) or (
+        accel_m_s2 is not None and not (math.isfinite(accel_m_s2) and accel_m_s2 > 0)
+    ):
+        raise ValueError(
+            f"prior fixed:{force_n!r}: the fixed force and acceleration must be positive"
+        )
+    label = f"{prefix} {force_n:g} N" + ("" if accel_m_s2 is None else f" @ {accel_m_s2:g} m/s²")
+    spec = f"fixed:{force_n!r}" + ("" if accel_m_s2 is None else f"@{accel_m_s2!r}")
+    controller: tuple[tuple[str, float], ...] = (("fixed_grip_force_n", force_n),)
+    if accel_m_s2 is not None:
+        controller += (("lift_accel_m_s2", accel_m_s2),)
+    return PriorChoice(label, "fixed", "none", spec, controller)
+
+
+def _fixed(spec: str, arg: str) -> PriorChoice:
+    force_text, at, accel_text = arg.partition("@")
+    try:
+        force = float(force_text)
+        accel = float(accel_text) if at else None
+    except ValueError:
+        raise ValueError(
+            f"prior {spec!r}: fixed needs a force in newtons and optionally an acceleration in "
+            "m/s^2, e.g. fixed:20 or fixed:20@2.5"
+        ) from None
+    try:
+        return fixed_force(force, accel)
+    except ValueError:
+        raise ValueError(
+            f"prior {spec!r}: the fixed force and acceleration must be positive"
+        ) from None
+
+
+def parse_prior(spec: str, constant: tuple[float, float | None] | None = None) -> PriorChoice:
+    """The ``PriorChoice`` of ``spec`` (see ``PRIOR_SPECS``). ``constant``: (median kg, spread)
+    of the training objects, what a bare ``constant`` means. A view prior is built here, so a
+    bad plug-in, CSV or checkpoint fails before any episode."""
+    kind, arg = _split(spec)
+    if kind == "oracle" and not arg:
+        return PriorChoice("oracle", "oracle", "oracle", "oracle")
+    if kind == "none" and not arg:
+        return PriorChoice("none (max force)", "none", "none", "none")
+    if kind == "noisy" and arg:
+        s = _number(spec, arg)
+        return PriorChoice(f"noisy σ={s:g}", "noisy", f"noisy:{s!r}", f"noisy:{s!r}")
+    if kind == "constant":
+        mass_text, _, sigma_text = arg.partition(":")
+        sigma: float | None
+        if arg:
+            mass = _number(spec, mass_text)
+            sigma = _number(spec, sigma_text) if sigma_text else None
+            label = f"constant {mass:.3g} kg" + ("" if sigma is None else f" σ={sigma:g}")
+        elif constant is None:
+            raise ValueError(
+                f"prior {spec!r}: a bare constant is the training objects' median; give "
+                "constant:MASS_KG here"
+            )
+        else:
+            mass, sigma = constant
+            label = f"constant {mass:.3g} kg (median)"
+        env_spec = ConstantPrior(mass, sigma).spec()
+        return PriorChoice(label, "constant", env_spec, env_spec)
+    if kind == "fixed" and arg.lower() == "best":
+        return PriorChoice("best fixed force", "fixed-best", "none", "fixed:best")
+    if kind == "fixed" and arg:
+        return _fixed(spec, arg)
+    if kind == "python" and arg:
+        from masslift.envs.view_priors import PluginPrior, plugin_digest
+
+        plugin = PluginPrior(arg)  # imports and calls the factory: a bad plug-in fails here
+        return PriorChoice(f"python {arg}", "python", plugin.spec(), plugin_digest(arg))
+    if kind == "csv" and arg:
+        table = CsvPrior(arg)
+        return PriorChoice(f"csv {Path(arg).name}", "csv", table.spec(), f"csv:{table.sha256}")
+    if kind == "estimator" and arg:
+        from masslift.envs.view_priors import checkpoint_variant
+        from masslift.estimator.runs import resolve_checkpoint
+        from masslift.fileio import sha256_file
+
+        ckpt = resolve_checkpoint(arg)
+        label = f"estimator {checkpoint_variant(ckpt)}"
+        return PriorChoice(
+            label, "estimator", f"estimator:{ckpt}", f"estimator:{sha256_file(ckpt)}"
+        )
+    raise ValueError(f"prior {spec!r} not understood; use one of {', '.join(PRIOR_SPECS)}")
+
+
+def parse_priors(
+    specs: Sequence[str], constant: tuple[float, float | None] | None = None
+) -> list[PriorChoice]:
+    """``parse_prior`` of each spec; two estimator runs of one variant are told apart by their
+    folder, and two specs with one label are an error."""
+    out: list[PriorChoice] = []
+    for spec in specs:
+        choice = parse_prior(spec, constant)
+        if choice.kind == "estimator" and any(p.label == choice.label for p in out):
+            folder = Path(choice.env_spec.partition(":")[2]).parent.name
+            choice = replace(choice, label=f"{choice.label} ({folder})")
+        if any(p.label == choice.label for p in out):
+            raise ValueError(f"prior {choice.label!r} given twice")
+        out.append(choice)
+    return out
+
+
+ENV_KINDS = ("oracle", "none", "noisy", "constant", "estimator", "python", "csv")
 
 
 def make_prior(spec: str | MassPrior | None) -> MassPrior:
-    """A prior from a spec string (see module docstring), an instance, or None (= no prior)."""
+    """The env's prior: from an env spec (a ``PriorChoice.env_spec``, or any spec of
+    ``PRIOR_SPECS`` whose kind is in ``ENV_KINDS`` and that needs no training objects), an
+    instance, or None (= no prior)."""
     if spec is None:
         return NoPrior()
     if isinstance(spec, MassPrior):
         return spec
-    if not isinstance(spec, str):
-        raise ValueError(f"prior must be a MassPrior or one of {PRIOR_SPECS}, got {spec!r}")
-    kind, _, arg = spec.partition(":")
-    kind = kind.strip().lower()
-    if kind in ("none", "no") and not arg:
+    kind, arg = _split(spec)
+    if kind == "no" and not arg:  # the short form of none
+        kind = "none"
+    if kind not in ENV_KINDS or (kind == "constant" and not arg):
+        raise ValueError(
+            f"prior {spec!r} not understood by the env; expected one of "
+            "none, oracle, noisy:SIGMA_LOG, constant:MASS_KG[:SIGMA_LOG], estimator:RUN, "
+            "python:MODULE:FACTORY, csv:PATH"
+        )
+    if kind == "none" and not arg:
         return NoPrior()
     if kind == "oracle" and not arg:
         return OraclePrior()
     try:
-        if kind in ("noisy", "noisy_oracle") and arg:
+        if kind == "noisy" and arg:
             return NoisyOraclePrior(float(arg))
-        if kind == "constant" and arg:
+        if kind == "constant":
             mass, _, sigma = arg.partition(":")
             return ConstantPrior(float(mass), float(sigma) if sigma else None)
     except ValueError as e:
         raise ValueError(f"prior {spec!r}: {e}") from None
+    if kind == "csv" and arg:
+        return CsvPrior(arg)
+    from masslift.envs.view_priors import EstimatorPrior, PluginPrior
+
     if kind == "estimator" and arg:
         return EstimatorPrior(arg)
     if kind == "python" and arg:
         return PluginPrior(arg)
-    if kind == "csv" and arg:
-        return CsvPrior(arg)
     raise ValueError(f"prior {spec!r} not understood; expected one of {PRIOR_SPECS}")

@@ -113,6 +113,7 @@ class Progress:
         held = self.lost_steps < config.grasp_loss_steps
         if not (self.success or self.slipped):
             if self.lifted_off:
+                assert self.grasp_offset_m is not None  # kept at lift-off
                 moved = math.dist(offset, self.grasp_offset_m)
                 self.slipped = not held or moved > config.slip_tolerance_m
             elif squeezing and self.grasp_pinch_z_m is not None:

@@ -16,8 +16,8 @@ prior import is needed. Ids:
 
 Each but MassLiftGripAdjust has a ``-v0`` twin: the same task with the v0 observation, without
 ``mass_prior_sigma`` (``include_prior_sigma=False``), for policies trained on v0; the task
-files' Version History says what changed. Every id takes ``objects=`` (default: the procedural
-library, built on first use), ``prior=`` (default ``"oracle"``), ``obs_mode=``,
+files' Version History says how the versions differ. Every id takes ``objects=`` (default: the
+procedural library, built on first use), ``prior=`` (default ``"oracle"``), ``obs_mode=``,
 ``render_mode=`` and any ``LiftConfig`` field as keyword arguments (``prior_views=``, ...;
 ``CarryConfig`` fields for MassCarry). Lift episodes are limited to 8 s (200 steps at 25 Hz),
 carry episodes to its 5 s time limit (125 steps); a grip episode ends after its one step, a
@@ -28,6 +28,8 @@ MassLiftGripAdjust also takes ``adjust_every_steps=``, and both grip tasks
 
 from __future__ import annotations
 
+from typing import Any
+
 import gymnasium
 
 ENTRY_POINT = "masslift.envs.lift:MassLiftEnv"
@@ -35,7 +37,7 @@ CARRY_ENTRY_POINT = "masslift.envs.carry:MassCarryEnv"
 MAX_EPISODE_STEPS = 200  # the lift: 8 s at 25 Hz
 CARRY_MAX_EPISODE_STEPS = 125  # the carry's time limit, CarryConfig.time_limit_s = 5 s
 # The variants of each version: name -> (entry point, time limit in steps, keyword arguments).
-_VARIANTS = {
+_VARIANTS: dict[str, tuple[str, int | None, dict[str, Any]]] = {
     "MassLift": (ENTRY_POINT, MAX_EPISODE_STEPS, {}),
     "MassLiftSparse": (ENTRY_POINT, MAX_EPISODE_STEPS, {"reward_mode": "sparse"}),
     "MassLiftRGBD": (ENTRY_POINT, MAX_EPISODE_STEPS, {"obs_mode": "rgbd"}),
@@ -50,7 +52,8 @@ _VARIANTS = {
 }  # fmt: skip
 # Keyword arguments of each version: v1 adds mass_prior_sigma to the observation.
 _VERSIONS = {"v0": {"include_prior_sigma": False}, "v1": {"include_prior_sigma": True}}
-# Variants that came after v1 start there: no policy was ever trained on their v0 observation.
+# Variants without a v0 id: v0 ids serve policies trained on the v0 observation, and these
+# variants have none.
 _FIRST_VERSION = {"MassLiftGripAdjust": "v1"}
 # id -> (entry point, time limit in steps, keyword arguments)
 ENV_IDS = {

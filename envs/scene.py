@@ -115,7 +115,7 @@ def scene_dir() -> Path:
 
 
 def _span(indices: list[int], what: str) -> slice:
-    """A slice over consecutive addresses: slicing is several times cheaper than fancy indexing."""
+    """A slice over consecutive addresses: slicing is cheaper than fancy indexing."""
     if indices != list(range(indices[0], indices[0] + len(indices))):
         raise RuntimeError(f"lift scene: {what} addresses {indices} are not consecutive")
     return slice(indices[0], indices[0] + len(indices))
@@ -180,8 +180,8 @@ class SceneIndices:
 class SceneViews:
     """Numpy views of the model and data arrays read on every step, made once.
 
-    Each ``data.qpos``-style attribute access builds a new array object (about a microsecond);
-    the buffers never move, so one view per array serves the whole life of the scene.
+    Each ``data.qpos``-style attribute access builds a new array object, a cost paid on every
+    step; the buffers never move, so one view per array serves the whole life of the scene.
     """
 
     qpos: np.ndarray
@@ -285,8 +285,8 @@ def build_scene(asset: ObjectAsset, max_grip_force_n: float, cameras: SceneCamer
 class SceneCache:
     """Least-recently-used compiled scenes, keyed by the object's id and folder.
 
-    Compiling costs milliseconds to tens of milliseconds (mesh convex hulls), a reset
-    microseconds: environments that cycle through a library reuse their models.
+    Compiling (mesh convex hulls) costs orders of magnitude more than a reset: environments
+    that cycle through a library reuse their models.
     """
 
     def __init__(self, max_size: int, max_grip_force_n: float, cameras: SceneCameras) -> None:

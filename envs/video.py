@@ -24,13 +24,19 @@ import numpy as np
 VIDEO_SUFFIXES = (".mp4", ".gif")
 TARGET_FPS = 25.0  # smooth enough to see a slip; a 25 Hz env keeps every control step
 # Rendered at this size directly (LiftConfig.render_width/height): small files, cheap renders.
-RENDER_OPTIONS = {"render_mode": "rgb_array", "render_width": 320, "render_height": 240}
+RENDER_OPTIONS: dict[str, Any] = {
+    "render_mode": "rgb_array",
+    "render_width": 320,
+    "render_height": 240,
+}
 OUTCOME_HOLD_S = 1.0  # long enough to read the outcome before the next episode starts
 FONT_SIZE_PX = 11
 LINE_HEIGHT_PX = 13
-# evaluate()'s outcome (rollout.outcome) as the video says it; a carry's success is a placing.
+# evaluate()'s outcome (success or its failure_cause) as the video says it; a carry's success
+# is a placing.
 OUTCOME_TEXT = {"success": "lifted", "crushed": "crushed", "slipped": "slipped",
-                "fell": "fell off the table", "other": "not lifted"}  # fmt: skip
+                "not grasped": "not grasped", "grasped, not held": "not lifted",
+                "not placed in time": "not placed in time"}  # fmt: skip
 SUCCESS_RGBA, FAILURE_RGBA = (70, 220, 90, 255), (255, 90, 70, 255)
 
 
@@ -54,9 +60,7 @@ def frame_stride(control_dt_s: float) -> int:
 
 
 def outcome_text(ev: dict[str, Any]) -> str:
-    from masslift.envs.rollout import outcome
-
-    what = outcome(ev)
+    what = "success" if ev["success"] else str(ev["failure_cause"])
     if what == "success" and "placed" in ev:
         return "placed"
     return OUTCOME_TEXT[what]
@@ -176,9 +180,9 @@ def write_video(path: Path, frames: Sequence[np.ndarray], fps: float) -> Path:
 
 
 def record_plan(env, policy, episodes, max_steps: int, path: Path) -> list[dict[str, Any]]:
-    """``rollout.run_plan`` of ``episodes`` (``(k, seed, object_id)``) with ``env`` (made with
+    """``episodes.run_plan`` of ``episodes`` (``(k, seed, object_id)``) with ``env`` (made with
     ``RENDER_OPTIONS``; closed at the end) filmed into ``path``; the episodes' records."""
-    from masslift.envs.rollout import run_plan
+    from masslift.envs.episodes import run_plan
 
     recorder = EpisodeRecorder(env)
     records = run_plan(env, policy, episodes, max_steps)

@@ -345,7 +345,7 @@ def _open_rgb_only(path: str, layout: str):
 
 
 def _source_name(i: int) -> str:
-    return "data" if i == 0 else f"data{i + 1}"  # "data" alone: skipped.json as before
+    return "data" if i == 0 else f"data{i + 1}"  # a one-dataset run's skipped.json key: "data"
 
 
 def run_eval(args: argparse.Namespace) -> int:

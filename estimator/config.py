@@ -1,13 +1,13 @@
 """Training configuration, the ``paper``, ``cpu`` and ``standard`` presets, and dict round-trips.
 
-The ``cpu`` preset is sized from throughput measured on the project's 2-core machine
-(``masslift bench train``): DenseNet-121 trains ~8x faster at 64 px than at 224 px (measured side
-by side), so images shrink to 64 px; PointNet's cost is linear in points, DGCNN's and
+The ``cpu`` preset is sized from the training throughput ``masslift bench train`` measures on
+the project's 2-core machine (figures in benchmarks/RESULTS.md): DenseNet-121's step cost grows
+with the image area, so images shrink to 64 px; PointNet's cost is linear in points, DGCNN's and
 PointTransformer's in points x neighbours, so they read fewer points; FoldingNet folds a
-16 x 16 grid; and each variant gets a step budget so that large datasets stay near 10 minutes.
-``standard`` is ``cpu`` trained 6x longer (<= 60 minutes on 2 cores): the scaling study
-(benchmarks/RESULTS.md) found steps, more objects and the robot's own views to be what pays on
-this machine; 96 px images cost several times more per step for no gain at equal steps.
+16 x 16 grid; and each variant gets a step budget that keeps training on a large dataset short.
+``standard`` is ``cpu`` with ``STANDARD_STEP_FACTOR`` times the steps, the longer CPU budget:
+the scaling study (benchmarks/RESULTS.md) found steps, more objects and the robot's own views to
+be what pays on this machine, while larger images cost more per step for no gain at equal steps.
 """
 
 from __future__ import annotations
@@ -68,7 +68,7 @@ class TrainConfig:
     epochs: int = 25
     # Stop after this many optimiser steps even if the epochs are not done (0: no cap). A step
     # budget instead of a time budget keeps runs reproducible; the cpu preset sizes it from the
-    # measured samples/s so that a large dataset still trains in about ten minutes.
+    # measured samples/s so that a large dataset still trains within the CPU budget.
     max_steps: int = 0
     seed: int = 0
     # "config": keep model.heads.density (the image2mass fit). "data": refit it to the training
@@ -125,19 +125,20 @@ class TrainConfig:
         check_depth_source(self.depth_source)
 
 
-# Per point encoder, for the cpu preset: points read, and the step budget that keeps a large
-# training under ~10 minutes on 2 idle cores: about 8.4 minutes of steps at the samples/s that
-# ``masslift bench train --preset cpu --threads 2`` measured (batch 32; benchmarks/RESULTS.md,
-# issue 19 part 5), leaving time to read the views and evaluate.
+# Per point encoder, for the cpu preset: points read, and a step budget set from each
+# variant's samples/s under ``masslift bench train --preset cpu --threads 2`` (batch 32;
+# benchmarks/RESULTS.md), so that every variant trains for about the same time on two cores
+# and leaves time to read the views and evaluate.
 CPU_POINT_BUDGET = {
-    None: (512, 1150),  # densenet: no cloud; 73.7 samples/s
-    "pointnet": (512, 720),  # 45.7 samples/s; half the paper's 1024 points halves its cost
-    "dgcnn": (256, 360),  # 23.3 samples/s; edge tensors scale with points x k
-    "pointtransformer": (256, 490),  # 31.4 samples/s; attention scales with points x k
+    None: (512, 1150),  # densenet: no cloud
+    "pointnet": (512, 720),  # half the paper's 1024 points halves its cost
+    "dgcnn": (256, 360),  # edge tensors scale with points x k
+    "pointtransformer": (256, 490),  # attention scales with points x k
 }
-CPU_FOLDINGNET_STEPS = 460  # 29.7 samples/s: the two folds' 512 x 512 layers per output point
-# standard = cpu x 6 steps: densenet+pointnet's 4,320 take ~45 minutes plus reading the views on
-# the 2-core box (0.63 s a step at batch 32, benchmarks/RESULTS.md, issue 19 part 4).
+CPU_FOLDINGNET_STEPS = 460  # the two folds' 512 x 512 layers per output point set its cost
+# standard = cpu x 6 steps: the longer budget of the scaling study, which still trains
+# densenet+pointnet on two cores in one sitting, reading the views included (step times in
+# benchmarks/RESULTS.md).
 STANDARD_STEP_FACTOR = 6
 
 
@@ -147,7 +148,7 @@ def preset(name: str, variant: str) -> TrainConfig:
     ``paper``: DenseNet-121 at 224 px, 1024 points, Adam with the seed schedule, 25 epochs.
     ``cpu``: sized for two CPU cores (see the comments below and the module docstring).
     ``standard``: ``cpu`` with ``STANDARD_STEP_FACTOR`` times its steps (and the epochs to
-    hold them), the best this project reaches in an hour on two cores.
+    hold them), the best this project reaches within its longer CPU budget.
     """
     if name == "paper":
         return TrainConfig(model=ModelConfig(variant=variant), preset="paper")
@@ -170,7 +171,7 @@ def preset(name: str, variant: str) -> TrainConfig:
         # 256 folded points instead of 1024: the folds' 512 x 512 layers dominate its cost.
         foldingnet=FoldingNetConfig(grid_size=16),
         # Litres and softplus: the volume head starts at the right scale and has no dead zone
-        # (with ReLU, views landing below zero were off by 10^3 to 10^5 in a short run).
+        # (a ReLU head that lands below zero predicts its floor, orders of magnitude off).
         # Laplace sigma: its NLL is ALDE / b + ln 2b, the error the mass is trained on.
         heads=HeadConfig(volume_unit_m3=1e-3, volume_activation="softplus", uncertainty="laplace"),
         # Size from the cloud's measured extents, and category / material supervision: a
@@ -180,8 +181,9 @@ def preset(name: str, variant: str) -> TrainConfig:
     )
     return TrainConfig(
         model=model,
-        # 64 px: DenseNet-121 trains ~6x faster than at 224. The mask crop frames the object the
-        # same way whatever the camera; 0.25 m puts household objects near unit size.
+        # 64 px: DenseNet-121's step cost grows with the image area, and 224 px does not fit
+        # the CPU budget. The mask crop frames the object the same way whatever the camera;
+        # 0.25 m puts household objects near unit size.
         preprocess=PreprocessConfig(
             image_size=64, crop="mask", n_points=n_points, point_scale_m=0.25, cache_points=2048
         ),
@@ -189,8 +191,8 @@ def preset(name: str, variant: str) -> TrainConfig:
         # for a few epochs; 1e-3 is Adam's usual rate for BatchNorm networks.
         optim=OptimConfig(lr_min=1e-5, lr_max=1e-3),
         batch_size=32,
-        # The robot rig gives 5 views an object: 8 epochs of a ~100-object dataset take ~3
-        # minutes for densenet+pointnet; larger datasets stop at the step budget instead.
+        # The robot rig gives 5 views an object: a small dataset trains for 8 epochs, a larger
+        # one stops at the step budget first.
         epochs=8,
         max_steps=max_steps,
         density_source="data",
@@ -226,7 +228,7 @@ def from_dict(cls: type, data: dict[str, Any], where: str = "config") -> Any:
     kwargs = {}
     for key, value in data.items():
         hint = hints[key]
-        if dataclasses.is_dataclass(hint):
+        if isinstance(hint, type) and dataclasses.is_dataclass(hint):
             kwargs[key] = from_dict(hint, value, f"{where}.{key}")
         elif typing.get_origin(hint) is tuple and isinstance(value, list | tuple):
             kwargs[key] = tuple(value)

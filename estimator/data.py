@@ -50,7 +50,7 @@ class _PreparedViews(Dataset):
         self.with_surface = with_surface
 
     def __len__(self) -> int:
-        return len(self.dataset)
+        return len(self.dataset)  # type: ignore[arg-type]  # torch's Dataset declares no __len__
 
     def __getitem__(self, index: int) -> dict[str, Any]:
         labels = {k: "?" for k in LABELS}
@@ -150,21 +150,22 @@ def concat_caches(caches: Sequence[ViewCache]) -> ViewCache:
             [torch.nn.functional.pad(t, (0, 0, 0, width - t.shape[1])) for t in tensors]
         )
 
-    surfaces = [c.surface_m for c in caches]
-    with_surface = all(t is not None for t in surfaces)
-    if not with_surface and any(t is not None for t in surfaces):
+    surfaces = [c.surface_m for c in caches if c.surface_m is not None]
+    surface_counts = [c.surface_counts for c in caches if c.surface_counts is not None]
+    with_surface = len(surfaces) == len(surface_counts) == len(caches)
+    if not with_surface and (surfaces or surface_counts):
         raise ValueError("concat_caches: only some caches have complete surfaces")
-    ids = [c.label_ids for c in caches]
+    ids = [c.label_ids for c in caches if c.label_ids is not None]
     return ViewCache(
         images=torch.cat([c.images for c in caches]),
         points_m=padded([c.points_m for c in caches]),
         counts=torch.cat([c.counts for c in caches]),
         mass_kg=torch.cat([c.mass_kg for c in caches]),
         surface_m=padded(surfaces) if with_surface else None,
-        surface_counts=torch.cat([c.surface_counts for c in caches]) if with_surface else None,
+        surface_counts=torch.cat(surface_counts) if with_surface else None,
         labels={k: [v for c in caches for v in c.labels[k]] for k in caches[0].labels},
         skipped=[s for c in caches for s in c.skipped],
-        label_ids=torch.cat(ids) if all(t is not None for t in ids) else None,
+        label_ids=torch.cat(ids) if len(ids) == len(caches) else None,
     )
 
 
@@ -186,8 +187,9 @@ def build_cache(
         num_workers=workers,
         collate_fn=_identity,
     )
-    kept, skipped = [], []
-    for item in tqdm(loader, total=len(dataset), desc=desc, disable=not progress, leave=False):
+    kept: list[dict[str, Any]] = []
+    skipped: list[dict[str, Any]] = []
+    for item in tqdm(loader, total=len(loader), desc=desc, disable=not progress, leave=False):
         (skipped if "error" in item else kept).append(item)
     if not kept:
         first = skipped[0]["error"] if skipped else "dataset is empty"
@@ -222,9 +224,9 @@ class Batch:
     def to(self, device: torch.device) -> Batch:
         move = lambda t: None if t is None else t.to(device, non_blocking=True)  # noqa: E731
         return Batch(
-            move(self.images),
+            self.images.to(device, non_blocking=True),
             move(self.points),
-            move(self.mass_kg),
+            self.mass_kg.to(device, non_blocking=True),
             move(self.surface),
             move(self.geometry),
             move(self.labels),
@@ -255,10 +257,12 @@ def make_batch(
     augmentation, and each view draws its cloud from its own seed so its prediction does not
     depend on batch size or order.
     """
+    if augment is not None and generator is None:
+        raise ValueError("make_batch: augment= draws from generator=, and none was given")
     b = len(idx)
 
     def keys(m: int, purpose: str) -> torch.Tensor:
-        if augment is not None:
+        if augment is not None and generator is not None:  # (generator is given with augment)
             return keys_from_generator((b, m), generator)
         ids, views = cache.labels["object_id"], cache.labels["view"]
         return keys_from_seeds(
@@ -276,7 +280,7 @@ def make_batch(
         )
         points = cloud.points if need_points else None
         geometry = cloud.log_extent_m if need_points else None
-        if need_surface and cache.surface_m is not None:
+        if need_surface and cache.surface_m is not None and cache.surface_counts is not None:
             full = cache.surface_m[idx]  # (B, T, 3)
             chosen, _ = choose_points(
                 full,
@@ -287,7 +291,7 @@ def make_batch(
             # Same frame and scale as the input cloud: centred on the *visible* points' mean.
             surface = (chosen - cloud.centroid_m.unsqueeze(1)) / preprocess.point_scale_m
     images = cache.images[idx]
-    if augment is not None:
+    if augment is not None and generator is not None:
         images, points, surface = augment_batch(images, points, surface, augment, generator)
     labels = None if cache.label_ids is None else cache.label_ids[idx]
     return Batch(
@@ -315,8 +319,8 @@ def epoch_batches(
     per_rank = batch_size // world
     batches: list[tuple[int, torch.Tensor]] = []
     for source, n in enumerate(sizes):
-        sampler = DistributedSampler(
-            range(n),
+        sampler: DistributedSampler[int] = DistributedSampler(
+            range(n),  # type: ignore[arg-type]  # DistributedSampler reads only its len()
             num_replicas=world,
             rank=rank,
             shuffle=True,

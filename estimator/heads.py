@@ -13,10 +13,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import TypeVar
 
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
+
+_Values = TypeVar("_Values", float, torch.Tensor)
 
 
 @dataclass(frozen=True)
@@ -32,7 +35,7 @@ class DensityActivationConfig:
         if not (self.a > 0 and self.b > 0 and math.isfinite(self.c)):
             raise ValueError(f"density activation needs a > 0, b > 0, finite c: {self}")
 
-    def log_density(self, x: torch.Tensor) -> torch.Tensor:
+    def log_density(self, x: _Values) -> _Values:
         """ln rho for pre-activations ``x``; kept in log space so large x cannot overflow the loss."""
         return self.b * (x - self.c) - math.log(self.a)
 
@@ -125,6 +128,8 @@ class HeadOutput:
 class MassHeads(nn.Module):
     """Fused embedding ``(B, D)`` to density, volume, mass and (optionally) sigma."""
 
+    sigma_scale: torch.Tensor  # a buffer (register_buffer below)
+
     def __init__(self, in_dim: int, config: HeadConfig) -> None:
         super().__init__()
         self.config = config
@@ -187,12 +192,22 @@ class MassHeads(nn.Module):
         volume_units = mass_kg / density_kg_m3 / unit
         if self.config.volume_activation == "softplus":
             volume_units = _softplus_inverse(volume_units)
-        targets = [(self.density[-1], x_density), (self.volume[-1], volume_units)]
+        targets = [
+            (_last_linear(self.density), x_density),
+            (_last_linear(self.volume), volume_units),
+        ]
         if self.scale is not None:
-            targets.append((self.scale[-1], _softplus_inverse(sigma_log - MIN_SIGMA_LOG)))
+            targets.append((_last_linear(self.scale), _softplus_inverse(sigma_log - MIN_SIGMA_LOG)))
         for layer, bias in targets:
             layer.weight.zero_()
             layer.bias.fill_(bias)
+
+
+def _last_linear(head: nn.Sequential) -> nn.Linear:
+    layer = head[-1]
+    if not isinstance(layer, nn.Linear):
+        raise TypeError(f"a regression head ends in {type(layer).__name__}, not Linear")
+    return layer
 
 
 def _softplus_inverse(y: float) -> float:

@@ -86,7 +86,7 @@ class MassEstimator:
         if np.asarray(rgbs).ndim != 4:
             raise ValueError(f"predict_views needs (K, H, W, 3) rgbs, got {np.shape(rgbs)}")
         est = self.predict(rgbs, depths_m, Ks, masks)
-        return fuse_views(est.mass_kg, est.sigma_log)
+        return fuse_views(np.asarray(est.mass_kg), np.asarray(est.sigma_log))  # (K,) each
 
     def predict_details(
         self, rgb: np.ndarray, depth_m: np.ndarray, K: np.ndarray, mask: np.ndarray
@@ -107,11 +107,12 @@ class MassEstimator:
         for i, (r, d, k, m) in enumerate(views):
             if self.depth is not None:
                 d = self.depth.predict(r, m, name=f"view {i}")
-            image, points = prepare_view(r, d, k, m, p, name=f"view {i}")
+            image, cloud_m = prepare_view(r, d, k, m, p, name=f"view {i}")
             images.append(image)
-            clouds.append(points)
+            clouds.append(cloud_m)
         batch_images = normalize_images(torch.from_numpy(np.stack(images)), p).to(self.device)
-        points = geometry = None
+        points: torch.Tensor | None = None
+        geometry: torch.Tensor | None = None
         if self.model.points is not None:
             padded, counts = pad_point_sets(clouds)
             keys = keys_from_seeds([self.cloud_seed] * len(clouds), padded.shape[1])

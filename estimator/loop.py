@@ -196,9 +196,11 @@ class Trainer:
             predict_cache(self.model, c, self.config, self.env.device) for c in self.calibration
         ]
         table = pd.concat(frames, ignore_index=True)
-        args = (table["mass_kg"], table["pred_mass_kg"], table["pred_sigma_log"])
+        true, pred, sigma = (
+            table[k].to_numpy() for k in ("mass_kg", "pred_mass_kg", "pred_sigma_log")
+        )
         family = self.config.model.heads.uncertainty
-        scale = calibration_scale(*(a.to_numpy() for a in args), 0.9, family)
+        scale = calibration_scale(true, pred, sigma, 0.9, family)
         heads.sigma_scale.fill_(scale)
         return {"sigma_scale": scale, "calibration_views": len(table)}
 

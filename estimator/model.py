@@ -122,6 +122,7 @@ class MassModel(nn.Module):
         e = config.embed_dim
         encoder = config.point_encoder
         self.rgb = RGBEncoder(config.rgb, e if encoder else 2 * e, load_weights=load_weights)
+        self.points: PointNetEncoder | DGCNNEncoder | PointTransformerEncoder | None
         if encoder == "pointnet":
             self.points = PointNetEncoder(config.pointnet, e)
         elif encoder == "dgcnn":
@@ -169,7 +170,7 @@ class MassModel(nn.Module):
                 raise ValueError(f"variant {cfg.variant} needs a point cloud")
             code = self.points(points)  # (B, E)
             z = torch.cat([z, code], dim=1)  # (B, 2E)
-        if cfg.geometry:
+        if self.box is not None:  # config.geometry
             if geometry is None:
                 raise ValueError("this model reads the cloud's geometry: pass geometry=")
             g = geometry.to(z.dtype)  # (B, 3)
@@ -183,8 +184,8 @@ class MassModel(nn.Module):
             volume_m3=out.volume_m3,
             sigma_log=out.sigma_log,
         )
-        losses = []
-        if self.category_head is not None:
+        losses: list[torch.Tensor] = []
+        if self.category_head is not None and self.material_head is not None:
             pred.category_logits = self.category_head(z)
             pred.material_logits = self.material_head(z)
             if labels is not None:
@@ -205,7 +206,7 @@ class MassModel(nn.Module):
                 # The mean is detached: the NLL trains the scale alone (see HeadConfig).
                 pred.nll = log_mass_nll(error.detach(), pred.sigma_log, cfg.heads.uncertainty)
                 losses.append(cfg.heads.nll_weight * pred.nll.mean())
-        return pred, (sum(losses) if losses else None)
+        return pred, (sum(losses[1:], start=losses[0]) if losses else None)
 
 
 def _cross_entropy(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
@@ -244,9 +245,9 @@ def recalibrate_batchnorm(
         m.reset_running_stats()
         m.momentum = None  # cumulative average instead of an exponential one
     model.train()
-    for m in model.modules():
-        if isinstance(m, nn.Dropout):
-            m.eval()
+    for layer in model.modules():
+        if isinstance(layer, nn.Dropout):
+            layer.eval()
     n = 0
     try:
         for kwargs in inputs:

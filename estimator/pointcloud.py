@@ -52,7 +52,7 @@ def pad_point_sets(sets: list[np.ndarray]) -> tuple[torch.Tensor, torch.Tensor]:
     return out, counts
 
 
-def keys_from_generator(shape: tuple[int, int], generator: torch.Generator) -> torch.Tensor:
+def keys_from_generator(shape: tuple[int, ...], generator: torch.Generator) -> torch.Tensor:
     """Sampling keys ``(B, M)`` for a whole batch from one generator (the training path)."""
     return torch.rand(shape, generator=generator)
 

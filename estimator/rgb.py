@@ -22,11 +22,11 @@ class RGBEncoderConfig:
     # it is already in the torch hub cache (never downloaded). Anything else: a state-dict path.
     weights: str | None = None
 
-    # NHWC layout: oneDNN's CPU convolutions run ~10-15% faster on it (training and inference).
+    # NHWC layout: oneDNN's CPU convolutions are faster on it (training and inference).
     channels_last: bool = True
     # "bf16": DenseNet runs under torch.autocast in bfloat16 (weights, gradients and the heads
     # stay float32), in training and at inference alike so both see the same numerics. On a
-    # CPU with AVX-512 BF16 DenseNet-121 alone steps 1.4x faster (benchmarks/RESULTS.md).
+    # CPU with AVX-512 BF16 DenseNet-121's step is faster (figures in benchmarks/RESULTS.md).
     precision: str = "fp32"
 
     def __post_init__(self) -> None:

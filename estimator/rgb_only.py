@@ -6,8 +6,8 @@ Two layouts are read, each into the items of :class:`RGBOnlyDataset` (the keys o
 - **A folder of images with a CSV** (``labels.csv`` unless named): columns ``image`` (a path
   relative to the CSV), ``mass_kg``, and optionally ``mask`` (a PNG, nonzero = object),
   ``dim_x_m``/``dim_y_m``/``dim_z_m`` (the object's box, m), ``category``, ``material``.
-- **image2mass** (Standley et al. 2017, the paper's data; see shared/reference/seed_notes.md):
-  its training folder holds one lz4-compressed pickle per item with ``weight`` (lb),
+- **image2mass** (Standley et al. 2017, the paper's data; see docs/paper_notes.md, "image2mass
+  data"): its training folder holds one lz4-compressed pickle per item with ``weight`` (lb),
   ``image_data`` (encoded image bytes) and ``dimensions`` (inches); its test file is one
   pickle of ``(image, mask, density, dims, rect, weight)`` tuples. Pickles run code when
   loaded: read only files you trust.
@@ -266,7 +266,7 @@ def _i2m_test_record(path: Path, i: int, item) -> dict:
     fields = dict(zip(I2M_TEST_FIELDS, item, strict=True))
     mask = np.asarray(fields["mask"]).astype(bool)
     if mask.ndim == 3:
-        mask = mask.any(axis=2)
+        mask = np.asarray(mask.any(axis=2))
     return {
         "object_id": f"{path.stem}_{i:04d}",
         "mass_kg": _positive(fields["weight"], f"{where}: weight (lb)") * KG_PER_LB,

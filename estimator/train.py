@@ -106,13 +106,13 @@ def split_training_caches(
             ]
         )
     for c in caches:
-        ids = np.asarray(c.labels["object_id"])
+        view_ids = np.asarray(c.labels["object_id"])
         kept = ~np.isin(np.asarray(c.labels["category"]), list(config.exclude_categories))
-        unit = np.array([_unit(config.seed, "calibration", i) for i in ids])
+        unit = np.array([_unit(config.seed, "calibration", i) for i in view_ids])
         held = kept & (unit < config.calibration_fraction)
         used = kept & ~held
         if chosen is not None:
-            used &= np.isin(ids, list(chosen))
+            used &= np.isin(view_ids, list(chosen))
         train.append(c.subset(used))
         if held.any():
             calibration.append(c.subset(held))
@@ -221,11 +221,10 @@ def pool_sources(caches: list[ViewCache]) -> list[ViewCache]:
     """Sources with the same targets merged into one cache, so that every batch mixes them.
 
     In training mode BatchNorm normalises a batch by its own statistics. Batches drawn from
-    one source at a time (object renders, tabletop renders) were each normalised by their
-    source's statistics, while inference uses one set over all sources: held-out predictions
-    of cpu-preset runs were biased by -0.63 and +1.34 in ln mass (ALDE 1.13 and 1.45), and by
-    -0.08 and +0.27 (ALDE 0.89 and 0.87) once the statistics came from one source
-    (benchmarks/RESULTS.md). Sources with and without complete clouds stay apart: only the
+    one source at a time (object renders, tabletop renders) would each be normalised by their
+    source's statistics, while inference uses one set over all sources, which biases held-out
+    predictions in ln mass per source (benchmarks/RESULTS.md); mixed batches train on the
+    statistics inference uses. Sources with and without complete clouds stay apart: only the
     former carry the reconstruction loss."""
     groups: dict[bool, list[ViewCache]] = {}
     for c in caches:
@@ -320,8 +319,8 @@ def train(
 
 
 def _elapsed_before_s(state: dict | None) -> float:
-    """Training seconds a checkpoint had done; older checkpoints lack the field, and their
-    last epoch's ``elapsed_s`` restarted at every resume, so they count as unknown (NaN)."""
+    """Training seconds a checkpoint had done; NaN (unknown) for a checkpoint without
+    ``elapsed_s``, whose per-epoch times cannot be summed across its resumes."""
     if state is None:
         return 0.0
     return float(state.get("elapsed_s", float("nan")))

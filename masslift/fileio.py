@@ -7,17 +7,24 @@ moved into place with ``os.replace`` (atomic on POSIX).
 
 from __future__ import annotations
 
+import dataclasses
 import errno
 import hashlib
 import itertools
 import json
+import math
 import os
 import shutil
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 
 def _umask() -> int:
@@ -65,6 +72,51 @@ def atomic_write_json(path: str | os.PathLike, obj: Any) -> Path:
     return atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=True) + "\n")
 
 
+# PNG metadata without the matplotlib version string, so figures depend only on the data.
+_PNG_METADATA = {"Software": None}
+
+
+def save_figure(fig: Figure, path: str | os.PathLike, *, dpi: int = 120) -> Path:
+    """Render a pyplot-free matplotlib ``Figure`` on an Agg canvas and write it atomically as a
+    PNG; matplotlib is imported here, not with this module."""
+    import io
+
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    FigureCanvasAgg(fig)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi, metadata=_PNG_METADATA)
+    return atomic_write_bytes(path, buf.getvalue())
+
+
+def to_jsonable(obj: Any) -> Any:
+    """Convert numpy types, dataclasses, paths and tuples to plain JSON; NaN/inf become None.
+
+    ``json.dumps`` would write NaN as a bare ``NaN`` token, which is not JSON and breaks
+    strict readers (``jq``, browsers), so missing numbers are ``null``.
+    """
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return to_jsonable(dataclasses.asdict(obj))
+    if isinstance(obj, Mapping):
+        return {str(k): to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [to_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return to_jsonable(obj.tolist())
+    if isinstance(obj, np.bool_ | bool):
+        return bool(obj)
+    if isinstance(obj, np.integer | int):
+        return int(obj)
+    if isinstance(obj, np.floating | float):
+        value = float(obj)
+        return value if math.isfinite(value) else None
+    if isinstance(obj, Path):
+        return str(obj)
+    if obj is None or isinstance(obj, str):
+        return obj
+    raise TypeError(f"to_jsonable: cannot serialise {type(obj).__name__} value {obj!r}")
+
+
 def read_json(path: str | os.PathLike) -> Any:
     path = Path(path)
     try:
@@ -84,7 +136,8 @@ def atomic_directory(final: str | os.PathLike) -> Iterator[Path]:
 
     A half-built directory is never visible under ``final``; on error the scratch is removed.
     The scratch is ``.<name>.<pid>.<n>.tmp`` beside ``final``, made with the process's umask
-    (mkdtemp, its random name and a chmod cost ~0.1 ms of every datagen object).
+    (mkdtemp only after a name clash: its random name and the chmod it needs would be paid on
+    every datagen object).
     """
     final = Path(final)
     tmp = final.parent / f".{final.name}.{os.getpid()}.{next(_SCRATCH_NUMBERS)}.tmp"
@@ -104,7 +157,7 @@ def atomic_directory(final: str | os.PathLike) -> Iterator[Path]:
         except OSError as e:
             if e.errno not in (errno.ENOTEMPTY, errno.EEXIST):
                 raise
-            shutil.rmtree(final)  # an older version of it
+            shutil.rmtree(final)  # the folder being replaced
             os.replace(tmp, final)
         published = True
     finally:

@@ -6,7 +6,7 @@ Mesa's software renderer (llvmpipe) is opened with ``RTLD_GLOBAL`` and brings th
 a GL context exists, its LLVM symbols bind to Mesa's copy and its static initialisers crash the
 process with SIGSEGV, without a message. Loading ``libtriton.so`` with ``RTLD_DEEPBIND`` first
 makes it bind to its own LLVM whatever is loaded already; the later ``import triton`` reuses
-that handle. Loading it before any GL context (or not at all) was safe already.
+that handle. Loading it before any GL context exists (or not at all) is safe without this.
 """
 
 from __future__ import annotations

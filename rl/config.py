@@ -18,7 +18,8 @@ from typing import Any
 import yaml
 
 ALGOS = ("ppo", "sac")
-# The ids with hyperparameters; the v0 ids (no mass_prior_sigma) train and load as before.
+# The ids with hyperparameters; the v0 ids (no mass_prior_sigma) still train, and their
+# policies still load.
 ENV_IDS = (
     "MassLiftGrip-v1", "MassLiftGripAdjust-v1", "MassLift-v1", "MassLiftGrip-v0", "MassLift-v0",
 )  # fmt: skip

@@ -1,9 +1,9 @@
 """Scripted starts: a training curriculum for the full-control lift (``rl train --scripted-start``).
 
-PPO from the lift's reset did not find the open-descend-close sequence within 0.9M steps in
-three configurations (benchmarks/RESULTS.md, RL): it learned to hover over the object with the
-fingers shut. Starting a share of the training episodes from a state the scripted controller
-reaches on its way to the lift (a reset to demonstration states, as in Nair et al. 2018 and
+PPO from the lift's reset does not find the open-descend-close sequence within the training
+budget (benchmarks/RESULTS.md, RL): it learns to hover over the object with the fingers shut.
+Starting a share of the training episodes from a state the scripted controller reaches on its
+way to the lift (a reset to demonstration states, as in Nair et al. 2018 and
 Salimans and Chen 2018) puts the policy next to the grasp from its first updates, so the grasp,
 lift and hold terms pay early, and the states on the approach teach it the way there.
 
@@ -17,9 +17,10 @@ from typing import Any
 
 import gymnasium
 
-# The scripted controller enters the lift 53-70 control steps after reset on the default
-# library (approach, descend, close, squeeze); a prefix of up to 60 steps hands over anywhere
-# on that way, the squeeze included, and stops early at the lift: the policy always lifts.
+# A prefix of up to 60 control steps covers most of the scripted controller's way from reset
+# to the lift on the default library (approach, descend, close, squeeze), so it hands over
+# anywhere on that way, the squeeze included; it stops early at the lift: the policy always
+# lifts.
 MAX_PREFIX_STEPS = 60
 
 
@@ -50,8 +51,10 @@ class ScriptedStart(gymnasium.Wrapper):
     the env is reset again and that episode starts from the reset."""
 
     def __init__(self, env: gymnasium.Env, prob: float, max_steps: int = MAX_PREFIX_STEPS) -> None:
+        from masslift.envs.base import unwrap_scene_env
+
         super().__init__(env)
-        base = env.unwrapped
+        base = unwrap_scene_env(env)
         check_task(type(base), base.config.privileged)
         if not 0.0 <= prob <= 1.0:
             raise ValueError(f"scripted_start must be in [0, 1], got {prob}")
@@ -61,10 +64,11 @@ class ScriptedStart(gymnasium.Wrapper):
         self.prefix_steps = 0  # control steps the controller ran in the last reset
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        from masslift.envs.base import unwrap_scene_env
         from masslift.envs.controller import Phase, ScriptedLiftController
 
         obs, info = self.env.reset(seed=seed, options=options)
-        base = self.env.unwrapped
+        base = unwrap_scene_env(self.env)
         rng = base.np_random
         self.prefix_steps = 0
         if self.prob == 0.0 or rng.random() >= self.prob:

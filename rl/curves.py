@@ -108,7 +108,7 @@ def write_curves(runs: list[Path], out: Path) -> Path:
     "untimed": [labels]}``."""
     from matplotlib.figure import Figure
 
-    from masslift.benchmarks.plots import save_figure
+    from masslift.fileio import save_figure
 
     by_steps = condition_curves(runs)
     by_time, untimed = time_curves(runs)
@@ -121,7 +121,7 @@ def write_curves(runs: list[Path], out: Path) -> Path:
     if untimed:
         time_ax.set_title(f"no training times: {', '.join(untimed)}", fontsize=7)
     # One legend under both panels, the figure taller by its lines: a run's label (env, kwargs,
-    # overrides) is long, and inside a panel it covered the curves and ran off the figure.
+    # overrides) is long, and inside a panel it would cover the curves and run off the figure.
     handles = steps_ax.get_lines()
     labels = [textwrap.fill(h.get_label(), 150) for h in handles]
     if labels:

@@ -1,7 +1,7 @@
 """Scripted demonstrations and a behaviour-cloning warm start (``rl train --demo-episodes N``).
 
-From the lift's reset, PPO did not find the open-descend-close-lift sequence within 0.8-0.9M
-steps in six configurations (benchmarks/RESULTS.md, RL). The standard remedy when an expert
+From the lift's reset, PPO does not find the open-descend-close-lift sequence within the
+training budget (benchmarks/RESULTS.md, RL). The standard remedy when an expert
 exists is to start RL from a policy cloned from its demonstrations (DAPG, Rajeswaran et al.
 2018; BC-initialised PPO): the policy network is fitted to the scripted controller's actions on
 the training objects (Gaussian log-likelihood, so the action noise PPO explores with starts at
@@ -10,7 +10,7 @@ first updates do not follow a random critic away from the clone), and the observ
 return statistics of ``VecNormalize`` are seeded from the same states and then frozen (train.py).
 PPO then trains as usual.
 
-Hand-written (~60 lines) because ``imitation``, the maintained BC for SB3, pins gymnasium 0.29
+Hand-written because ``imitation``, the maintained BC for SB3, pins gymnasium 0.29
 and SB3 2.2, which this project's lock (gymnasium 1.4, SB3 2.9) cannot install beside it.
 """
 
@@ -23,19 +23,19 @@ from typing import Any
 import gymnasium
 import numpy as np
 
-# 256 states a gradient step (~120 an epoch on 200 episodes). Adam at 3e-3: at 1e-3 the action
-# log-std, which starts at 0, had only reached -0.96 after 930 steps, and a clone that is still
-# that unsure is no warm start.
+# 256 states a gradient step. Adam at 3e-3: at 1e-3 the action log-std, which starts at 0,
+# falls too slowly for the clone to become sure of its actions within the BC epochs, and a
+# clone that is still unsure is no warm start.
 BC_BATCH_SIZE = 256
 BC_LEARNING_RATE = 3e-3
 VALUE_LOSS_WEIGHT = 0.5  # as PPO's vf_coef
 # Std of the noise on the executed motion commands (x, y, z, yaw; 1 = a full step): 0.2 is
-# 4 mm a step. Clones of noise-free demonstrations succeeded in 0 of 32 held-out episodes:
-# they stopped the fingertips 2 mm into the table (the controller stops them 0.5 mm above it),
-# where the fingers cannot close, and had never seen the way back. With this noise: 0.47 from
-# 200 episodes (benchmarks/RESULTS.md, RL), of which the controller still lifts ~80%.
+# 4 mm a step. Clones of noise-free demonstrations fail on held-out objects: they stop the
+# fingertips in the table (the controller stops them just above it), where the fingers cannot
+# close, and have never seen the way back. Noisy demonstrations show that way back (results in
+# benchmarks/RESULTS.md, RL), and at this noise the controller still lifts most objects.
 DEMO_MOTION_NOISE = 0.2
-# The clone's own error sets PPO's initial exploration std (0.01-0.06 here); the motion is
+# The clone's own error sets PPO's initial exploration std, which is small; the motion is
 # given at least this, half the demonstrations' noise, so that RL explores around a grasp
 # that the clone misses by millimetres. The finger keeps its fitted std: near the 2 N touch
 # command a wider one would open the fingers as often as it closes them.
@@ -65,10 +65,11 @@ def collect_demos(
     own command is what is recorded (DART, Laskey et al. 2017): the demonstrations then show how
     the controller corrects small errors, which a clone makes and pure demonstrations never show.
     The finger command is executed as given: at 2 N it is near 0, where noise flips its sign."""
+    from masslift.envs.base import unwrap_scene_env
     from masslift.envs.controller import ScriptedLiftController
 
     rng = np.random.default_rng(seed)
-    base = env.unwrapped
+    base = unwrap_scene_env(env)
     parts: list[tuple[list, list, list, bool]] = []
     for i in range(episodes):
         obs, _ = env.reset(seed=seed + i)

@@ -16,12 +16,20 @@ envs, ``mass_prior_sigma`` 0). A policy whose success does not move under them i
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from masslift.fileio import atomic_write_json, atomic_write_text, derive_seed, read_json
+from masslift.fileio import (
+    atomic_write_json,
+    atomic_write_text,
+    derive_seed,
+    read_json,
+    sha256_file,
+)
 
 PROBES = ("shuffle", "scale:0.5", "scale:2", "invalid")
 # The halves of a run's object split that rl eval runs on, and how its report names them.
@@ -32,7 +40,7 @@ class LearnedPolicy:
     """Observation -> action of a saved SB3 policy, observations normalised with the run's
     frozen VecNormalize statistics; ``grip_force_n`` is its largest commanded force so far."""
 
-    def __init__(self, run: Path, env, probe=None) -> None:
+    def __init__(self, run: Path, env, probe=None, first_episode: int = 0) -> None:
         import pickle
 
         from masslift.rl.config import algo_class
@@ -47,8 +55,8 @@ class LearnedPolicy:
             with open(run / "vecnormalize.pkl", "rb") as f:
                 self._stats = pickle.load(f)  # a VecNormalize without its envs
         self._env = env
-        self._probe = probe  # (episode index, obs) -> obs, or None
-        self._episode = -1  # reset() starts episode 0
+        self._probe = probe  # (episode index k, obs) -> obs, or None
+        self._episode = first_episode - 1  # reset() starts episode first_episode
         self.grip_force_n = 0.0
 
     def reset(self, asset=None) -> None:
@@ -72,9 +80,9 @@ class LearnedPolicy:
         return action
 
 
-def make_probe(spec: str, normal: list[dict[str, Any]], seed: int):
-    """The observation edit of probe ``spec`` (see the module docstring); ``normal``: the
-    unprobed records of the same episodes (their priors are what ``shuffle`` permutes)."""
+def make_probe(spec: str, priors_kg: list[float | None], seed: int):
+    """The observation edit of probe ``spec`` (see the module docstring); ``priors_kg``: the
+    prior masses of the unprobed episodes ``k = 0, 1, ...`` (what ``shuffle`` permutes)."""
     kind, _, arg = spec.partition(":")
     if kind == "invalid":
         # What the env observes without a prior: zeros, the v1 sigma included.
@@ -92,9 +100,10 @@ def make_probe(spec: str, normal: list[dict[str, Any]], seed: int):
             obs | {"mass_prior": obs["mass_prior"] + log_k * obs["mass_prior_valid"]}
         )
     if kind == "shuffle":
-        priors = [r.get("mass_prior_kg") for r in normal]
-        order = np.random.default_rng(derive_seed(seed, "probe-shuffle")).permutation(len(priors))
-        swapped = [priors[i] for i in order]
+        order = np.random.default_rng(derive_seed(seed, "probe-shuffle")).permutation(
+            len(priors_kg)
+        )
+        swapped = [priors_kg[i] for i in order]
 
         def shuffle(k: int, obs):
             if swapped[k] is None or not obs["mass_prior_valid"][0]:
@@ -103,6 +112,24 @@ def make_probe(spec: str, normal: list[dict[str, Any]], seed: int):
 
         return shuffle
     raise ValueError(f"probe {spec!r} not in {PROBES} (scale takes any factor)")
+
+
+def policy_chunk(
+    run: str,
+    probe: tuple[str, list[float | None], int] | None,
+    object_dirs: Sequence[str],
+    prior: str,
+    episodes: Sequence[tuple[int, int, str]],
+    controller: dict[str, Any] | None = None,
+    task: str = "lift",
+    env_options: dict[str, Any] | None = None,
+) -> list[dict[str, Any]]:
+    """Episode-engine runner (``masslift.envs.episodes.ChunkRunner``): ``run``'s policy on
+    ``episodes``, under ``probe`` = (spec, the unprobed episodes' prior masses, seed) if given.
+    The policy acts in its own env with its own kwargs: ``controller``, ``task`` and
+    ``env_options`` do not apply to it."""
+    edit = None if probe is None else make_probe(*probe)
+    return policy_records(Path(run), list(object_dirs), prior, list(episodes), edit)
 
 
 def policy_records(
@@ -119,9 +146,9 @@ def policy_records(
     import gymnasium
 
     import masslift.envs  # noqa: F401 - registers the ids
+    from masslift.envs.episodes import run_plan
     from masslift.envs.grip import INNER_STEPS
     from masslift.envs.registration import ENV_IDS
-    from masslift.envs.rollout import run_plan
     from masslift.envs.video import RENDER_OPTIONS, record_plan
     from masslift.rl.train import MODEL_CACHE_MAX
 
@@ -134,7 +161,7 @@ def policy_records(
     base = env.unwrapped
     # The grip tasks end themselves (after one step, or within the scripted lift's steps).
     max_steps = ENV_IDS[env_id][1] or INNER_STEPS
-    policy = LearnedPolicy(run, base, probe)
+    policy = LearnedPolicy(run, base, probe, first_episode=episodes[0][0] if episodes else 0)
     if video is not None:
         return record_plan(base, policy, episodes, max_steps, video)
     return run_plan(base, policy, episodes, max_steps)
@@ -172,13 +199,16 @@ def evaluate_run(
     video: Path | None = None,
     video_episodes: int = 3,
     split: str = "test",
+    workers: int = 1,
+    executor: str = "local",
 ) -> dict[str, Any]:
     """Run ``episodes`` episodes of ``run``'s policy on the objects of its ``split`` ("test":
     held out; "train"), and again under each of ``probes``; writes ``eval.json``/``eval.md``.
     With ``video`` (.mp4 or .gif) the first ``video_episodes`` of them run once more, rendered,
     and are filmed into it."""
     from masslift.core.stats import bootstrap_ci, rate_summary
-    from masslift.envs.rollout import episode_plan, summarize
+    from masslift.envs.episodes import EpisodeJob, episode_plan, run_jobs
+    from masslift.envs.rollout import summarize
     from masslift.envs.video import check_video_path
 
     run = Path(run)
@@ -200,22 +230,32 @@ def evaluate_run(
         check_video_path(video)  # so does a bad video path
         if video_episodes < 1:
             raise ValueError(f"rl eval: video_episodes must be >= 1, got {video_episodes}")
-    plan = episode_plan(ids, episodes, seed)
-    records = policy_records(run, dirs, prior, plan)
+    plan = tuple(episode_plan(ids, episodes, seed))
+
+    def job(label: str, probe: tuple[str, list[float | None], int] | None) -> EpisodeJob:
+        runner = partial(policy_chunk, str(run), probe)
+        fingerprint = f"policy:{sha256_file(run / 'final_model.zip')}:{prior}:{probe}"
+        return EpisodeJob(label, prior, fingerprint, plan, tuple(dirs), runner=runner)
+
+    store = Path(out) / "episodes"
+    records = run_jobs([job("policy", None)], store, workers, executor)["policy"]
     summary = summarize(records)
     ok = [r for r in records if "error" not in r]
     summary["success"] = rate_summary([bool(r["success"]) for r in ok])
     summary["per_mass_quintile"] = _by_quintile(ok)
+    priors_kg = [r.get("mass_prior_kg") for r in records]
+    probe_jobs = [job(f"probe {spec}", (spec, priors_kg, seed)) for spec in probes]
+    probe_runs = run_jobs(probe_jobs, store, workers, executor)
     probed = {}
     for spec in probes:
-        recs = policy_records(run, dirs, prior, plan, make_probe(spec, records, seed))
+        recs = probe_runs[f"probe {spec}"]
         diffs = [float(a["success"]) - float(b["success"]) for a, b in zip(recs, records, strict=True)
                  if "error" not in a and "error" not in b]  # fmt: skip
         lo, hi = bootstrap_ci(diffs, np.random.default_rng(derive_seed(seed, "probe", spec)))
         probed[spec] = {"success": float(np.mean([r["success"] for r in recs if "error" not in r])),
                         "diff": float(np.mean(diffs)), "lo": lo, "hi": hi, "n": len(diffs)}  # fmt: skip
     if video is not None:
-        policy_records(run, dirs, prior, plan[:video_episodes], video=video)
+        policy_records(run, dirs, prior, list(plan[:video_episodes]), video=video)
     report = {"run": str(run), "env_id": info["env_id"], "prior": prior, "seed": seed,
               "split": split, "summary": summary, "probes": probed, "records": records}  # fmt: skip
     if video is not None:

@@ -90,7 +90,8 @@ def _env_maker(
 
         if multiprocessing.parent_process() is not None:
             # A SubprocVecEnv worker: Ctrl-C is the parent's to handle (it saves the policy
-            # and closes the workers); a worker that took it died mid-send with a traceback.
+            # and closes the workers); a worker that took it would die mid-send with a
+            # traceback.
             signal.signal(signal.SIGINT, signal.SIG_IGN)
 
         import masslift.envs  # noqa: F401 - registers the ids in a fresh worker process
@@ -163,7 +164,7 @@ def _run_record(cfg: RLTrainConfig, hp: dict[str, Any], prior: str, split) -> di
 
     import masslift
 
-    # Only when set: a run folder from before --env-kwargs / --params resumes as the same run.
+    # Only when set: a run.json without them (none given) matches a run that gives none.
     extra = {"env_kwargs": dict(cfg.env_kwargs)} if cfg.env_kwargs else {}
     if cfg.params:
         extra["params"] = dict(cfg.params)
@@ -221,18 +222,23 @@ def train(cfg: RLTrainConfig) -> dict[str, Any]:
     from stable_baselines3.common.utils import set_random_seed
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from masslift.envs.priors import make_prior
-    from masslift.envs.rollout import resolve_prior
+    from masslift.envs.priors import make_prior, parse_prior
 
     hp = load_hyperparams(cfg.algo, cfg.env_id, cfg.hyperparams, cfg.params)
     n_envs = cfg.n_envs or hp["n_envs"]
     total = cfg.timesteps or hp["n_timesteps"]
     split = _split(cfg)
-    prior = resolve_prior(cfg.prior, [a.mass_kg for a in split.train])
+    choice = parse_prior(cfg.prior, (split.constant_kg, split.constant_sigma_log))
+    if choice.controller or choice.kind == "fixed-best":
+        raise ValueError(f"rl train: prior {cfg.prior!r} sets a grip force; the policy decides it")
+    prior = choice.env_spec
     make_prior(prior)  # a bad prior fails here, before any worker starts
     if cfg.scripted_start or cfg.demo_episodes:  # so does a task without a scripted expert
-        spec = gymnasium.spec(cfg.env_id)
-        check_task(load_env_creator(spec.entry_point), cfg.env_kwargs.get("privileged", True))
+        entry = gymnasium.spec(cfg.env_id).entry_point
+        creator = load_env_creator(entry) if isinstance(entry, str) else entry
+        if not isinstance(creator, type):
+            raise ValueError(f"rl train: {cfg.env_id}'s entry point {entry!r} is not an env class")
+        check_task(creator, cfg.env_kwargs.get("privileged", True))
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     _check_same_run(out / "run.json", _run_record(cfg, hp, prior, split))
@@ -255,8 +261,8 @@ def train(cfg: RLTrainConfig) -> dict[str, Any]:
         else:
             gamma = hp["algo_kwargs"].get("gamma", 0.99)
             venv = VecNormalize(venv, gamma=gamma, **normalize)
-        # A clone's statistics are the demonstrations' and stay so: as RL's own states moved
-        # them, the clone's inputs drifted and its millimetre-precise grasp came apart.
+        # A clone's statistics are the demonstrations' and stay so: if RL's own states moved
+        # them, the clone's inputs would drift and its millimetre-precise grasp come apart.
         venv.training = not cfg.demo_episodes
         keys = normalize.get("norm_obs_keys")
         eval_env = VecNormalize(eval_env, training=False, norm_reward=False, norm_obs_keys=keys)
@@ -436,8 +442,8 @@ def training_clock(
     """Env steps -> training seconds of the start of a run that began at ``start`` steps, from
     its ``progress.csv``: the earlier starts' seconds up to ``start`` (``previous``, the clock
     of the start before it) plus this start's, linear between its logged points and at its mean
-    rate after the last. The points are the evaluations' ``time/train_s``; runs from before it
-    was logged have only SB3's ``time/time_elapsed`` (whole seconds, evaluations included). NaN
+    rate after the last. The points are the evaluations' ``time/train_s``; logs without it
+    give SB3's ``time/time_elapsed`` instead (whole seconds, evaluations included). NaN
     without any."""
     offset = 0.0 if previous is None else previous(start)
     exact, coarse = [], []

@@ -1,6 +1,6 @@
 """A tiny mass estimator for the tutorial: the visible box of the object times a density.
 
-It follows ``masslift.envs.priors.MassEstimatorLike``: ``predict(rgb, depth_m, K, mask)`` on one
+It follows ``masslift.envs.view_priors.MassEstimatorLike``: ``predict(rgb, depth_m, K, mask)`` on one
 Kinect view returns a mass in kg. The object's pixels are back-projected with the intrinsics;
 their extent across the image and in depth, enlarged to a full box, times a household density
 gives the mass. No training, no torch.

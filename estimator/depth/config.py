@@ -8,6 +8,7 @@ is stored in every checkpoint and in ``RUN/config.json``; the CLI only fills it.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 TARGETS = ("metric", "normalized")
 CROPS = ("mask", "full")
@@ -15,7 +16,8 @@ INPUT_NORMS = ("imagenet", "unit")
 SCHEDULES = ("cosine", "constant")
 PRESETS = ("cpu", "paper")
 # The model's output is sigmoid * max_depth: these cover the data with room to spare.
-MAX_DEPTH = {"metric": 10.0, "normalized": 2.63}  # metres / bbox diagonals (seed_notes.md)
+# metres (the Kinect's far clip) / bbox diagonals (docs/paper_notes.md, "Depth estimator")
+MAX_DEPTH = {"metric": 10.0, "normalized": 2.63}
 # GLPN's encoder downsamples by 32 and its decoder upsamples back: input sides must divide.
 SIZE_MULTIPLE_PX = 32
 
@@ -125,7 +127,7 @@ def preset(name: str, target: str = "metric") -> DepthConfig:
     """The ``paper`` or ``cpu`` configuration for a ``metric`` or ``normalized`` target."""
     if target not in TARGETS:
         raise ValueError(f"target={target!r}: expected one of {TARGETS}")
-    common = {"target": target, "max_depth": MAX_DEPTH[target], "preset": name}
+    common: dict[str, Any] = {"target": target, "max_depth": MAX_DEPTH[target], "preset": name}
     if name == "paper":
         return DepthConfig(
             # The published fine-tuning's sizes: MiT-b4, full 640 x 480 frames, Adam at a
@@ -140,14 +142,15 @@ def preset(name: str, target: str = "metric") -> DepthConfig:
     if name != "cpu":
         raise ValueError(f"preset={name!r}: expected one of {PRESETS}")
     return DepthConfig(
-        # MiT-b0, the smallest MiT: a b4 step costs ~10x more.
+        # MiT-b0, the smallest MiT: a b4 step costs many times more.
         hidden_sizes=(32, 64, 160, 256),
         depths=(2, 2, 2, 2),
         # GLPDepth's 64-channel decoder dominates the step at small inputs (its head runs at
-        # full resolution); 32 channels about halve the step time.
+        # full resolution); 32 channels cut the step's largest cost.
         decoder_hidden_size=32,
-        # 128 px squares around the object: 640 x 480 frames leave it ~60 px across, too few
-        # pixels for its shape; the mask crop gives it ~90.
+        # 128 px squares around the object: a whole 640 x 480 frame resized to 128 px leaves
+        # the object too few pixels for its shape; in the mask crop it spans ``mask_fill`` of
+        # the square.
         image_size_px=128,
         crop="mask",
         # From random init: a higher rate than fine-tuning, warmed up, then decayed.
@@ -157,7 +160,8 @@ def preset(name: str, target: str = "metric") -> DepthConfig:
         lr_min=3e-6,
         weight_decay=0.01,
         batch_size=8,
-        # About 30 minutes on two cores: ~1 s of compute and ~0.6 s reading 8 views a step.
+        # The preset's CPU budget on two cores, reading 8 views a step included (run times
+        # in benchmarks/RESULTS.md, Depth).
         steps=1000,
         checkpoint_every=50,
         log_every=10,

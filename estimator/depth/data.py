@@ -161,7 +161,7 @@ class DepthViews(Dataset):
         self.dataset, self.config = dataset, config
 
     def __len__(self) -> int:
-        return len(self.dataset)
+        return len(self.dataset)  # type: ignore[arg-type]  # torch's Dataset declares no __len__
 
     def __getitem__(self, index: int) -> dict[str, Any]:
         name = f"view {index}"

@@ -11,6 +11,7 @@ from __future__ import annotations
 import re
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import torch
 from torch import nn
@@ -38,14 +39,13 @@ _HUB_ID = re.compile(r"^[A-Za-z0-9_][\w.-]*(/[\w.-]+)?$")
 
 
 def glpn_config(config: DepthConfig) -> GLPNConfig:
-    return GLPNConfig(
-        num_encoder_blocks=len(config.hidden_sizes),
-        **{k: list(v) if isinstance(v, tuple) else v for k, v in _arch(config).items()},
-        max_depth=1,
-    )
+    arch: dict[str, Any] = {
+        k: list(v) if isinstance(v, tuple) else v for k, v in _arch(config).items()
+    }
+    return GLPNConfig(num_encoder_blocks=len(config.hidden_sizes), **arch, max_depth=1)
 
 
-def _arch(config: DepthConfig) -> dict:
+def _arch(config: DepthConfig) -> dict[str, Any]:
     return {k: getattr(config, k) for k in ARCH_FIELDS}
 
 
@@ -71,6 +71,9 @@ def silog_loss(
 class DepthModel(nn.Module):
     """GLPN for one DepthConfig. ``rgb (B, H, W, 3)`` uint8 in, depth (B, H, W) in the
     config's target unit out; H and W multiples of 32."""
+
+    mean: torch.Tensor  # (1, 3, 1, 1) buffers of the input normalisation
+    std: torch.Tensor
 
     def __init__(self, config: DepthConfig, glpn: GLPNForDepthEstimation | None = None) -> None:
         super().__init__()
@@ -146,7 +149,7 @@ def load_pretrained(path_or_id: str) -> GLPNForDepthEstimation:
 
 
 def _hub_unreachable() -> str | None:
-    """Why the hub cannot be reached, found quickly (the hub client retries for ~30 s)."""
+    """Why the hub cannot be reached, found quickly (the hub client itself retries for long)."""
     import socket
     from urllib.parse import urlparse
 
@@ -170,7 +173,7 @@ def config_with_init(config: DepthConfig, glpn: GLPNForDepthEstimation, where: s
         got = getattr(hf, key)
         if (list(got) if isinstance(got, list | tuple) else got) != value:
             raise ValueError(f"{where}: {key}={got!r} is not supported (expected {value!r})")
-    arch = {}
+    arch: dict[str, Any] = {}
     for key in ARCH_FIELDS:
         value = getattr(hf, key)
         arch[key] = tuple(value) if isinstance(value, list | tuple) else value

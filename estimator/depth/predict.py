@@ -170,7 +170,8 @@ def predict_folder(
     predictor = DepthPredictor.from_run(run, checkpoint, device)
     Ks = None if K_path is None else read_K(K_path)
     diagonals = _diagonals(bbox_diag_m, dims_path)
-    records, rows, failures = [], [], []
+    records, failures = [], []
+    rows: list[np.ndarray] = []
     for path in paths:
         try:
             record, depth_m, rgb = _predict_image(predictor, path, out_dir, Ks, diagonals)

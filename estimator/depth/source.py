@@ -58,7 +58,7 @@ class PredictedDepthViews(Dataset):
         self.dataset, self.predictor = dataset, predictor
 
     def __len__(self) -> int:
-        return len(self.dataset)
+        return len(self.dataset)  # type: ignore[arg-type]  # torch's Dataset declares no __len__
 
     def __getitem__(self, i: int) -> dict:
         item = dict(self.dataset[i])

@@ -165,7 +165,9 @@ def _result(config, step, finished, metrics, out) -> dict[str, Any]:
 class _Loop:
     """The step loop of :func:`train` with its logging and checkpointing."""
 
-    def __init__(self, config, model, optimizer, views, out, history, skipped, workers, progress):
+    def __init__(
+        self, config, model, optimizer, views, out, history, skipped, workers, progress
+    ) -> None:
         self.config, self.model, self.optimizer, self.views = config, model, optimizer, views
         self.out, self.history, self.skipped = out, history, skipped
         self.workers, self.progress = workers, progress
@@ -183,8 +185,8 @@ class _Loop:
             raise ValueError(f"depth train: {len(self.views)} training views make no batch")
         epoch = step // per_epoch
         while step < stop:
-            plan = epoch_batches([len(self.views)], cfg.batch_size, epoch, cfg.seed)
-            plan = [idx.tolist() for _, idx in plan][step - epoch * per_epoch :]
+            epoch_plan = epoch_batches([len(self.views)], cfg.batch_size, epoch, cfg.seed)
+            plan = [idx.tolist() for _, idx in epoch_plan][step - epoch * per_epoch :]
             plan = plan[: stop - step]
             # A generator of its own: a loader otherwise draws its worker seed from torch's
             # global RNG, which the encoder's stochastic depth also draws from.

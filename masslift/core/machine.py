@@ -69,6 +69,7 @@ def git_commit(repo: str | os.PathLike | None = None) -> dict[str, Any]:
 
 def machine_info() -> dict[str, Any]:
     """CPU, cores, RAM, OS, Python, key package versions, GPU and git commit of this run."""
+    usable: int | None
     try:
         usable = len(os.sched_getaffinity(0))
     except AttributeError:

@@ -37,7 +37,8 @@ from masslift.sensor.geometry import (
 
 @dataclass(frozen=True)
 class KinectCamera:
-    """Intrinsics and clip range of the simulated Kinect v1 (defaults: seed_notes.md)."""
+    """Intrinsics and clip range of the simulated Kinect v1 (defaults: docs/paper_notes.md,
+    "Simulated Kinect")."""
 
     width_px: int = 640
     height_px: int = 480

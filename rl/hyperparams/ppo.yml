@@ -4,8 +4,8 @@
 # the 0/1 `mass_prior_valid` flag is normalised, and so is the reward.
 
 # One decision per episode (the grip force): a one-step bandit, so gamma and GAE do not matter.
-# 8 envs x 64 steps = 512 episodes per update, 16 updates: held-out success is flat from 4k
-# episodes on (benchmarks/RESULTS.md, RL), and 16k took 14-19 min on 2 cores, over the budget.
+# 8 envs x 64 steps = 512 episodes per update, 16 updates: held-out success plateaus within
+# them (benchmarks/RESULTS.md, RL), and twice as many episodes overrun the 2-core budget.
 MassLiftGrip-v0: &grip_v0
   policy: MultiInputPolicy
   n_timesteps: 8192
@@ -23,9 +23,9 @@ MassLiftGrip-v0: &grip_v0
 
 # MassLiftGrip-v1: the v1 observation's mass_prior_sigma normalised too, and 6x the gradient
 # steps on the same episodes (lr 1e-3, 30 epochs of 64 = 240 a update; v0: 40): at v0's
-# settings a policy trained with the prior did not read it (shuffled across episodes, success
-# moved -0.01), at these it does (-0.025 to -0.10 in 3 seeds) and comes within 3 points of
-# the scripted oracle (benchmarks/RESULTS.md, RL). An update takes ~0.6 s (v0: 0.3), ~5 s more a run.
+# settings a policy trained with the prior does not read it (shuffling the prior across
+# episodes barely changes its success), at these it does and comes close to the scripted
+# oracle (benchmarks/RESULTS.md, RL). The extra gradient steps cost little next to the episodes.
 MassLiftGrip-v1: &grip_v1
   <<: *grip_v0
   learning_rate: 0.001
@@ -35,11 +35,10 @@ MassLiftGrip-v1: &grip_v1
 
 # MassLiftGripAdjust-v1: the grip force at contact and again every 5 control steps of the lift
 # and hold, up to ~28 decisions per episode (16 in a lift that succeeds) with the reward at the
-# end, so gamma and GAE matter now (0.99 and 0.95: the hold's 50 control steps are 10
+# end, so gamma and GAE matter here (0.99 and 0.95: the hold's 50 control steps are 10
 # decisions). 2 envs x 1024 steps = 2048 decisions (100-200 episodes) per update, 32 updates
-# (like MassLiftGrip at 16k). 2 envs, not 8: on 2 cores, evaluations included, 2 envs ran 108
-# decisions/s and 8 ran 69 in one measurement; the study's 2-env runs ran 68-72 (a busier day,
-# both cores never full: the envs wait for each other's scripted approach at reset), ~16 min.
+# (as many as MassLiftGrip makes on 16k episodes). 2 envs, not 8: on 2 cores, evaluations
+# included, 8 envs run fewer decisions a second than 2.
 MassLiftGripAdjust-v1:
   <<: *grip_v1
   n_timesteps: 65536

@@ -21,7 +21,7 @@ MassLiftGrip-v1: &grip_v1
 
 # MassLiftGripAdjust-v1: MassLiftGrip-v1's settings over up to ~28 decisions an episode, with
 # the reward at the end (see ppo.yml). A first guess, not tuned: SAC's gradient step per
-# decision bounds its speed (40 decisions/s with 1 env over the first 1200 on 2 shared cores).
+# decision bounds its speed, so it gets fewer decisions than PPO's run.
 MassLiftGripAdjust-v1:
   <<: *grip_v1
   n_timesteps: 30000

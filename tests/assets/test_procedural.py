@@ -174,13 +174,16 @@ def test_fifty_objects_build_compile_and_carry_their_mass(library):
 def test_mass_equals_closed_form_for_every_object(library):
     for a in library:
         parts = a.provenance["parts"]
-        assert a.mass_kg == pytest.approx(closed_form_mass_kg(parts), rel=1e-9), a.id
+        # The recorded geometry is rounded to 10 digits (assets.writer.round_sig), and thin
+        # walls amplify that in outer - inner volumes: 1e-7 bounds it.
+        assert a.mass_kg == pytest.approx(closed_form_mass_kg(parts), rel=1e-7), a.id
         # Per part too: the PartRecords are the parts' volume x density.
         for rec, p in zip(a.parts, parts, strict=True):
             assert rec.volume_m3 == pytest.approx(
-                closed_form_volume_m3(p["shape"], p["geometry"]), rel=1e-9
+                closed_form_volume_m3(p["shape"], p["geometry"]), rel=1e-7
             )
-            assert rec.mass_kg == pytest.approx(rec.volume_m3 * rec.density_kg_m3, rel=1e-12)
+            # Each of the three is written at 10 significant digits (assets.writer.round_sig).
+            assert rec.mass_kg == pytest.approx(rec.volume_m3 * rec.density_kg_m3, rel=1e-9)
 
 
 @pytest.mark.parametrize("category", CATEGORIES)
@@ -376,7 +379,8 @@ def test_hard_preset_builds_its_fixed_mix_and_leaves_the_default_alone(tmp_path)
         assert a.provenance["preset"] == "hard"
         model = mujoco.MjModel.from_xml_path(str(a.mjcf_path))
         assert model.body("object").mass[0] == pytest.approx(a.mass_kg, rel=1e-6)
-        assert a.mass_kg == pytest.approx(closed_form_mass_kg(a.provenance["parts"]), rel=1e-9)
+        # 10-digit geometry, amplified by thin walls (see test_mass_equals_closed_form_...).
+        assert a.mass_kg == pytest.approx(closed_form_mass_kg(a.provenance["parts"]), rel=1e-7)
     # The default library's objects are what they were: same ids, same generator stream.
     assert build_procedural(0, 0, tmp_path / "default").id == "proc_0_00000_box"
     with pytest.raises(ValueError, match="unknown procedural preset 'easy'"):

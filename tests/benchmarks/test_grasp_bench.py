@@ -7,7 +7,11 @@ from pathlib import Path
 import pytest
 
 import masslift.benchmarks.grasp as grasp
-from masslift.benchmarks.grasp import GraspBenchConfig, parse_priors, run_grasp_bench
+import masslift.benchmarks.grasp_tuning as tuning_mod
+import masslift.envs.episodes as episodes_mod
+from masslift.benchmarks.grasp import GraspBenchConfig, run_grasp_bench
+from masslift.datagen.split import select_objects
+from masslift.envs.priors import parse_priors
 
 
 def _cfg(lib, out, **kw):
@@ -52,7 +56,7 @@ def test_bench_grasp_runs_and_resumes(prim_library, tmp_path, monkeypatch):
     def boom(*a, **k):
         raise AssertionError("episodes rerun although their results were saved")
 
-    monkeypatch.setattr(grasp, "run_episodes", boom)
+    monkeypatch.setattr(episodes_mod, "_run_chunk", boom)
     again = run_grasp_bench(_cfg(prim_library, out))
     assert json.loads((out / "grasp.json").read_text())["results"] == first
     assert again["episodes"] == eps
@@ -66,7 +70,7 @@ def test_bench_grasp_runs_and_resumes(prim_library, tmp_path, monkeypatch):
 def test_bench_grasp_with_dataset_uses_held_out_objects(prim_library, tiny_dataset):
     from masslift.datagen.reader import RGBDDataset
 
-    split = grasp.select_objects(prim_library, tiny_dataset)
+    split = select_objects(prim_library, tiny_dataset)
     table = RGBDDataset(tiny_dataset, split="all").objects
     assert [a.id for a in split.test] == sorted(table.loc[table["split"] == "test", "object_id"])
     assert [a.id for a in split.train] == sorted(table.loc[table["split"] == "train", "object_id"])
@@ -82,7 +86,7 @@ def test_fixed_force_baseline_ignores_the_prior_and_best_force_is_tuned_on_train
     result = run_grasp_bench(cfg)
     tuning = result["results"]["fixed_force_tuning"]
     rates = {c["force_n"]: c["success"] for c in tuning["candidates"]}
-    assert sorted(rates) == list(grasp.FIXED_FORCE_GRID_N) and tuning["train_objects"] == 2
+    assert sorted(rates) == list(tuning_mod.FIXED_FORCE_GRID_N) and tuning["train_objects"] == 2
     assert rates[tuning["force_n"]] == max(rates.values())
     best = f"best fixed {tuning['force_n']:g} N"
     assert list(result["results"]["summary"]) == ["oracle", "fixed 7 N", best]
@@ -92,16 +96,18 @@ def test_fixed_force_baseline_ignores_the_prior_and_best_force_is_tuned_on_train
         assert all(r["mass_prior_kg"] is None and r["grip_command_n"] == force for r in records)
         # Tuned on the training objects only: none of their episodes is an evaluation episode.
         assert {r["object_id"] for r in records} == {"p1_cyl", "p3_cyl"}
-    tuned = json.loads((tmp_path / "g" / "tuning" / "fixed_8_N.json").read_text())["records"]
+    tuned = json.loads((tmp_path / "g" / "tuning" / "fixed_8_N" / "chunk_00000.json").read_text())[
+        "records"
+    ]
     assert {r["object_id"] for r in tuned} == {"p0_box", "p2_box"}
     assert set(result["results"]["headroom"]) == {"fixed 7 N", best}
     assert "### Headroom" in result["markdown"] and "Best fixed force" in result["markdown"]
 
 
 def test_parse_priors(tiny_checkpoint):
-    ps = parse_priors(
-        ["oracle", "noisy:0.3", "constant", "constant:2", "none"], [tiny_checkpoint.parent], 0.5
-    )
+    run = tiny_checkpoint.parent
+    ps = parse_priors(["oracle", "noisy:0.3", "constant", "constant:2", "none", f"estimator:{run}"],
+                      (0.5, None))  # fmt: skip
     assert [p.kind for p in ps] == ["oracle", "noisy", "constant", "constant", "none", "estimator"]
     assert ps[2].env_spec == "constant:0.5" and ps[3].env_spec == "constant:2.0"
     assert ps[5].label == "estimator densenet+pointnet"
@@ -109,23 +115,25 @@ def test_parse_priors(tiny_checkpoint):
     copy = tiny_checkpoint.parent.parent / "run_b" / "final.pt"
     copy.parent.mkdir(exist_ok=True)
     copy.write_bytes(tiny_checkpoint.read_bytes())
-    twice = parse_priors([], [tiny_checkpoint.parent, copy.parent], 0.5)
+    twice = parse_priors([f"estimator:{run}", f"estimator:{copy.parent}"])
     assert [p.label for p in twice] == [
         "estimator densenet+pointnet",
         "estimator densenet+pointnet (run_b)",  # a second run of a variant: named by folder
     ]
     with pytest.raises(ValueError, match="not understood"):
-        parse_priors(["magic"], [], 0.5)
+        parse_priors(["magic"])
     with pytest.raises(ValueError, match="not a number"):
-        parse_priors(["noisy:x"], [], 0.5)
+        parse_priors(["noisy:x"])
     with pytest.raises(ValueError, match="given twice"):
-        parse_priors(["oracle", "oracle"], [], 0.5)
-    fixed = parse_priors(["fixed:12", "fixed:best"], [], 0.5)
+        parse_priors(["oracle", "oracle"])
+    with pytest.raises(ValueError, match="bare constant is the training objects' median"):
+        parse_priors(["constant"])
+    fixed = parse_priors(["fixed:12", "fixed:best"])
     assert fixed[0].env_spec == "none" and fixed[0].controller == (("fixed_grip_force_n", 12.0),)
     assert fixed[1].kind == "fixed-best"
     for bad in ("fixed:", "fixed:-3", "fixed:strong"):
         with pytest.raises(ValueError, match="fixed"):
-            parse_priors([bad], [], 0.5)
+            parse_priors([bad])
 
 
 def test_bench_grasp_cli_bad_prior(prim_library, tmp_path, capsys):
@@ -158,7 +166,7 @@ def test_bench_grasp_carry_tunes_force_and_acceleration(prim_library, tmp_path):
     result = run_grasp_bench(cfg)
     tuning = result["results"]["fixed_force_tuning"]
     grid = {(c["force_n"], c["accel_m_s2"]) for c in tuning["candidates"]}
-    assert grid == {(f, a) for f in grasp.FIXED_FORCE_GRID_N for a in (1.5, 2.5)}
+    assert grid == {(f, a) for f in tuning_mod.FIXED_FORCE_GRID_N for a in (1.5, 2.5)}
     label = f"best fixed {tuning['force_n']:g} N @ {tuning['accel_m_s2']:g} m/s²"
     assert list(result["results"]["summary"]) == ["oracle", label]
     assert all("placed" in r for r in result["episodes"]["oracle"])
@@ -182,19 +190,26 @@ def test_bench_grasp_with_a_python_and_a_csv_prior(prim_library, tmp_path):
     errors = result["results"]["errors"]["csv preds.csv"]
     assert len(errors) == 2 and "no row for object 'p3_cyl'" in errors[0]["error"]
     with pytest.raises(ValueError, match="has no function 'nope'"):
-        parse_priors([f"python:{example}:nope"], [], 0.5)
+        parse_priors([f"python:{example}:nope"])
 
 
-def test_carry_failures_are_told_apart_from_lift_failures():
-    from masslift.benchmarks.grasp_table import failure_cause
+def test_carry_failures_are_told_apart_from_lift_failures(prim_library):
+    from masslift.envs.carry import MassCarryEnv
+    from masslift.envs.lift import MassLiftEnv
 
     base = {"crushed": False, "slipped": False, "grasped": False}
-    assert failure_cause(base) == "not grasped"
-    assert failure_cause(base | {"grasped": True}) == "grasped, not held"
-    carry = base | {"placed": False, "lifted_off": True}  # fingers open at the end
-    assert failure_cause(carry) == "not placed in time"
-    assert failure_cause(carry | {"lifted_off": False}) == "not grasped"
-    assert failure_cause(carry | {"slipped": True}) == "slipped"
+    lift, carry = MassLiftEnv(prim_library), MassCarryEnv(prim_library)
+    assert lift._failure_cause(base) == carry._failure_cause(base) == "not grasped"
+    assert lift._failure_cause(base | {"grasped": True}) == "grasped, not held"
+    assert carry._failure_cause(base | {"grasped": True}) == "not placed in time"
+    assert carry._failure_cause(base | {"grasped": True, "slipped": True}) == "slipped"
+    # A carry ends with the fingers open: its grasped is whether it was lifted off in a grasp.
+    carry.reset(seed=0)
+    assert (
+        carry.evaluate()["grasped"] is False and carry.evaluate()["failure_cause"] == "not grasped"
+    )
+    lift.close()
+    carry.close()
     from masslift.benchmarks.grasp_table import failure_table
 
     carry_table = failure_table({"fixed": {"not placed in time": {"no prior": 2}}})
@@ -205,10 +220,10 @@ def test_carry_failures_are_told_apart_from_lift_failures():
 def test_the_constant_prior_carries_the_spread_of_the_training_masses(prim_library, tmp_path):
     import numpy as np
 
-    split = grasp.select_objects(prim_library, None)
+    split = select_objects(prim_library, None)
     masses = [a.mass_kg for a in split.train]
     assert split.constant_sigma_log == pytest.approx(float(np.std(np.log(masses))), rel=1e-12)
-    ps = parse_priors(["constant", "constant:2", "constant:2:0.5"], [], 0.5, constant_sigma_log=0.7)
+    ps = parse_priors(["constant", "constant:2", "constant:2:0.5"], (0.5, 0.7))
     assert [p.env_spec for p in ps] == ["constant:0.5:0.7", "constant:2.0", "constant:2.0:0.5"]
     assert [p.label for p in ps] == [
         "constant 0.5 kg (median)",
@@ -216,7 +231,7 @@ def test_the_constant_prior_carries_the_spread_of_the_training_masses(prim_libra
         "constant 2 kg σ=0.5",
     ]
     with pytest.raises(ValueError, match="needs a finite non-negative number"):
-        parse_priors(["constant:2:-0.5"], [], 0.5)
+        parse_priors(["constant:2:-0.5"])
 
 
 def test_grip_z_best_is_chosen_per_prior_from_the_grid_on_training_objects(prim_library, tmp_path):
@@ -226,7 +241,7 @@ def test_grip_z_best_is_chosen_per_prior_from_the_grid_on_training_objects(prim_
     tuning = result["results"]["grip_z_tuning"]
     assert list(tuning) == ["noisy σ=0.5"]  # the oracle's sigma is 0: z cannot matter
     rows = tuning["noisy σ=0.5"]["candidates"]
-    assert [r["z"] for r in rows] == list(grasp.GRIP_Z_GRID) and all(
+    assert [r["z"] for r in rows] == list(tuning_mod.GRIP_Z_GRID) and all(
         r["episodes"] == 2 for r in rows
     )
     z = tuning["noisy σ=0.5"]["z"]
@@ -238,7 +253,9 @@ def test_grip_z_best_is_chosen_per_prior_from_the_grid_on_training_objects(prim_
     label = f"noisy σ=0.5, z={z:g}"
     assert list(result["results"]["summary"]) == ["oracle", label]
     # Tuned on the training objects only; evaluated on the test objects with the chosen z.
-    tuned = json.loads((tmp_path / "z" / "tuning" / "noisy_0.5_z_2.5.json").read_text())
+    tuned = json.loads(
+        (tmp_path / "z" / "tuning" / "noisy_0.5_z_2.5" / "chunk_00000.json").read_text()
+    )
     assert {r["object_id"] for r in tuned["records"]} == {"p0_box", "p2_box"}
     assert {r["object_id"] for r in result["episodes"][label]} == {"p1_cyl", "p3_cyl"}
     stored = json.loads((tmp_path / "z" / "grasp.json").read_text())

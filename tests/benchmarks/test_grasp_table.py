@@ -22,6 +22,10 @@ def _ep(prior, kind, success, slipped, force, prior_kg, true_kg=1.0, obj="a", cr
         "grasped": True,
         "slipped": slipped,
         "crushed": crushed,
+        # As the lift's evaluate() classifies it (every _ep is grasped).
+        "failure_cause": None
+        if success
+        else ("crushed" if crushed else "slipped" if slipped else "grasped, not held"),
         "peak_grip_force_n": force,
         "mass_prior_kg": prior_kg,
         "object_mass_kg": true_kg,

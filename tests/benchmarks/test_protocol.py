@@ -102,7 +102,7 @@ def test_mass_protocol_scores_the_robot_views_of_the_test_objects(tiny, tmp_path
     assert all(v["alde"] > 0 for v in res["headline"].values())
     data = RGBDDataset(tmp_path / "m" / "data" / "tiny", split="all")
     test = sorted(data.objects.loc[data.objects["split"] == "test", "object_id"])
-    from masslift.benchmarks.grasp import select_objects
+    from masslift.datagen.split import select_objects
 
     split = select_objects(tmp_path / "m" / "libraries" / "tiny", None, 0, 0.5)
     assert test == [a.id for a in split.test]  # the grasp benchmark's test objects

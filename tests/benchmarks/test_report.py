@@ -10,10 +10,10 @@ from masslift.benchmarks.report import (
     format_ci,
     format_number,
     markdown_table,
-    to_jsonable,
     write_report,
 )
 from masslift.core.machine import machine_info, machine_line
+from masslift.fileio import to_jsonable
 
 
 def test_to_jsonable_converts_numpy_and_missing_numbers():

@@ -12,7 +12,7 @@ import pytest
 
 from masslift.datagen.generate import DatagenConfig
 from masslift.datagen.reader import RGBDDataset
-from masslift.datagen.run import LOCAL_RAY_STARTS, RunOptions, _start_local_ray, generate_dataset
+from masslift.datagen.run import RunOptions, generate_dataset
 
 SHAPES = ("box", "cylinder", "sphere")
 
@@ -158,27 +158,3 @@ def test_ray_executor_matches_a_serial_run(tmp_path, library_factory):
     )
     assert report["objects_done"] == 3 and report["executor"] == "ray"
     assert tree_bytes(on_ray) == tree_bytes(serial)
-
-
-class _FlakyRay:
-    """Stands in for the ``ray`` module: ``init`` fails ``failures`` times, then works."""
-
-    def __init__(self, failures: int):
-        self.failures, self.inits, self.shutdowns = failures, 0, 0
-
-    def init(self, **kwargs):
-        self.inits += 1
-        if self.inits <= self.failures:
-            raise Exception("The current node timed out during startup.")  # as Ray raises it
-
-    def shutdown(self):
-        self.shutdowns += 1
-
-
-def test_a_local_ray_node_that_fails_to_start_is_started_again():
-    flaky = _FlakyRay(failures=LOCAL_RAY_STARTS - 1)
-    _start_local_ray(flaky, num_cpus=2)
-    assert flaky.inits == LOCAL_RAY_STARTS and flaky.shutdowns == LOCAL_RAY_STARTS - 1
-    broken = _FlakyRay(failures=LOCAL_RAY_STARTS)
-    with pytest.raises(RuntimeError, match=f"in {LOCAL_RAY_STARTS} tries: The current node"):
-        _start_local_ray(broken, num_cpus=2)

@@ -12,7 +12,8 @@ from gymnasium.utils.env_checker import check_env
 
 from masslift.envs.carry import CarryConfig, MassCarryEnv
 from masslift.envs.controller import ScriptedCarryController, carry_controller_config
-from masslift.envs.rollout import RolloutConfig, run_episode, run_rollouts
+from masslift.envs.episodes import run_episode
+from masslift.envs.rollout import RolloutConfig, run_rollouts
 
 
 def _carry(env, seed, object_id, **controller):

@@ -11,7 +11,9 @@ import pytest
 
 from masslift.cli import main
 from masslift.envs.controller import ControllerConfig, object_yaw_rad
-from masslift.envs.rollout import RolloutConfig, episode_plan, resolve_prior, run_rollouts
+from masslift.envs.episodes import episode_plan
+from masslift.envs.priors import parse_prior
+from masslift.envs.rollout import RolloutConfig, run_rollouts
 
 
 def test_grip_force_formula():
@@ -86,10 +88,10 @@ def test_episode_plan_pairs_priors_and_cycles_objects():
     assert plan == episode_plan(["c", "b", "a"], 7, seed=3)  # order of the library irrelevant
     assert len({s for _, s, _ in plan}) == 7
     assert len(episode_plan(["a", "b"], 0, seed=0)) == 2  # 0: one per object
-    # The median, and the masses' spread (std of ln mass) as the constant prior's sigma.
+    # A bare constant is the median given, with the spread given as its sigma.
     spread = float(np.std(np.log([1.0, 3.0, 10.0])))
-    assert resolve_prior("constant", [1.0, 3.0, 10.0]) == f"constant:3.0:{spread!r}"
-    assert resolve_prior("noisy:0.1", [1.0]) == "noisy:0.1"
+    assert parse_prior("constant", (3.0, spread)).env_spec == f"constant:3.0:{spread!r}"
+    assert parse_prior("noisy:0.1").env_spec == "noisy:0.1"
 
 
 def test_rollout_resumes_and_records_broken_objects(library, tmp_path):
@@ -106,7 +108,7 @@ def test_rollout_resumes_and_records_broken_objects(library, tmp_path):
     stored = json.loads((tmp_path / "out" / "rollout.json").read_text())
     assert stored["success_rate"] == 1.0 and len(stored["records"]) == 11
     # Resume after losing one chunk (and with one corrupt): only those are redone, same result.
-    chunks = sorted((tmp_path / "out" / "episodes").glob("chunk_*.json"))
+    chunks = sorted((tmp_path / "out" / "episodes").glob("*/chunk_*.json"))
     assert len(chunks) == 2
     chunks[0].unlink()
     chunks[1].write_text("{trunc")

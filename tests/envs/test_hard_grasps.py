@@ -8,8 +8,8 @@ import pytest
 
 from masslift.assets.procedural import build_procedural
 from masslift.envs.controller import ControllerConfig, ScriptedLiftController
+from masslift.envs.episodes import run_episode
 from masslift.envs.lift import MassLiftEnv
-from masslift.envs.rollout import run_episode
 
 # Knives 4 and 7 of seed 3 have their centre of mass 5-6 cm out on the blade (1.8-2.5 mm
 # thick), beyond the reach of the 2.4 cm wide pads from the handle.

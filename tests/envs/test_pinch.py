@@ -10,9 +10,9 @@ import pytest
 from masslift.assets.object_asset import load_library
 from masslift.assets.procedural import build_procedural
 from masslift.envs.controller import ControllerConfig, ScriptedLiftController
+from masslift.envs.episodes import run_episode
 from masslift.envs.lift import MassLiftEnv
 from masslift.envs.pinch import PAD_HALF_WIDTH_M, pinch_u_m
-from masslift.envs.rollout import run_episode
 
 # Household seed 0: two cast-iron pans whose handles pull the centre of mass 4-5 cm off the
 # body's axis, a ripe peach-like fruit (crush ~11.5 N) and a 2.4 kg jug (holds from ~29 N).

@@ -19,11 +19,11 @@ from masslift.envs.lift import MassLiftEnv
 from masslift.envs.priors import (
     ConstantPrior,
     CsvPrior,
-    EstimatorPrior,
     make_prior,
+    parse_prior,
 )
 from masslift.envs.registration import ENV_IDS
-from masslift.envs.rollout import resolve_prior
+from masslift.envs.view_priors import EstimatorPrior
 
 
 class FixedEstimator:
@@ -124,7 +124,7 @@ def test_the_constant_prior_of_a_set_of_masses_has_their_log_std_as_sigma(assets
     masses = [0.05, 0.2, 0.4, 1.7]
     spread = float(np.std(np.log(masses)))
     assert mass_spread_log(masses) == pytest.approx(spread, rel=1e-12)
-    spec = resolve_prior("constant", masses)
+    spec = parse_prior("constant", (0.3, mass_spread_log(masses))).env_spec
     prior = make_prior(spec)
     assert isinstance(prior, ConstantPrior) and prior.sigma_log == pytest.approx(spread)
     assert make_prior(prior.spec()).sigma_log == prior.sigma_log  # the spec round-trips

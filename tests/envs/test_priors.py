@@ -15,12 +15,12 @@ import pytest
 from masslift.envs.lift import MassLiftEnv
 from masslift.envs.priors import (
     ConstantPrior,
-    EstimatorPrior,
     NoisyOraclePrior,
     NoPrior,
     OraclePrior,
     make_prior,
 )
+from masslift.envs.view_priors import EstimatorPrior
 
 
 def test_make_prior_parses_specs_and_rejects_others(tmp_path):
@@ -207,7 +207,7 @@ NOT_A_FUNCTION = 3
 
 
 def test_python_plugin_prior_runs_your_estimator_on_the_robot_view(two_objects, tmp_path):
-    from masslift.envs.priors import MassEstimatorLike, PluginPrior
+    from masslift.envs.view_priors import MassEstimatorLike, PluginPrior
 
     plugin = tmp_path / "my_estimator.py"
     plugin.write_text(_PLUGIN)

@@ -8,9 +8,9 @@ import pytest
 
 from masslift.cli import main
 from masslift.envs.controller import ControllerConfig, ScriptedLiftController
+from masslift.envs.episodes import run_plan
 from masslift.envs.grip import MassLiftGripEnv
 from masslift.envs.lift import MassLiftEnv
-from masslift.envs.rollout import run_plan
 from masslift.envs.video import (
     RENDER_OPTIONS,
     EpisodeRecorder,

@@ -150,11 +150,14 @@ def test_env_kwargs_reach_training_and_evaluation(library, tiny_hyperparams, tmp
     assert not set(PRIVILEGED_KEYS) & set(model.observation_space.spaces)
     report = evaluate_run(run, tmp_path / "ev", episodes=2, probes=("shuffle",))
     assert report["summary"]["episodes"] == 2 and not report["summary"].get("errors")
-    from masslift.benchmarks.grasp import _policy
+    from masslift.benchmarks.grasp import policy_choice
     from masslift.rl.curves import condition_curves
 
     # bench grasp pairs a policy with its no-prior twin of the same env, kwargs and seed.
-    assert _policy(run, "lift").policy_group == "MassLiftGrip-v1 (policy_privileged=False) seed 0"
+    assert (
+        policy_choice(run, "lift").policy_group
+        == "MassLiftGrip-v1 (policy_privileged=False) seed 0"
+    )
     # ... and so do the learning curves' conditions.
     label = "MassLiftGrip-v1 (policy_privileged=False), prior oracle"
     assert list(condition_curves([run])) == [label]
@@ -216,8 +219,9 @@ def test_bench_grasp_puts_a_learned_policy_beside_the_scripted_priors(library, t
     result = run_grasp_bench(cfg)
     label = "policy run (oracle)"
     assert label in result["markdown"]
-    stored = json.loads((tmp_path / "bench" / "episodes" / "policy_run_oracle.json").read_text())
-    oracle = json.loads((tmp_path / "bench" / "episodes" / "oracle.json").read_text())
+    episodes = tmp_path / "bench" / "episodes"
+    stored = json.loads((episodes / "policy_run_oracle" / "chunk_00000.json").read_text())
+    oracle = json.loads((episodes / "oracle" / "chunk_00000.json").read_text())
     # The same episodes: object, seed and the true mass the env drew.
     pairs = zip(stored["records"], oracle["records"], strict=True)
     assert all((a["object_id"], a["seed"]) == (b["object_id"], b["seed"]) for a, b in pairs)
@@ -229,8 +233,11 @@ def test_bench_grasp_puts_a_learned_policy_beside_the_scripted_priors(library, t
     result = run_grasp_bench(cfg)
     gain = result["results"]["summary"][label]["success_gain_over_no_prior"]
     records = {
-        name: json.loads((tmp_path / "bench" / "episodes" / f"{name}.json").read_text())["records"]
-        for name in ("policy_run_oracle", "policy_blind_none")
+        name: result["episodes"][label]
+        for name, label in (
+            ("policy_run_oracle", label),
+            ("policy_blind_none", "policy blind (none)"),
+        )
     }
     wins = [float(a["success"]) - float(b["success"])
             for a, b in zip(records["policy_run_oracle"], records["policy_blind_none"], strict=True)]  # fmt: skip
@@ -256,7 +263,7 @@ def test_probes_edit_only_the_prior_the_policy_sees(library, tiny_hyperparams, t
     )
     invalid = make_probe("invalid", [], 0)(0, dict(obs))
     assert invalid["mass_prior"][0] == 0 and invalid["mass_prior_valid"][0] == 0
-    normal = [{"mass_prior_kg": m} for m in (0.1, 0.2, 0.3, 0.4)]
+    normal = [0.1, 0.2, 0.3, 0.4]
     swapped = sorted(float(np.exp(make_probe("shuffle", normal, 0)(k, dict(obs))["mass_prior"][0]))
                      for k in range(4))  # fmt: skip
     assert np.allclose(swapped, [0.1, 0.2, 0.3, 0.4])  # a permutation of the episodes' priors

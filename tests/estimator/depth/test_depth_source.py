@@ -9,7 +9,8 @@ from PIL import Image
 
 from masslift.cli import main
 from masslift.datagen.reader import RGBDDataset
-from masslift.envs.priors import EstimatorPrior, PriorContext
+from masslift.envs.priors import PriorContext
+from masslift.envs.view_priors import EstimatorPrior
 from masslift.estimator.checkpoint import load_checkpoint
 from masslift.estimator.depth.source import (
     PredictedDepthViews,

@@ -1,0 +1,248 @@
+"""``bench grasp``'s report: summaries, paired gaps, and grasp.json / grasp.md / the plot.
+
+Every figure is computed from the episode records; the Markdown is rendered here, at the edge,
+and nothing reads it back: ``write_outputs`` returns the results as data.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import asdict
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from masslift.benchmarks.grasp_table import (
+    by_group,
+    failure_table,
+    grasp_table,
+    group_table,
+    summarize_episodes,
+)
+from masslift.benchmarks.grasp_tuning import GRIP_Z_GRID
+from masslift.benchmarks.plots import PriorPoint, plot_success_vs_alde
+from masslift.benchmarks.report import write_report
+from masslift.core.split import ObjectSplit
+from masslift.core.stats import bootstrap_ci
+from masslift.envs.priors import PriorChoice
+from masslift.fileio import derive_seed
+
+if TYPE_CHECKING:
+    from masslift.benchmarks.grasp import GraspBenchConfig
+
+
+def paired_gap(records: list[dict], oracle: list[dict], seed: int, label: str) -> dict[str, float]:
+    """Success rate minus the oracle's on the same episodes, with a 95% bootstrap interval."""
+    ref = {r["episode"]: float(r["success"]) for r in oracle if "error" not in r}
+    diffs = [
+        float(r["success"]) - ref[r["episode"]]
+        for r in records
+        if "error" not in r and r["episode"] in ref
+    ]
+    if not diffs:
+        return {"diff": math.nan, "lo": math.nan, "hi": math.nan, "n": 0}
+    rng = np.random.default_rng(derive_seed(seed, "grasp-gap", label))
+    lo, hi = bootstrap_ci(diffs, rng)
+    return {"diff": float(np.mean(diffs)), "lo": lo, "hi": hi, "n": len(diffs)}
+
+
+def _headroom(summaries: dict[str, Any], priors: Sequence[PriorChoice]) -> dict[str, Any]:
+    """Oracle success minus each fixed-force and constant baseline's, paired (95% bootstrap)."""
+    out = {}
+    for p in priors:
+        gap = summaries[p.label].get("success_gap_to_oracle")
+        if p.kind in ("fixed", "constant") and gap is not None and gap["n"]:
+            out[p.label] = {"diff": -gap["diff"], "lo": -gap["hi"], "hi": -gap["lo"], "n": gap["n"]}
+    return out
+
+
+def _prior_gains(
+    cfg: GraspBenchConfig, priors: Sequence[PriorChoice], episodes: dict[str, list[dict[str, Any]]]
+) -> dict[str, dict[str, Any]]:
+    """Each learned policy trained with a prior minus the policy of the same env and seed
+    trained without one (prior ``none``), on the same episodes: what the prior is worth."""
+    without = {p.policy_group: p for p in priors if p.policy and p.env_spec == "none"}
+    out = {}
+    for p in priors:
+        base = without.get(p.policy_group)
+        if p.policy and p.env_spec != "none" and base is not None:
+            gap = paired_gap(episodes[p.label], episodes[base.label], cfg.seed, p.label)
+            out[p.label] = gap | {"without": base.label}
+    return out
+
+
+def _entries(summaries: dict[str, Any], key: str) -> list[tuple[str, Any]]:
+    return [(label, s[key]) for label, s in summaries.items() if key in s]
+
+
+def write_outputs(
+    cfg: GraspBenchConfig,
+    priors: Sequence[PriorChoice],
+    episodes: dict[str, list[dict[str, Any]]],
+    split: ObjectSplit,
+    tuning: dict[str, Any] | None,
+    z_tuning: dict[str, dict[str, Any]] | None,
+    t0: float,
+) -> dict[str, Any]:
+    """Summaries, gaps and tables of a finished run, written under ``cfg.out``."""
+    assets, controller = split.test, cfg.controller.overrides()
+    records, errors = [], {}
+    for p in priors:
+        good = [
+            r | {"prior": p.label, "prior_kind": p.kind}
+            for r in episodes[p.label]
+            if "error" not in r
+        ]
+        bad = [r for r in episodes[p.label] if "error" in r]
+        if bad:
+            errors[p.label] = bad
+        if not good:
+            raise RuntimeError(
+                f"bench grasp: every episode of prior {p.label!r} failed: {bad[0]['error']}"
+            )
+        records += good
+    summaries = summarize_episodes(records)
+    oracle = next((p.label for p in priors if p.kind == "oracle"), None)
+    for p in priors:
+        summaries[p.label]["n_errors"] = len(errors.get(p.label, []))
+        if oracle is not None and p.label != oracle:
+            summaries[p.label]["success_gap_to_oracle"] = paired_gap(
+                episodes[p.label], episodes[oracle], cfg.seed, p.label
+            )
+    for label, gain in _prior_gains(cfg, priors, episodes).items():
+        summaries[label]["success_gain_over_no_prior"] = gain
+    points = [
+        PriorPoint(
+            label=label,
+            kind=s["kind"],
+            prior_alde=None if s["prior_alde"] is None else s["prior_alde"]["mean"],
+            success=s["success"]["rate"],
+            success_lo=s["success"]["lo"],
+            success_hi=s["success"]["hi"],
+        )
+        for label, s in summaries.items()
+    ]
+    out = Path(cfg.out)
+    plot_success_vs_alde(out / "success_vs_prior_alde.png", points)
+    md = [
+        f"### {cfg.task.capitalize()} success by mass prior ({cfg.episodes} episodes per prior "
+        f"over {len(assets)} objects)\n",
+        grasp_table(summaries),
+        "\nRates: 95% Wilson intervals; force: 95% t-interval. The same episodes (object, pose, "
+        f"friction) for every prior, on the test objects of {split.source}; the constant prior "
+        f"is the median mass of its {len(split.train)} training objects (σ: their spread, "
+        f"{split.constant_sigma_log:.2f} in ln kg).\n",
+    ]
+    if cfg.controller.grip_z is not None:
+        md.append(
+            f"\nRisk-aware grip: every prior grips for m exp(z σ), z = {cfg.controller.grip_z:g}"
+            " (σ: the prior's mass_prior_sigma).\n"
+        )
+    if z_tuning:
+        md.append(
+            "\nRisk-aware grip: each prior grips for m exp(z σ) (σ: its mass_prior_sigma) with "
+            "the z of " + ", ".join(f"{z:g}" for z in GRIP_Z_GRID) + " that does best on "
+            f"{next(iter(z_tuning.values()))['candidates'][0]['episodes']} episodes over the "
+            f"{len(split.train)} training objects (a crush is a failure): "
+            + "; ".join(
+                f"{label}: z = {t['z']:g} ("
+                + ", ".join(f"{c['success']:.2f}" for c in t["candidates"])
+                + ")"
+                for label, t in z_tuning.items()
+            )
+            + ".\n"
+        )
+    if tuning is not None:
+        md.append(
+            f"\nBest fixed force: {tuning['force_n']:g} N"
+            + ("" if tuning["accel_m_s2"] is None else f" at {tuning['accel_m_s2']:g} m/s²")
+            + ", the most successes of "
+            + ", ".join(
+                f"{c['force_n']:g} N"
+                + ("" if c["accel_m_s2"] is None else f"@{c['accel_m_s2']:g}")
+                + f" ({c['success']:.2f})"
+                for c in tuning["candidates"]
+            )
+            + f" on {tuning['candidates'][0]['episodes']} episodes over the "
+            f"{tuning['train_objects']} training objects.\n"
+        )
+    headroom = _headroom(summaries, priors)
+    if headroom:
+        md.append("\n### Headroom: oracle success minus the baseline's (95% paired bootstrap)\n\n")
+        md.append("| baseline | oracle minus baseline | episodes |\n|---|---:|---:|\n")
+        md.extend(
+            f"| {k} | {h['diff']:+.3f} [{h['lo']:+.3f}, {h['hi']:+.3f}] | {h['n']} |\n"
+            for k, h in headroom.items()
+        )
+    gaps = _entries(summaries, "success_gap_to_oracle")
+    if gaps:
+        md.append("\nSuccess minus the oracle's on the same episodes (95% paired bootstrap): ")
+        md.append(
+            ", ".join(f"{k}: {g['diff']:+.3f} [{g['lo']:+.3f}, {g['hi']:+.3f}]" for k, g in gaps)
+            + "\n"
+        )
+    gains = _entries(summaries, "success_gain_over_no_prior")
+    if gains:
+        md.append("\n### Learned policies: with the prior minus without (same env and seed)\n\n")
+        md.append(
+            "| policy | without the prior | success gain [95% paired bootstrap] | episodes |\n"
+        )
+        md.append("|---|---|---:|---:|\n")
+        md.extend(
+            f"| {k} | {g['without']} | {g['diff']:+.3f} [{g['lo']:+.3f}, {g['hi']:+.3f}] "
+            f"| {g['n']} |\n"
+            for k, g in gains
+        )
+    md.append("\n### Failed episodes by cause (and where the prior mass was)\n\n")
+    md.append(failure_table({k: s["failures"] for k, s in summaries.items()}))
+    # By material: what a visual estimator finds hard (glass: the Kinect sees through it) and
+    # what a grip force breaks (paper, thin plastic) show up here rather than in the averages.
+    material = {a.id: a.material for a in assets}
+    by_material = {
+        label: by_group([r for r in records if r["prior"] == label], material)
+        for label in summaries
+    }
+    md.append("\n### Success (and prior ALDE) by object material\n\n")
+    md.append(group_table(by_material, "material"))
+    if errors:
+        md.append("\nEpisodes that raised (left out of the rates): ")
+        md.append(
+            ", ".join(f"{k}: {len(v)} (first: {v[0]['error']})" for k, v in errors.items()) + "\n"
+        )
+    settings = {
+        "objects": str(cfg.objects),
+        "data": None if cfg.data is None else str(cfg.data),
+        "object_ids": [a.id for a in assets],
+        "train_object_ids": [a.id for a in split.train],
+        "split_source": split.source,
+        "task": cfg.task,
+        "episodes_per_prior": cfg.episodes,
+        "seed": cfg.seed,
+        "priors": [asdict(p) for p in priors],
+        "constant_prior_kg": split.constant_kg,
+        "constant_prior_sigma_log": split.constant_sigma_log,
+        "tune_grip_z": cfg.tune_grip_z,
+        "controller_overrides": controller,
+    }
+    results = {
+        "summary": summaries,
+        "errors": errors,
+        "by_material": by_material,
+        "headroom": headroom,
+        "fixed_force_tuning": tuning,
+        "grip_z_tuning": z_tuning,
+    }
+    markdown = "".join(md)
+    write_report(
+        out,
+        "grasp",
+        settings=settings,
+        results=results,
+        markdown=markdown,
+        wall_s=time.perf_counter() - t0,
+        command=cfg.command,
+    )
+    return {"results": results, "markdown": markdown, "out": out, "episodes": episodes}
