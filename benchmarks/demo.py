@@ -73,11 +73,9 @@ class DemoProfile:
 
 
 PROFILES = {
-    # 120 objects with 20% held out: 96 training objects (~1300 paper + 480 tabletop views)
-    # train the cpu preset's models in ~4 and ~3 minutes, and 24 held-out objects give the
-    # grasp benchmark distinct objects to fail on. 80 episodes per prior keep the Wilson
-    # intervals near +-0.1. 10.8 minutes on 2 quiet cores, 13.7-15.7 from scratch while the
-    # host ran slow (benchmarks/RESULTS.md, issue 19 part 5).
+    # 120 objects with 20% held out: 96 training objects train the cpu preset's models, and 24
+    # held-out objects give the grasp benchmark distinct objects to fail on. 80 episodes per
+    # prior keep the Wilson intervals near +-0.1; the stage times are in benchmarks/RESULTS.md.
     "default": DemoProfile(
         name="default",
         n_objects=120,
@@ -89,11 +87,9 @@ PROFILES = {
         safety_factors=(3.0,),
         budget_min=15.0,
     ),
-    # The issue's "larger run": at least 300 training and 100 held-out objects (440 objects,
-    # a quarter held out, leaves margin for objects the renderer rejects), all five variants
-    # at the cpu preset (~8.4 min of steps each on 2 idle cores), 200 grasp episodes per
-    # prior, the s = 3 and risk-aware studies: about 75 minutes from the stages' budgets (not
-    # timed since the budgets were re-sized).
+    # A larger run: at least 300 training and 100 held-out objects (440 objects, a quarter
+    # held out, leaves margin for objects the renderer rejects), all five variants at the cpu
+    # preset, 200 grasp episodes per prior, the s = 3 and risk-aware studies.
     "large": DemoProfile(
         name="large",
         n_objects=440,

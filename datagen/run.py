@@ -31,7 +31,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from masslift.assets.object_asset import ASSET_JSON, ObjectAsset
-from masslift.core.executor import check_executor, ray_session
+from masslift.core.executor import check_executor, ray_runtime
 from masslift.datagen.generate import (
     DatagenConfig,
     RendererPool,
@@ -246,7 +246,7 @@ def _ray(
     masslift installed and the object and output folders at the same paths (shared storage)."""
     if not assets:
         return  # no Ray start for a run with nothing left to render
-    with ray_session(options.n_workers, options.ray_address) as ray:
+    with ray_runtime(options.n_workers, options.ray_address) as ray:
         # A few tasks per CPU, so that objects of uneven cost still keep every CPU busy.
         n_tasks = max(1, min(len(assets), 4 * int(ray.cluster_resources().get("CPU", 1))))
         chunks = [assets[i::n_tasks] for i in range(n_tasks)]

@@ -47,10 +47,10 @@ def import_ray() -> Any:
 
 
 @contextmanager
-def ray_session(num_cpus: int, address: str | None = None) -> Iterator[Any]:
+def ray_runtime(num_cpus: int, address: str | None = None) -> Iterator[Any]:
     """Ray, initialised: connected to ``address``, or a local node of ``num_cpus`` CPUs (tried
     again after a failed start: on a loaded machine a fresh node can miss Ray's start-up
-    deadlines). A session this call started is shut down at the end."""
+    deadlines). A Ray runtime this call started is shut down at the end."""
     ray = import_ray()
     started = not ray.is_initialized()
     if started and address:
@@ -92,7 +92,7 @@ def run_tasks(
     if not tasks:
         return
     if executor == "ray":
-        with ray_session(workers, ray_address) as ray:
+        with ray_runtime(workers, ray_address) as ray:
             remote = ray.remote(num_cpus=1)(_call)
             index = {remote.remote(fn, *task): i for i, task in enumerate(tasks)}
             refs = list(index)

@@ -7,7 +7,7 @@ import math
 import pytest
 
 import masslift.core.executor as executor
-from masslift.core.executor import LOCAL_RAY_STARTS, ray_session, run_tasks
+from masslift.core.executor import LOCAL_RAY_STARTS, ray_runtime, run_tasks
 
 # math.sqrt: workers must import the function, and test modules are not importable there.
 TASKS = [(float(x),) for x in range(7)]
@@ -55,11 +55,11 @@ class _FlakyRay:
 def test_a_local_ray_node_that_fails_to_start_is_started_again(monkeypatch):
     flaky = _FlakyRay(failures=LOCAL_RAY_STARTS - 1)
     monkeypatch.setattr(executor, "import_ray", lambda: flaky)
-    with ray_session(num_cpus=2):
+    with ray_runtime(num_cpus=2):
         assert flaky.inits == LOCAL_RAY_STARTS and flaky.shutdowns == LOCAL_RAY_STARTS - 1
     assert flaky.shutdowns == LOCAL_RAY_STARTS  # the session it started is shut down
     broken = _FlakyRay(failures=LOCAL_RAY_STARTS)
     monkeypatch.setattr(executor, "import_ray", lambda: broken)
     with pytest.raises(RuntimeError, match=f"in {LOCAL_RAY_STARTS} tries: The current node"):
-        with ray_session(num_cpus=2):
+        with ray_runtime(num_cpus=2):
             pass
