@@ -9,8 +9,13 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from masslift.core.executor import add_executor_args
+
+if TYPE_CHECKING:
+    from masslift.benchmarks.grasp import GraspBenchConfig
+    from masslift.benchmarks.mass import MassBenchConfig
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -90,7 +95,7 @@ def register_bench(sub: argparse._SubParsersAction) -> None:
         "--task",
         choices=("lift", "carry"),
         default="lift",
-        help="lift (MassLift-v0: lift 10 cm, hold 2 s) or carry (MassCarry-v0: carry 30 cm and "
+        help="lift (MassLift-v1: lift 10 cm, hold 2 s) or carry (MassCarry-v1: carry 30 cm and "
         "set down within 5 s)",
     )
     p.add_argument(
@@ -208,22 +213,10 @@ def _run_bench_mass(args: argparse.Namespace) -> int:
         raise ValueError("bench mass needs --data (or --protocol)")
     import torch
 
-    from masslift.benchmarks.mass import MassBenchConfig, run_mass_bench
+    from masslift.benchmarks.mass import run_mass_bench
 
     torch.set_num_threads(_workers(args.threads))
-    cfg = MassBenchConfig(
-        data=args.data,
-        out=args.out,
-        runs=tuple(args.runs),
-        predicted_depth=args.predicted_depth,
-        baselines=not args.no_baselines,
-        seed=args.seed,
-        batch_size=args.batch_size,
-        fit_views=args.fit_views,
-        n_resamples=args.bootstrap,
-        progress=not args.no_progress,
-        command=_command(),
-    )
+    cfg = mass_config(args)
     result = run_mass_bench(cfg)
     print(result["markdown"])
     print(
@@ -255,43 +248,9 @@ def _run_bench_grasp(args: argparse.Namespace) -> int:
         return 0
     if args.objects is None:
         raise ValueError("bench grasp needs --objects (or --protocol)")
-    tune_grip_z = args.grip_z is not None and args.grip_z.strip().lower() == "best"
-    grip_z = None
-    if args.grip_z is not None and not tune_grip_z:
-        try:
-            grip_z = float(args.grip_z)
-        except ValueError:
-            raise ValueError(f"--grip-z must be a number or best, got {args.grip_z!r}") from None
-    from masslift.benchmarks.grasp import (
-        DEFAULT_PRIORS,
-        ControllerParams,
-        GraspBenchConfig,
-        run_grasp_bench,
-    )
+    from masslift.benchmarks.grasp import run_grasp_bench
 
-    cfg = GraspBenchConfig(
-        objects=args.objects,
-        out=args.out,
-        priors=tuple(DEFAULT_PRIORS if args.priors is None else args.priors),
-        runs=tuple(args.runs),
-        policies=tuple(args.policies),
-        data=args.data,
-        episodes=args.episodes,
-        seed=args.seed,
-        task=args.task,
-        test_fraction=args.test_fraction,
-        tune_episodes=args.tune_episodes,
-        tune_grip_z=tune_grip_z,
-        prior_views=args.prior_views,
-        workers=_workers(args.workers),
-        executor=args.executor,
-        ray_address=args.ray_address,
-        controller=ControllerParams(
-            args.safety_factor, args.friction_guess, args.lift_accel, grip_z
-        ),
-        progress=not args.no_progress,
-        command=_command(),
-    )
+    cfg = grasp_config(args)
     result = run_grasp_bench(cfg)
     print(result["markdown"])
     print(f"wrote {args.out}/grasp.json, grasp.md, success_vs_prior_alde.png, episodes/")
@@ -344,3 +303,62 @@ def _run_demo(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
     )
     return 0
+
+
+def mass_config(args: argparse.Namespace) -> MassBenchConfig:
+    """The ``MassBenchConfig`` of parsed ``masslift bench mass`` arguments."""
+    from masslift.benchmarks.mass import MassBenchConfig
+
+    return MassBenchConfig(
+        data=args.data,
+        out=args.out,
+        runs=tuple(args.runs),
+        predicted_depth=args.predicted_depth,
+        baselines=not args.no_baselines,
+        seed=args.seed,
+        batch_size=args.batch_size,
+        fit_views=args.fit_views,
+        n_resamples=args.bootstrap,
+        progress=not args.no_progress,
+        command=_command(),
+    )
+
+
+def grasp_config(args: argparse.Namespace) -> GraspBenchConfig:
+    """The ``GraspBenchConfig`` of parsed ``masslift bench grasp`` arguments (not --protocol)."""
+    tune_grip_z = args.grip_z is not None and args.grip_z.strip().lower() == "best"
+    grip_z = None
+    if args.grip_z is not None and not tune_grip_z:
+        try:
+            grip_z = float(args.grip_z)
+        except ValueError:
+            raise ValueError(f"--grip-z must be a number or best, got {args.grip_z!r}") from None
+    from masslift.benchmarks.grasp import (
+        DEFAULT_PRIORS,
+        ControllerParams,
+        GraspBenchConfig,
+    )
+
+    return GraspBenchConfig(
+        objects=args.objects,
+        out=args.out,
+        priors=tuple(DEFAULT_PRIORS if args.priors is None else args.priors),
+        runs=tuple(args.runs),
+        policies=tuple(args.policies),
+        data=args.data,
+        episodes=args.episodes,
+        seed=args.seed,
+        task=args.task,
+        test_fraction=args.test_fraction,
+        tune_episodes=args.tune_episodes,
+        tune_grip_z=tune_grip_z,
+        prior_views=args.prior_views,
+        workers=_workers(args.workers),
+        executor=args.executor,
+        ray_address=args.ray_address,
+        controller=ControllerParams(
+            args.safety_factor, args.friction_guess, args.lift_accel, grip_z
+        ),
+        progress=not args.no_progress,
+        command=_command(),
+    )

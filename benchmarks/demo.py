@@ -1,7 +1,7 @@
 """``masslift demo``: the whole pipeline in one command, resumable, with stage timings.
 
-Stages (each one is a ``masslift`` command run in-process, printed so that a newcomer sees the
-commands a researcher would type):
+Stages (each one a library call, printed as the ``masslift`` command that does the same, so
+that a newcomer sees the commands a researcher would type):
 
 1. ``assets build``: procedural objects (nothing downloaded);
 2. ``datagen``: the simulated-Kinect RGB-D dataset with an object-level train/test split, and
@@ -20,16 +20,18 @@ commands a researcher would type):
    the best fixed force and no prior: the comparison a user of the estimator's sigma makes.
 
 ``<out>/demo_state.json`` records each finished stage with its exact command; rerunning skips
-a stage whose command is unchanged (and every command resumes its own partial work, so an
-interrupted stage continues rather than restarts). ``<out>/summary.md`` gathers the two tables
-and the stage times at the end.
+a stage whose command is unchanged (and every stage resumes its own partial work, so an
+interrupted stage continues rather than restarts). The tables are rendered from the stages'
+JSON results; ``<out>/summary.md`` gathers them and the stage times at the end.
 """
 
 from __future__ import annotations
 
+import os
 import time
-from collections.abc import Sequence
+from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -144,62 +146,126 @@ def _cmd(words: str, **options: Any) -> list[str]:
     return argv
 
 
+@dataclass(frozen=True)
+class Stage:
+    """One step of the demo: the library call, and the ``masslift`` command that does the same
+    (argv without the leading ``masslift``: printed, and the key a rerun reuses it by)."""
+
+    name: str
+    argv: list[str]
+    run: Callable[[], Any]
+
+
+def _build_objects(n: int, seed: int, out: Path, workers: int, progress: bool) -> Any:
+    from masslift.assets.build import BuildConfig, ProceduralJob, build_library
+    from masslift.assets.mesh_import import ImportSettings
+
+    jobs = [ProceduralJob(i, seed) for i in range(n)]
+    return build_library(jobs, BuildConfig(out, ImportSettings(), workers, progress=progress))
+
+
+def _datagen(objects: Path, out: Path, config: Any, workers: int, progress: bool) -> Any:
+    from masslift.datagen.run import RunOptions, generate_dataset
+
+    options = RunOptions(workers=workers or None, progress=progress)
+    return generate_dataset(objects, out, config, options)
+
+
+def _train(data: list[Path], model: str, out: Path, **options: Any) -> Any:
+    import torch
+
+    from masslift.estimator.train import train_run
+
+    torch.set_num_threads(max(1, os.cpu_count() or 1))  # a command's threads: every core
+    return train_run(data, model, out, **options)
+
+
+def _bench(fn_name: str, config: Any) -> Any:
+    import torch
+
+    if fn_name == "mass":
+        from masslift.benchmarks.mass import run_mass_bench
+
+        torch.set_num_threads(len(os.sched_getaffinity(0)))
+        return run_mass_bench(config)
+    from masslift.benchmarks.grasp import run_grasp_bench
+
+    return run_grasp_bench(config)
+
+
 def demo_stages(
     profile: DemoProfile, out: Path, seed: int, workers: int, progress: bool
-) -> list[tuple[str, list[str]]]:
-    """``[(stage name, argv)]`` of the whole demo (argv without the leading ``masslift``)."""
+) -> list[Stage]:
+    """The whole demo, stage by stage."""
+    from masslift.benchmarks.grasp import ControllerParams, GraspBenchConfig
+    from masslift.benchmarks.mass import MassBenchConfig
+    from masslift.datagen.generate import DatagenConfig
+
     objects, data = out / "objects", out / "data"
     runs = [out / "runs" / _slug(v) for v in profile.variants]
     quiet = not progress
     stages = [
-        ("objects", _cmd("assets build", source="procedural", count=profile.n_objects, seed=seed,
-                         out=objects, workers=workers, no_progress=quiet)),
-        ("dataset", _cmd("datagen", objects=objects, out=data, seed=seed,
-                         test_fraction=profile.test_fraction, workers=workers, no_progress=quiet)),
+        Stage("objects", _cmd("assets build", source="procedural", count=profile.n_objects,
+                              seed=seed, out=objects, workers=workers, no_progress=quiet),
+              partial(_build_objects, profile.n_objects, seed, objects, workers, progress)),
+        Stage("dataset", _cmd("datagen", objects=objects, out=data, seed=seed,
+                              test_fraction=profile.test_fraction, workers=workers,
+                              no_progress=quiet),
+              partial(_datagen, objects, data, DatagenConfig(seed=seed,
+                      test_fraction=profile.test_fraction), workers, progress)),
     ]  # fmt: skip
     train_data = [data]
     if profile.tabletop:
         table = out / "table"
         train_data.append(table)
+        config = DatagenConfig(scene="tabletop", seed=seed, test_fraction=profile.test_fraction)
         stages.append(
-            ("tabletop dataset", _cmd("datagen", objects=objects, out=table, scene="tabletop",
-                                      seed=seed, test_fraction=profile.test_fraction,
-                                      workers=workers, no_progress=quiet))
+            Stage("tabletop dataset", _cmd("datagen", objects=objects, out=table,
+                                           scene="tabletop", seed=seed,
+                                           test_fraction=profile.test_fraction, workers=workers,
+                                           no_progress=quiet),
+                  partial(_datagen, objects, table, config, workers, progress))
         )  # fmt: skip
     for variant, run in zip(profile.variants, runs, strict=True):
         stages.append(
-            (f"train {variant}", _cmd("train", data=train_data, model=variant, preset=profile.preset,
-                                      out=run, seed=seed, epochs=profile.epochs, no_progress=quiet))
+            Stage(f"train {variant}", _cmd("train", data=train_data, model=variant,
+                                           preset=profile.preset, out=run, seed=seed,
+                                           epochs=profile.epochs, no_progress=quiet),
+                  partial(_train, list(train_data), variant, run, preset=profile.preset,
+                          seed=seed, epochs=profile.epochs, progress=progress))
         )  # fmt: skip
-    stages.append(
-        ("bench mass", _cmd("bench mass", data=data, runs=runs, out=out / "mass", seed=seed,
-                            no_progress=quiet))
-    )  # fmt: skip
+    argv = _cmd("bench mass", data=data, runs=runs, out=out / "mass", seed=seed,
+                no_progress=quiet)  # fmt: skip
+    mass = MassBenchConfig(data=data, out=out / "mass", runs=tuple(runs), seed=seed,
+                           progress=progress, command=("masslift", *argv))  # fmt: skip
+    stages.append(Stage("bench mass", argv, partial(_bench, "mass", mass)))
+
+    def grasp(name: str, folder: str, priors: list[str], **options: Any) -> Stage:
+        words = {"tune_episodes": options.get("tune_episodes"), "grip_z": options.get("grip_z"),
+                 "safety_factor": options.get("safety_factor")}  # fmt: skip
+        argv = _cmd("bench grasp", objects=objects, data=data, priors=priors, runs=runs,
+                    episodes=profile.grasp_episodes, seed=seed, workers=workers,
+                    safety_factor=words["safety_factor"], tune_episodes=words["tune_episodes"],
+                    grip_z=words["grip_z"], out=out / folder, no_progress=quiet)  # fmt: skip
+        config = GraspBenchConfig(
+            objects=objects, out=out / folder, priors=tuple(priors), runs=tuple(runs), data=data,
+            episodes=profile.grasp_episodes, seed=seed, tune_episodes=options.get("tune_episodes")
+            or 0, tune_grip_z=options.get("grip_z") == "best", workers=workers,
+            controller=ControllerParams(safety_factor=options.get("safety_factor")),
+            progress=progress, command=("masslift", *argv),
+        )  # fmt: skip
+        return Stage(name, argv, partial(_bench, "grasp", config))
+
     priors = ["oracle", *(f"noisy:{s!r}" for s in profile.noisy_sigmas), "constant",
               "fixed:best", "none"]  # fmt: skip
-    stages.append(
-        ("bench grasp", _cmd("bench grasp", objects=objects, data=data, priors=priors, runs=runs,
-                             episodes=profile.grasp_episodes, seed=seed, workers=workers,
-                             tune_episodes=profile.grasp_tune_episodes, out=out / "grasp",
-                             no_progress=quiet))
-    )  # fmt: skip
+    stages.append(grasp("bench grasp", "grasp", priors, tune_episodes=profile.grasp_tune_episodes))
     for factor in profile.safety_factors:
-        stages.append(
-            (f"bench grasp s={factor:g}", _cmd("bench grasp", objects=objects, data=data,
-                                               priors=["oracle", "constant"], runs=runs,
-                                               episodes=profile.grasp_episodes, seed=seed,
-                                               workers=workers, safety_factor=factor,
-                                               out=out / f"grasp_s{factor:g}", no_progress=quiet))
-        )  # fmt: skip
+        stages.append(grasp(f"bench grasp s={factor:g}", f"grasp_s{factor:g}",
+                            ["oracle", "constant"], safety_factor=factor))  # fmt: skip
     if profile.risk_aware:
-        stages.append(
-            ("bench grasp z=best", _cmd("bench grasp", objects=objects, data=data,
-                                        priors=["oracle", "constant", "fixed:best", "none"],
-                                        runs=runs, episodes=profile.grasp_episodes, seed=seed,
-                                        workers=workers, grip_z="best",
-                                        tune_episodes=profile.grasp_tune_episodes,
-                                        out=out / "grasp_zbest", no_progress=quiet))
-        )  # fmt: skip
+        stages.append(grasp("bench grasp z=best", "grasp_zbest",
+                            ["oracle", "constant", "fixed:best", "none"], grip_z="best",
+                            tune_episodes=profile.grasp_tune_episodes))  # fmt: skip
     return stages
 
 
@@ -247,24 +313,33 @@ def estimator_story(mass_json: dict[str, Any], grasp_json: dict[str, Any]) -> st
     return markdown_table(header, rows)
 
 
-def _first_table(md_path: Path) -> str:
-    """A grasp report's main table and its paired gap-to-oracle line."""
-    lines = md_path.read_text().splitlines()
-    start = next(i for i, ln in enumerate(lines) if ln.startswith("|"))
-    end = next((i for i in range(start, len(lines)) if not lines[i].startswith("|")), len(lines))
-    gaps = [ln for ln in lines if ln.startswith("Success minus")]
-    return "\n".join([*lines[start:end], "", *gaps]) + "\n\n"
+def _first_table(grasp_json: dict[str, Any]) -> str:
+    """A grasp run's main table and its paired gap-to-oracle line."""
+    from masslift.benchmarks.grasp_report import gap_line
+    from masslift.benchmarks.grasp_table import grasp_table
+
+    summaries = grasp_json["results"]["summary"]
+    return grasp_table(summaries) + "\n" + gap_line(summaries) + "\n"
 
 
-def _run_stage(argv: Sequence[str]) -> None:
-    from masslift.cli import main
+def _markdown(folder: Path, name: str) -> str:
+    """The report of a finished ``bench mass`` or ``bench grasp`` stage, from its JSON."""
+    from masslift.benchmarks.grasp_report import grasp_markdown
+    from masslift.benchmarks.mass import mass_markdown
 
-    rc = main(list(argv))
-    if rc != 0:
+    stored = read_json(folder / f"{name}.json")
+    render = mass_markdown if name == "mass" else grasp_markdown
+    return render(stored["results"], stored["settings"])
+
+
+def _run_stage(stage: Stage) -> None:
+    try:
+        stage.run()
+    except Exception as e:
         raise RuntimeError(
-            f"stage `masslift {' '.join(argv)}` failed (exit {rc}); fix the error above and "
-            "rerun the demo: finished stages are reused"
-        )
+            f"stage `masslift {' '.join(stage.argv)}` failed ({type(e).__name__}: {e}); fix it "
+            "and rerun the demo: finished stages are reused"
+        ) from e
 
 
 def run_demo(
@@ -280,7 +355,8 @@ def run_demo(
     state = read_json(state_path) if state_path.is_file() else {"stages": {}}
     t_start = time.perf_counter()
     timings = []
-    for name, argv in demo_stages(profile, out, seed, workers, progress):
+    for stage in demo_stages(profile, out, seed, workers, progress):
+        name, argv = stage.name, stage.argv
         done = state["stages"].get(name)
         if done is not None and done.get("argv") == argv:
             print(f"[demo] {name}: done before ({done['wall_s']:.0f} s), reused")
@@ -288,7 +364,7 @@ def run_demo(
             continue
         print(f"\n[demo] {name}: masslift {' '.join(argv)}", flush=True)
         t0 = time.perf_counter()
-        _run_stage(argv)
+        _run_stage(stage)
         wall = time.perf_counter() - t0
         state["stages"][name] = {"argv": argv, "wall_s": wall}
         atomic_write_json(state_path, state)
@@ -298,19 +374,19 @@ def run_demo(
     ran = sum(w for _, w, how in timings if how == "ran")
     all_stages = sum(w for _, w, _ in timings)
 
-    mass_md = (out / "mass" / "mass.md").read_text()
-    grasp_md = (out / "grasp" / "grasp.md").read_text()
+    mass_md = _markdown(out / "mass", "mass")
+    grasp_md = _markdown(out / "grasp", "grasp")
     story = estimator_story(
         read_json(out / "mass" / "mass.json"), read_json(out / "grasp" / "grasp.json")
     )
     studies = "".join(
         f"## Grasp success with safety factor s = {f:g}\n\n"
-        + _first_table(out / f"grasp_s{f:g}" / "grasp.md")
+        + _first_table(read_json(out / f"grasp_s{f:g}" / "grasp.json"))
         for f in profile.safety_factors
     )
     if profile.risk_aware:
         studies += "## Grasp success with the risk-aware grip (z tuned on the training objects)\n\n"
-        studies += _first_table(out / "grasp_zbest" / "grasp.md")
+        studies += _first_table(read_json(out / "grasp_zbest" / "grasp.json"))
     stage_table = markdown_table(
         ["stage", "wall s", ""], [[n, round(w, 1), how] for n, w, how in timings]
     )

@@ -67,7 +67,7 @@ class GraspBenchConfig:
     data: Path | None = None
     episodes: int = 100  # per prior
     seed: int = 0
-    task: str = "lift"  # "lift" (MassLift-v0) or "carry" (MassCarry-v0)
+    task: str = "lift"  # "lift" (MassLift-v1) or "carry" (MassCarry-v1)
     # Without --data: the share of the library's objects held out for evaluation.
     test_fraction: float = 0.5
     tune_episodes: int = 0  # per candidate force of fixed:best, on training objects; 0: episodes
@@ -112,13 +112,7 @@ class GraspBenchConfig:
 
 
 POLICY_ENVS = {
-    "lift": (
-        "MassLiftGrip-v1",
-        "MassLiftGripAdjust-v1",
-        "MassLift-v1",
-        "MassLiftGrip-v0",
-        "MassLift-v0",
-    ),
+    "lift": ("MassLiftGrip-v1", "MassLiftGripAdjust-v1", "MassLift-v1"),
     "carry": (),
 }
 
@@ -126,7 +120,8 @@ POLICY_ENVS = {
 def policy_choice(run: Path, task: str) -> PriorChoice:
     """A learned policy of ``masslift rl train``: it runs on the benchmark's episodes of its own
     env (the grip task resets like the lift, so the episodes stay paired)."""
-    from masslift.rl.evaluate import env_label, run_info
+    from masslift.rl.evaluate import env_label
+    from masslift.rl.runs import final_policy, run_info
 
     info = run_info(run)
     if info["env_id"] not in POLICY_ENVS[task]:
@@ -134,9 +129,7 @@ def policy_choice(run: Path, task: str) -> PriorChoice:
             f"bench grasp: the policy {run} acts in {info['env_id']}, not in the {task} task "
             f"({', '.join(POLICY_ENVS[task]) or 'no learned policies yet'})"
         )
-    model = run / "final_model.zip"
-    if not model.exists():
-        raise FileNotFoundError(f"{model}: no finished policy (is training done?)")
+    model, _ = final_policy(run)
     return PriorChoice(
         f"policy {run.name} ({info['prior']})",
         "policy",

@@ -28,7 +28,7 @@ from masslift.benchmarks.report import write_report
 from masslift.core.split import ObjectSplit
 from masslift.core.stats import bootstrap_ci
 from masslift.envs.priors import PriorChoice
-from masslift.fileio import derive_seed
+from masslift.fileio import derive_seed, to_jsonable
 
 if TYPE_CHECKING:
     from masslift.benchmarks.grasp import GraspBenchConfig
@@ -127,77 +127,6 @@ def write_outputs(
     ]
     out = Path(cfg.out)
     plot_success_vs_alde(out / "success_vs_prior_alde.png", points)
-    md = [
-        f"### {cfg.task.capitalize()} success by mass prior ({cfg.episodes} episodes per prior "
-        f"over {len(assets)} objects)\n",
-        grasp_table(summaries),
-        "\nRates: 95% Wilson intervals; force: 95% t-interval. The same episodes (object, pose, "
-        f"friction) for every prior, on the test objects of {split.source}; the constant prior "
-        f"is the median mass of its {len(split.train)} training objects (σ: their spread, "
-        f"{split.constant_sigma_log:.2f} in ln kg).\n",
-    ]
-    if cfg.controller.grip_z is not None:
-        md.append(
-            f"\nRisk-aware grip: every prior grips for m exp(z σ), z = {cfg.controller.grip_z:g}"
-            " (σ: the prior's mass_prior_sigma).\n"
-        )
-    if z_tuning:
-        md.append(
-            "\nRisk-aware grip: each prior grips for m exp(z σ) (σ: its mass_prior_sigma) with "
-            "the z of " + ", ".join(f"{z:g}" for z in GRIP_Z_GRID) + " that does best on "
-            f"{next(iter(z_tuning.values()))['candidates'][0]['episodes']} episodes over the "
-            f"{len(split.train)} training objects (a crush is a failure): "
-            + "; ".join(
-                f"{label}: z = {t['z']:g} ("
-                + ", ".join(f"{c['success']:.2f}" for c in t["candidates"])
-                + ")"
-                for label, t in z_tuning.items()
-            )
-            + ".\n"
-        )
-    if tuning is not None:
-        md.append(
-            f"\nBest fixed force: {tuning['force_n']:g} N"
-            + ("" if tuning["accel_m_s2"] is None else f" at {tuning['accel_m_s2']:g} m/s²")
-            + ", the most successes of "
-            + ", ".join(
-                f"{c['force_n']:g} N"
-                + ("" if c["accel_m_s2"] is None else f"@{c['accel_m_s2']:g}")
-                + f" ({c['success']:.2f})"
-                for c in tuning["candidates"]
-            )
-            + f" on {tuning['candidates'][0]['episodes']} episodes over the "
-            f"{tuning['train_objects']} training objects.\n"
-        )
-    headroom = _headroom(summaries, priors)
-    if headroom:
-        md.append("\n### Headroom: oracle success minus the baseline's (95% paired bootstrap)\n\n")
-        md.append("| baseline | oracle minus baseline | episodes |\n|---|---:|---:|\n")
-        md.extend(
-            f"| {k} | {h['diff']:+.3f} [{h['lo']:+.3f}, {h['hi']:+.3f}] | {h['n']} |\n"
-            for k, h in headroom.items()
-        )
-    gaps = _entries(summaries, "success_gap_to_oracle")
-    if gaps:
-        md.append("\nSuccess minus the oracle's on the same episodes (95% paired bootstrap): ")
-        md.append(
-            ", ".join(f"{k}: {g['diff']:+.3f} [{g['lo']:+.3f}, {g['hi']:+.3f}]" for k, g in gaps)
-            + "\n"
-        )
-    gains = _entries(summaries, "success_gain_over_no_prior")
-    if gains:
-        md.append("\n### Learned policies: with the prior minus without (same env and seed)\n\n")
-        md.append(
-            "| policy | without the prior | success gain [95% paired bootstrap] | episodes |\n"
-        )
-        md.append("|---|---|---:|---:|\n")
-        md.extend(
-            f"| {k} | {g['without']} | {g['diff']:+.3f} [{g['lo']:+.3f}, {g['hi']:+.3f}] "
-            f"| {g['n']} |\n"
-            for k, g in gains
-        )
-    md.append("\n### Failed episodes by cause (and where the prior mass was)\n\n")
-    md.append(failure_table({k: s["failures"] for k, s in summaries.items()}))
     # By material: what a visual estimator finds hard (glass: the Kinect sees through it) and
     # what a grip force breaks (paper, thin plastic) show up here rather than in the averages.
     material = {a.id: a.material for a in assets}
@@ -205,13 +134,7 @@ def write_outputs(
         label: by_group([r for r in records if r["prior"] == label], material)
         for label in summaries
     }
-    md.append("\n### Success (and prior ALDE) by object material\n\n")
-    md.append(group_table(by_material, "material"))
-    if errors:
-        md.append("\nEpisodes that raised (left out of the rates): ")
-        md.append(
-            ", ".join(f"{k}: {len(v)} (first: {v[0]['error']})" for k, v in errors.items()) + "\n"
-        )
+    headroom = _headroom(summaries, priors)
     settings = {
         "objects": str(cfg.objects),
         "data": None if cfg.data is None else str(cfg.data),
@@ -235,7 +158,7 @@ def write_outputs(
         "fixed_force_tuning": tuning,
         "grip_z_tuning": z_tuning,
     }
-    markdown = "".join(md)
+    markdown = grasp_markdown(to_jsonable(results), to_jsonable(settings))
     write_report(
         out,
         "grasp",
@@ -246,3 +169,119 @@ def write_outputs(
         command=cfg.command,
     )
     return {"results": results, "markdown": markdown, "out": out, "episodes": episodes}
+
+
+def _ci(g: dict[str, Any], digits: int = 3) -> str:
+    if g["diff"] is None:
+        return "-"
+    return f"{g['diff']:+.{digits}f} [{g['lo']:+.{digits}f}, {g['hi']:+.{digits}f}]"
+
+
+def gap_line(summaries: dict[str, Any]) -> str:
+    """The line of each prior's success minus the oracle's (empty without an oracle)."""
+    gaps = _entries(summaries, "success_gap_to_oracle")
+    if not gaps:
+        return ""
+    return (
+        "Success minus the oracle's on the same episodes (95% paired bootstrap): "
+        + ", ".join(f"{k}: {_ci(g)}" for k, g in gaps)
+        + "\n"
+    )
+
+
+def in_order(table: dict[str, Any] | None, order: Sequence[str]) -> dict[str, Any] | None:
+    """``table`` with the keys of ``order`` first, in that order: stored JSON sorts its keys,
+    a report lists its rows in the order of the run."""
+    if table is None:
+        return None
+    return {k: table[k] for k in order if k in table} | {
+        k: v for k, v in table.items() if k not in order
+    }
+
+
+def grasp_markdown(results: dict[str, Any], settings: dict[str, Any]) -> str:
+    """grasp.md from a run's results and settings (as grasp.json stores them)."""
+    order = [p["label"] for p in settings["priors"]]
+    results = {k: in_order(v, order) if k != "fixed_force_tuning" else v
+               for k, v in results.items()}  # fmt: skip
+    summaries, tuning, z_tuning = (
+        results["summary"], results["fixed_force_tuning"], results["grip_z_tuning"]
+    )  # fmt: skip
+    n_train, grip_z = (
+        len(settings["train_object_ids"]),
+        settings["controller_overrides"].get("grip_z"),
+    )
+    md = [
+        f"### {settings['task'].capitalize()} success by mass prior "
+        f"({settings['episodes_per_prior']} episodes per prior over "
+        f"{len(settings['object_ids'])} objects)\n",
+        grasp_table(summaries),
+        "\nRates: 95% Wilson intervals; force: 95% t-interval. The same episodes (object, pose, "
+        f"friction) for every prior, on the test objects of {settings['split_source']}; the "
+        f"constant prior is the median mass of its {n_train} training objects (σ: their "
+        f"spread, {settings['constant_prior_sigma_log']:.2f} in ln kg).\n",
+    ]
+    if grip_z is not None:
+        md.append(
+            f"\nRisk-aware grip: every prior grips for m exp(z σ), z = {grip_z:g}"
+            " (σ: the prior's mass_prior_sigma).\n"
+        )
+    if z_tuning:
+        md.append(
+            "\nRisk-aware grip: each prior grips for m exp(z σ) (σ: its mass_prior_sigma) with "
+            "the z of " + ", ".join(f"{z:g}" for z in GRIP_Z_GRID) + " that does best on "
+            f"{next(iter(z_tuning.values()))['candidates'][0]['episodes']} episodes over the "
+            f"{n_train} training objects (a crush is a failure): "
+            + "; ".join(
+                f"{label}: z = {t['z']:g} ("
+                + ", ".join(f"{c['success']:.2f}" for c in t["candidates"])
+                + ")"
+                for label, t in z_tuning.items()
+            )
+            + ".\n"
+        )
+    if tuning is not None:
+        md.append(
+            f"\nBest fixed force: {tuning['force_n']:g} N"
+            + ("" if tuning["accel_m_s2"] is None else f" at {tuning['accel_m_s2']:g} m/s²")
+            + ", the most successes of "
+            + ", ".join(
+                f"{c['force_n']:g} N"
+                + ("" if c["accel_m_s2"] is None else f"@{c['accel_m_s2']:g}")
+                + f" ({c['success']:.2f})"
+                for c in tuning["candidates"]
+            )
+            + f" on {tuning['candidates'][0]['episodes']} episodes over the "
+            f"{tuning['train_objects']} training objects.\n"
+        )
+    headroom = results["headroom"]
+    if headroom:
+        md.append("\n### Headroom: oracle success minus the baseline's (95% paired bootstrap)\n\n")
+        md.append("| baseline | oracle minus baseline | episodes |\n|---|---:|---:|\n")
+        md.extend(
+            f"| {k} | {h['diff']:+.3f} [{h['lo']:+.3f}, {h['hi']:+.3f}] | {h['n']} |\n"
+            for k, h in headroom.items()
+        )
+    if gap_line(summaries):
+        md.append("\n" + gap_line(summaries))
+    gains = _entries(summaries, "success_gain_over_no_prior")
+    if gains:
+        md.append("\n### Learned policies: with the prior minus without (same env and seed)\n\n")
+        md.append(
+            "| policy | without the prior | success gain [95% paired bootstrap] | episodes |\n"
+        )
+        md.append("|---|---|---:|---:|\n")
+        md.extend(f"| {k} | {g['without']} | {_ci(g)} | {g['n']} |\n" for k, g in gains)
+    md.append("\n### Failed episodes by cause (and where the prior mass was)\n\n")
+    md.append(failure_table({k: s["failures"] for k, s in summaries.items()}))
+    md.append("\n### Success (and prior ALDE) by object material\n\n")
+    md.append(group_table(results["by_material"], "material"))
+    if results["errors"]:
+        md.append("\nEpisodes that raised (left out of the rates): ")
+        md.append(
+            ", ".join(
+                f"{k}: {len(v)} (first: {v[0]['error']})" for k, v in results["errors"].items()
+            )
+            + "\n"
+        )
+    return "".join(md)

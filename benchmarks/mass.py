@@ -48,7 +48,7 @@ from masslift.benchmarks.mass_table import (
 from masslift.benchmarks.plots import plot_cumulative_alde, plot_pred_vs_true, plot_reliability
 from masslift.benchmarks.report import write_report
 from masslift.core.stats import DEFAULT_RESAMPLES
-from masslift.fileio import atomic_write_text, derive_seed
+from masslift.fileio import atomic_write_text, derive_seed, to_jsonable
 
 
 @dataclass(frozen=True)
@@ -368,26 +368,9 @@ def run_mass_bench(cfg: MassBenchConfig) -> dict[str, Any]:
             {p.name: results["uncertainty"][p.name]["reliability"] for p in uncertain},
         )
     n_obj = sub["object_id"].nunique()
-    markdown = (
-        f"### Mass estimation on held-out objects ({len(sub)} views of {n_obj} objects)\n\n"
-        + main_table(results["summary"])
-        + "\nALDE and q intervals: 95% bootstrap over objects.\n\n"
-        + "### Per category: ALDE (q)\n\n"
-        + category_table(results["per_category"])
-        + uncertainty_table(results["uncertainty"])
-        + transfer_table(results["transfer"])
-    )
     for row in results["uncertainty"].values():
         row["reliability"] = [list(map(float, a)) for a in row["reliability"]]
-    failed = {n: r["n_failed"] for n, r in results["predictors"].items() if r["n_failed"]}
-    if failed:
-        first = next(r["failures"][0] for r in results["predictors"].values() if r["failures"])
-        markdown += (
-            f"\n{int((~common).sum())} of {len(table)} test views are left out of every row "
-            "because a predictor could not handle them ("
-            + ", ".join(f"{n}: {k}" for n, k in failed.items())
-            + f"; first: {first['object_id']}/{first['view']}: {first['error']}).\n"
-        )
+    results["n_views_left_out"] = int((~common).sum())
     settings = {
         "data": str(cfg.data),
         "runs": [str(r) for r in cfg.runs],
@@ -397,7 +380,10 @@ def run_mass_bench(cfg: MassBenchConfig) -> dict[str, Any]:
         "n_resamples": cfg.n_resamples,
         "n_test_views": len(table),
         "n_test_objects": int(n_obj),
+        "n_scored_views": len(sub),
+        "predictors": list(results["summary"]),  # the table's row order
     }
+    markdown = mass_markdown(to_jsonable(results), settings)
     write_report(
         out,
         "mass",
@@ -408,3 +394,34 @@ def run_mass_bench(cfg: MassBenchConfig) -> dict[str, Any]:
         command=cfg.command,
     )
     return {"results": results, "markdown": markdown, "out": out}
+
+
+def mass_markdown(results: dict[str, Any], settings: dict[str, Any]) -> str:
+    """mass.md from a run's results and settings (as mass.json stores them)."""
+    from masslift.benchmarks.grasp_report import in_order
+
+    order = settings["predictors"]
+    results = results | {
+        k: in_order(results[k], order) for k in ("summary", "per_category", "uncertainty")
+    }
+    results["transfer"] = in_order(results["transfer"], ["excluded_categories", *order])
+    markdown = (
+        f"### Mass estimation on held-out objects ({settings['n_scored_views']} views of "
+        f"{settings['n_test_objects']} objects)\n\n"
+        + main_table(results["summary"])
+        + "\nALDE and q intervals: 95% bootstrap over objects.\n\n"
+        + "### Per category: ALDE (q)\n\n"
+        + category_table(results["per_category"])
+        + uncertainty_table(results["uncertainty"])
+        + transfer_table(results["transfer"])
+    )
+    failed = {n: r["n_failed"] for n, r in results["predictors"].items() if r["n_failed"]}
+    if failed:
+        first = next(r["failures"][0] for r in results["predictors"].values() if r["failures"])
+        markdown += (
+            f"\n{results['n_views_left_out']} of {settings['n_test_views']} test views are left "
+            "out of every row because a predictor could not handle them ("
+            + ", ".join(f"{n}: {k}" for n, k in failed.items())
+            + f"; first: {first['object_id']}/{first['view']}: {first['error']}).\n"
+        )
+    return markdown

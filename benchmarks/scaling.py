@@ -10,7 +10,6 @@ test-split figure (all runs share the dataset, so its test objects).
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -31,7 +30,7 @@ def run_point(run: Path) -> dict[str, Any]:
     metrics = state.get("metrics") or {}
     if path.name != "final.pt" or "alde" not in metrics or "train_objects" not in metrics:
         raise ValueError(f"{path}: not a finished run with test metrics (train it to the end)")
-    history = state.get("history") or [{}]
+    history = state["history"]
     return {
         "run": str(run),
         "variant": state["config"].model.variant,
@@ -45,15 +44,9 @@ def run_point(run: Path) -> dict[str, Any]:
 
 
 def _train_s(history: list[dict[str, Any]]) -> float | None:
-    """The run's training seconds; None where unknown: no timing, or an ``elapsed_s`` that
-    drops (a resume from a checkpoint without the time restarts it)."""
-    logged = [row.get("elapsed_s") for row in history]
-    times: list[float] = [t for t in logged if t is not None]
-    if not times or len(times) < len(logged) or not all(math.isfinite(t) for t in times):
-        return None
-    if any(b < a for a, b in zip(times, times[1:], strict=False)):
-        return None
-    return float(times[-1])
+    """The run's training seconds: its last epoch's ``elapsed_s``, which continues across
+    resumes; None for a history without epochs."""
+    return float(history[-1]["elapsed_s"]) if history else None
 
 
 def axes_through_base(points: Sequence[dict[str, Any]]) -> tuple[dict, dict[str, list]]:

@@ -59,7 +59,6 @@ from masslift.datagen.scene import (
 from masslift.datagen.views import (
     DISTANCE_MODES,
     TABLE_AZIMUTHS_DEG,
-    TABLE_AZIMUTHS_V1_DEG,
     VIEW_SETS,
     View,
     check_clip_range,
@@ -130,10 +129,9 @@ class DatagenConfig:
 
     def to_json_dict(self) -> dict:
         # Through JSON: tuples become lists, as dataset.json reads back. The turns are left out
-        # where they do not apply (object views) or are TABLE_AZIMUTHS_V1_DEG: a dataset.json
-        # without them means those turns, so such datasets keep their fingerprint and resume.
+        # where they do not apply (object views), so that they never change those bytes' key.
         d = {"format_version": FORMAT_VERSION, **asdict(self)}
-        if self.scene != "tabletop" or tuple(self.table_azimuths_deg) == TABLE_AZIMUTHS_V1_DEG:
+        if self.scene != "tabletop":
             d.pop("table_azimuths_deg")
         return json.loads(json.dumps(d))
 

@@ -1,7 +1,7 @@
 """masslift.envs: the MassLift Gymnasium environment, mass priors and the scripted controller.
 
 - ``masslift.envs.lift.MassLiftEnv`` (``gymnasium.make("MassLift-v1", objects=..., prior=...,
-  obs_mode=...)``; ids, and their ``-v0`` twins without ``mass_prior_sigma``, in
+  obs_mode=...)``; the ids, and the two ``-v0`` ids without ``mass_prior_sigma``, in
   ``registration.py``), its ``evaluate()`` outcome dict, and
   ``masslift.envs.carry.MassCarryEnv`` (``MassCarry-v1``: carry 30 cm, set down within 5 s),
   both thin task files over ``masslift.envs.grasp.GraspTaskEnv``, and

@@ -35,12 +35,9 @@ not crushed, not dropped (lost from the grasp before the fingers opened) and
 when the object leaves the table.
 
 ## Version History
-- v0 and v1 share MassLift's finger drive (see ``lift.py``).
-- v1: the observation adds ``mass_prior_sigma`` (the prior's uncertainty, as in MassLift-v1)
-  and ``info`` adds ``mass_prior_sigma_log``; otherwise as v0. ``MassCarry-v1``; the class
-  default.
-- v0: the observation without ``mass_prior_sigma`` (``include_prior_sigma=False``).
-  ``MassCarry-v0``.
+- v1: MassLift-v1's observation (``mass_prior_sigma`` included; ``info`` adds
+  ``mass_prior_sigma_log``) and finger drive (see ``lift.py``); there is no v0. ``MassCarry-v1``;
+  the class default.
 """
 
 from __future__ import annotations

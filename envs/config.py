@@ -112,7 +112,7 @@ class LiftConfig:
     # PRIOR_VIEW_AZIMUTHS_DEG. Other priors ignore it.
     prior_views: int = 1
     # The v1 observation: mass_prior_sigma, the prior's uncertainty. False gives the v0
-    # observation without it (the -v0 ids), which policies trained on v0 expect.
+    # observation without it (MassLift-v0 and MassLiftRGBD-v0, which bench env times).
     include_prior_sigma: bool = True
 
     def __post_init__(self) -> None:

@@ -29,14 +29,12 @@ asks whether a prior helps a policy that does not see the object's true box.
 MassLift's ``evaluate()["success"]`` at the end of the scripted lift and hold.
 
 ## Version History
-- v0 and v1 share MassLift's finger drive (see ``lift.py``; the scripted close runs at 2 N) and
-  the scripted approach, which plans the pinch on the object's collision pieces (``pinch.py``:
-  where both pads face its outline, gripping for the torque of a pinch off the centre of mass).
-  Both take ``policy_privileged`` (default True, the observation above).
-- v1: the observation adds ``mass_prior_sigma`` (as MassLift-v1) and ``info`` adds
-  ``mass_prior_sigma_log``. ``MassLiftGrip-v1``; the class default.
-- v0: the observation without ``mass_prior_sigma`` (``include_prior_sigma=False``).
-  ``MassLiftGrip-v0``.
+- v1: MassLift-v1's observation (``mass_prior_sigma`` included; ``info`` adds
+  ``mass_prior_sigma_log``) and finger drive (see ``lift.py``; the scripted close runs at 2 N),
+  and the scripted approach, which plans the pinch on the object's collision pieces
+  (``pinch.py``: where both pads face its outline, gripping for the torque of a pinch off the
+  centre of mass). Takes ``policy_privileged`` (default True, the observation above); there is
+  no v0. ``MassLiftGrip-v1``; the class default.
 """
 
 from __future__ import annotations

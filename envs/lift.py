@@ -89,7 +89,7 @@ the registered ids truncate it after 200 steps (8 s).
   ``MassLift-v1``, ``MassLiftSparse-v1``, ``MassLiftRGBD-v1``, ``MassLiftRGBD640-v1``; the
   class default.
 - v0: the observation without ``mass_prior_sigma`` (``include_prior_sigma=False``).
-  ``MassLift-v0``, ``MassLiftSparse-v0``, ``MassLiftRGBD-v0``, ``MassLiftRGBD640-v0``.
+  ``MassLift-v0`` and ``MassLiftRGBD-v0``, which ``masslift bench env`` times.
 """
 
 from __future__ import annotations

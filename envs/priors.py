@@ -395,8 +395,6 @@ def make_prior(spec: str | MassPrior | None) -> MassPrior:
     if isinstance(spec, MassPrior):
         return spec
     kind, arg = _split(spec)
-    if kind == "no" and not arg:  # the short form of none
-        kind = "none"
     if kind not in ENV_KINDS or (kind == "constant" and not arg):
         raise ValueError(
             f"prior {spec!r} not understood by the env; expected one of "

@@ -14,9 +14,10 @@ prior import is needed. Ids:
 | ``MassLiftGrip-v1`` | one action, the grip force; the scripted controller lifts (``grip.py``) |
 | ``MassLiftGripAdjust-v1`` | the grip force, changed during the lift (``grip_adjust.py``) |
 
-Each but MassLiftGripAdjust has a ``-v0`` twin: the same task with the v0 observation, without
-``mass_prior_sigma`` (``include_prior_sigma=False``), for policies trained on v0; the task
-files' Version History says how the versions differ. Every id takes ``objects=`` (default: the
+``MassLift-v0`` and ``MassLiftRGBD-v0`` are those tasks with the v0 observation, without
+``mass_prior_sigma`` (``include_prior_sigma=False``): ``masslift bench env`` times them, as the
+env speed figures in benchmarks/RESULTS.md were measured; ``lift.py``'s Version History says how
+the versions differ. Every id takes ``objects=`` (default: the
 procedural library, built on first use), ``prior=`` (default ``"oracle"``), ``obs_mode=``,
 ``render_mode=`` and any ``LiftConfig`` field as keyword arguments (``prior_views=``, ...;
 ``CarryConfig`` fields for MassCarry). Lift episodes are limited to 8 s (200 steps at 25 Hz),
@@ -52,17 +53,15 @@ _VARIANTS: dict[str, tuple[str, int | None, dict[str, Any]]] = {
 }  # fmt: skip
 # Keyword arguments of each version: v1 adds mass_prior_sigma to the observation.
 _VERSIONS = {"v0": {"include_prior_sigma": False}, "v1": {"include_prior_sigma": True}}
-# Variants without a v0 id: v0 ids serve policies trained on the v0 observation, and these
-# variants have none.
-_FIRST_VERSION = {"MassLiftGripAdjust": "v1"}
+# The variants with a v0 id: the ones masslift bench env times (benchmarks/RESULTS.md, Speed).
+_V0_VARIANTS = ("MassLift", "MassLiftRGBD")
 # id -> (entry point, time limit in steps, keyword arguments)
 ENV_IDS = {
     f"{name}-{version}": (entry_point, steps, kwargs | version_kwargs)
     for version, version_kwargs in _VERSIONS.items()
     for name, (entry_point, steps, kwargs) in _VARIANTS.items()
-    if list(_VERSIONS).index(version) >= list(_VERSIONS).index(_FIRST_VERSION.get(name, "v0"))
+    if version != "v0" or name in _V0_VARIANTS
 }
-TASK_IDS = {"lift": "MassLift-v1", "carry": "MassCarry-v1"}  # what bench grasp --task runs
 
 
 def register_envs() -> None:

@@ -27,7 +27,7 @@ class RolloutConfig:
     """One ``masslift rollout`` run (the CLI fills it)."""
 
     objects: Path  # library folder
-    task: str = "lift"  # "lift" (MassLift-v0) or "carry" (MassCarry-v0)
+    task: str = "lift"  # "lift" (MassLift-v1) or "carry" (MassCarry-v1)
     # A prior spec (masslift.envs.priors.PRIOR_SPECS); a bare "constant" is the median mass of
     # the library's objects, with their spread as its sigma.
     prior: str = "oracle"

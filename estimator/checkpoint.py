@@ -16,7 +16,11 @@ from masslift.estimator.model import MassModel
 from masslift.fileio import atomic_write_bytes
 
 FORMAT = "masslift.estimator.checkpoint/1"
-_REQUIRED = ("format", "config", "model", "step", "epoch")
+# Every key save_checkpoint writes: a checkpoint without one was written by other code.
+_REQUIRED = (
+    "format", "config", "preprocess", "density_activation", "variant", "model", "optimizer",
+    "step", "epoch", "rng_states", "history", "metrics", "distributed", "elapsed_s", "versions",
+)  # fmt: skip
 
 
 def save_checkpoint(

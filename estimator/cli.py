@@ -7,6 +7,10 @@ from __future__ import annotations
 
 import argparse
 import os
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from masslift.estimator.train_config import TrainOptions
 
 VARIANT_CHOICES = (
     "densenet",
@@ -190,39 +194,12 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _set_threads(threads: int | None) -> None:
+    """Torch threads of this process (a command's, never a library call's): ``threads``, or the
+    CPU cores shared among the processes torchrun started on this node."""
     import torch
 
     local = int(os.environ.get("LOCAL_WORLD_SIZE", "1"))
     torch.set_num_threads(threads or max(1, (os.cpu_count() or 1) // local))
-
-
-def _open_dataset(root: str, split: str):
-    try:
-        from masslift.datagen.reader import RGBDDataset
-    except ModuleNotFoundError as e:
-        raise RuntimeError(
-            f"cannot read {root}: masslift.datagen.reader is not available ({e})"
-        ) from None
-    return RGBDDataset(root, split=split)
-
-
-def _density_override(value: str | None) -> dict:
-    from masslift.estimator.config import from_dict
-    from masslift.estimator.heads import DensityActivationConfig
-    from masslift.fileio import read_json
-
-    if value is None:
-        return {}
-    if value == "data":
-        return {"density_source": "data"}
-    if value == "paper":
-        return {"density_source": "config", "model.heads.density": DensityActivationConfig()}
-    fit = read_json(value)
-    fit = fit.get("activation", fit) if isinstance(fit, dict) else fit
-    return {
-        "density_source": "config",
-        "model.heads.density": from_dict(DensityActivationConfig, fit, where=value),
-    }
 
 
 def parse_overrides(items: list[str]) -> dict:
@@ -242,191 +219,94 @@ def parse_overrides(items: list[str]) -> dict:
     return out
 
 
-def build_train_config(args: argparse.Namespace):
-    """The preset with the command line's overrides (the CLI only fills the dataclasses)."""
-    from masslift.estimator.config import preset, with_overrides
-
-    config = preset(args.preset, args.model)
-    excluded = getattr(args, "exclude_categories", None)
-    config = with_overrides(
-        config,
-        exclude_categories=None if excluded is None else tuple(excluded),
-        **parse_overrides(getattr(args, "overrides", [])),
-    )
-    return with_overrides(
-        config,
-        epochs=args.epochs,
-        max_steps=args.max_steps,
-        batch_size=args.batch_size,
-        seed=args.seed,
-        eval_every=args.eval_every,
-        checkpoint_every_steps=args.checkpoint_every,
-        **{
-            "preprocess.image_size": args.image_size,
-            "preprocess.n_points": args.n_points,
-            "optim.lr_max": args.lr_max,
-            "model.rgb.weights": args.rgb_weights,
-            "depth_source": _absolute_depth_source(args.depth_source),
-        },
-        **_density_override(args.density),
-    )
+def train_options(args: argparse.Namespace) -> TrainOptions:
+    """The parsed ``masslift train`` options as ``train_config``'s keywords."""
+    return {
+        "epochs": args.epochs,
+        "max_steps": args.max_steps,
+        "batch_size": args.batch_size,
+        "image_size": args.image_size,
+        "n_points": args.n_points,
+        "lr_max": args.lr_max,
+        "seed": args.seed,
+        "density": args.density,
+        "rgb_weights": args.rgb_weights,
+        "depth_source": args.depth_source,
+        "eval_every": args.eval_every,
+        "checkpoint_every_steps": args.checkpoint_every,
+        "exclude_categories": args.exclude_categories,
+        "overrides": parse_overrides(args.overrides),
+    }
 
 
 def run_train(args: argparse.Namespace) -> int:
     from masslift.estimator.metrics import format_table
-    from masslift.estimator.train import TrainSource, train
+    from masslift.estimator.train import train_run
 
     _set_threads(args.threads)
-    config = build_train_config(args)
-    depth = _depth_reader(config.depth_source)
-    sources = [
-        TrainSource(depth(_open_dataset(root, "train")), complete_clouds=True, name=_source_name(i))
-        for i, root in enumerate(args.data)
-    ]
-    if args.data_partial:
-        sources.append(
-            TrainSource(
-                depth(_open_dataset(args.data_partial, "train")),
-                complete_clouds=False,
-                name="data-partial",
-            )
-        )
-    if args.data_rgb:
-        if config.depth_source == "true":
-            raise ValueError(
-                f"--data-rgb {args.data_rgb}: RGB-only images need --depth-source predicted:RUN"
-            )
-        sources.append(
-            TrainSource(
-                depth(_open_rgb_only(args.data_rgb, args.rgb_format)),
-                complete_clouds=False,
-                name="data-rgb",
-            )
-        )
-    result = train(
-        config,
-        sources,
-        depth(_open_dataset(args.data[0], "test")),
+    result = train_run(
+        args.data,
+        args.model,
         args.out,
+        preset=args.preset,
+        data_partial=args.data_partial,
+        data_rgb=args.data_rgb,
+        rgb_format=args.rgb_format,
         workers=args.workers,
         progress=not args.no_progress,
+        **train_options(args),
     )
     if result["metrics"] is not None:
         print(format_table({args.model: result["metrics"]}), end="")
     return 0
 
 
-def _absolute_depth_source(value: str | None) -> str | None:
-    """``predicted:RUN`` with RUN made absolute, so the checkpoint finds it from any folder."""
-    from masslift.estimator.depth.source import check_depth_source, depth_run
-
-    if value is None:
-        return None
-    run = depth_run(check_depth_source(value, "--depth-source"))
-    return value if run is None else f"predicted:{run.resolve()}"
-
-
-def _depth_reader(depth_source: str):
-    """Dataset -> the same with the depth ``depth_source`` gives (itself for true depth)."""
-    from masslift.estimator.depth.source import PredictedDepthViews, metric_predictor
-
-    predictor = metric_predictor(depth_source)
-    if predictor is None:
-        return lambda dataset: dataset
-    return lambda dataset: PredictedDepthViews(dataset, predictor)
-
-
-def _open_rgb_only(path: str, layout: str):
-    from masslift.estimator.rgb_only import RGBOnlyDataset
-
-    if layout == "image2mass":
-        return RGBOnlyDataset.from_image2mass(path)
-    return RGBOnlyDataset.from_csv(path)
-
-
-def _source_name(i: int) -> str:
-    return "data" if i == 0 else f"data{i + 1}"  # a one-dataset run's skipped.json key: "data"
-
-
 def run_eval(args: argparse.Namespace) -> int:
-    from masslift.estimator.checkpoint import load_checkpoint, model_from_checkpoint
-    from masslift.estimator.data import build_cache
-    from masslift.estimator.evaluate import predict_cache, write_report
+    from masslift.estimator.evaluate import evaluate_run
     from masslift.estimator.metrics import format_table
-    from masslift.estimator.runs import resolve_checkpoint
 
     _set_threads(None)
-    path = resolve_checkpoint(args.run, args.checkpoint)
-    state = load_checkpoint(path)
-    config = state["config"]
-    depth_source = _absolute_depth_source(args.depth_source) or config.depth_source
-    name = (
-        args.split
-        if depth_source == config.depth_source
-        else f"{args.split}_depth-" + ("true" if depth_source == "true" else "predicted")
-    )
-    cache = build_cache(
-        _depth_reader(depth_source)(_open_dataset(args.data, args.split)),
-        config.preprocess,
-        config.seed,
-        with_surface=False,
+    done = evaluate_run(
+        args.run,
+        args.data,
+        args.split,
+        checkpoint=args.checkpoint,
+        depth_source=args.depth_source,
         workers=args.workers,
-        progress=True,
     )
-    predictions = predict_cache(model_from_checkpoint(state), cache, config)
-    family = config.model.heads.uncertainty
-    metrics = write_report(path.parent, name, config.model.variant, predictions, family=family)
-    if cache.skipped:
+    if done.skipped:
         print(
-            f"eval: skipped {len(cache.skipped)} unusable views, first: {cache.skipped[0]['error']}"
+            f"eval: skipped {len(done.skipped)} unusable views, first: {done.skipped[0]['error']}"
         )
-    print(format_table({config.model.variant: metrics}), end="")
-    print(f"wrote {path.parent}/eval_{name}.json, .md and predictions_{name}.csv")
+    print(format_table({done.variant: done.metrics}), end="")
+    folder, name = done.checkpoint.parent, done.name
+    print(f"wrote {folder}/eval_{name}.json, .md and predictions_{name}.csv")
     return 0
 
 
 def run_fit_density(args: argparse.Namespace) -> int:
-    import numpy as np
+    from masslift.estimator.density_fit import fit_dataset_density
 
-    from masslift.estimator.config import to_dict
-    from masslift.estimator.density_fit import (
-        dataset_objects,
-        fit_density_activation,
-        object_densities,
-    )
-    from masslift.fileio import atomic_write_json
-
-    objects = dataset_objects(_open_dataset(args.data, args.split))
-    rho = object_densities(objects, args.volume)
-    fit = fit_density_activation(rho)
-    q = np.quantile(rho, [0.0, 0.1, 0.5, 0.9, 1.0])
+    fit = fit_dataset_density(args.data, args.split, args.volume, args.out)
+    q, act = fit.quantiles_kg_m3, fit.activation
     print(
-        f"{len(rho)} objects, density kg/m^3: min {q[0]:.1f}, p10 {q[1]:.1f}, median {q[2]:.1f}, "
-        f"p90 {q[3]:.1f}, max {q[4]:.1f}"
+        f"{fit.n_objects} objects, density kg/m^3: min {q[0]:.1f}, p10 {q[1]:.1f}, "
+        f"median {q[2]:.1f}, p90 {q[3]:.1f}, max {q[4]:.1f}"
     )
-    print(f"rho = exp(b (x - c)) / a with a={fit.a:.6g}, b={fit.b:.6g}, c={fit.c:.6g}")
+    print(f"rho = exp(b (x - c)) / a with a={act.a:.6g}, b={act.b:.6g}, c={act.c:.6g}")
     if args.out:
-        atomic_write_json(
-            args.out,
-            {
-                "activation": to_dict(fit),
-                "n_objects": len(rho),
-                "volume": args.volume,
-                "split": args.split,
-                "quantiles_kg_m3": [float(v) for v in q],
-            },
-        )
         print(f"wrote {args.out}")
     return 0
 
 
 def run_bench_infer(args: argparse.Namespace) -> int:
     from masslift.estimator.bench import bench_infer
+    from masslift.estimator.datasets import absolute_depth_source
     from masslift.estimator.runs import resolve_checkpoint
 
     _set_threads(args.threads)
     path = None if args.run is None else resolve_checkpoint(args.run)
-    depth = _absolute_depth_source(args.depth_source)
+    depth = absolute_depth_source(args.depth_source)
     print(bench_infer(path, args.model, args.preset, args.repeats, depth))
     return 0
 

@@ -215,8 +215,9 @@ def to_dict(config: Any) -> dict[str, Any]:
 def from_dict(cls: type, data: dict[str, Any], where: str = "config") -> Any:
     """Rebuild ``cls`` (a config dataclass) from :func:`to_dict` output, validating as it goes.
 
-    Unknown keys are an error (they would be silently ignored otherwise); missing keys take
-    the current defaults, so checkpoints stay loadable when a field is added.
+    Unknown keys are an error (they would be silently ignored otherwise), and so are missing
+    ones: a stored config records every field, and one without a field was written by other
+    code, whose run this code would not reproduce.
     """
     if not isinstance(data, dict):
         raise ValueError(f"{where}: expected a mapping, got {type(data).__name__}")
@@ -225,6 +226,9 @@ def from_dict(cls: type, data: dict[str, Any], where: str = "config") -> Any:
     unknown = sorted(set(data) - names)
     if unknown:
         raise ValueError(f"{where}: unknown field(s) {unknown} for {cls.__name__}")
+    missing = sorted(names - set(data))
+    if missing:
+        raise ValueError(f"{where}: missing field(s) {missing} for {cls.__name__}")
     kwargs = {}
     for key, value in data.items():
         hint = hints[key]

@@ -10,12 +10,21 @@ c trade off), so c is fixed at 0.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
 import numpy as np
 import pandas as pd
 
+from masslift.estimator.config import from_dict, to_dict
+from masslift.estimator.datasets import open_dataset
 from masslift.estimator.heads import DensityActivationConfig
+from masslift.fileio import atomic_write_json, read_json
 
 VOLUME_KINDS = ("solid", "bbox")
+# The levels of DatasetDensityFit.quantiles_kg_m3: min, p10, median, p90, max.
+QUANTILE_LEVELS = (0.0, 0.1, 0.5, 0.9, 1.0)
 
 
 def object_densities(objects: pd.DataFrame, volume: str = "solid") -> np.ndarray:
@@ -77,3 +86,50 @@ def dataset_objects(dataset: object) -> pd.DataFrame:
     if objects.empty:
         raise ValueError(f"{type(dataset).__name__}: no objects in split {split!r}")
     return objects
+
+
+@dataclass(frozen=True)
+class DatasetDensityFit:
+    """The activation fitted to a dataset split's object densities, and what it was fitted on."""
+
+    activation: DensityActivationConfig
+    n_objects: int
+    volume: str
+    split: str
+    quantiles_kg_m3: tuple[float, ...]  # at QUANTILE_LEVELS
+
+    def record(self) -> dict[str, Any]:
+        """The JSON of ``masslift fit-density --out`` (what :func:`read_density_fit` reads)."""
+        return {
+            "activation": to_dict(self.activation),
+            "n_objects": self.n_objects,
+            "volume": self.volume,
+            "split": self.split,
+            "quantiles_kg_m3": list(self.quantiles_kg_m3),
+        }
+
+
+def fit_dataset_density(
+    root: str | Path, split: str = "train", volume: str = "solid", out: str | Path | None = None
+) -> DatasetDensityFit:
+    """Fit the activation to the densities of ``split``'s objects of the datagen dataset
+    ``root`` (mass over the ``volume`` kind); with ``out``, also write the fit there as JSON."""
+    rho = object_densities(dataset_objects(open_dataset(root, split)), volume)
+    fit = DatasetDensityFit(
+        activation=fit_density_activation(rho),
+        n_objects=len(rho),
+        volume=volume,
+        split=split,
+        quantiles_kg_m3=tuple(float(v) for v in np.quantile(rho, QUANTILE_LEVELS)),
+    )
+    if out is not None:
+        atomic_write_json(out, fit.record())
+    return fit
+
+
+def read_density_fit(path: str | Path) -> DensityActivationConfig:
+    """The activation in a JSON file: a :meth:`DatasetDensityFit.record` or the bare
+    ``{"a", "b", "c"}`` of a ``DensityActivationConfig``."""
+    fit = read_json(path)
+    fit = fit.get("activation", fit) if isinstance(fit, dict) else fit
+    return from_dict(DensityActivationConfig, fit, where=str(path))

@@ -2,16 +2,21 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
 import torch
 
+from masslift.estimator.checkpoint import load_checkpoint, model_from_checkpoint
 from masslift.estimator.config import TrainConfig
-from masslift.estimator.data import LABELS, ViewCache, make_batch
+from masslift.estimator.data import LABELS, ViewCache, build_cache, make_batch
+from masslift.estimator.datasets import absolute_depth_source, depth_reader, open_dataset
 from masslift.estimator.metrics import format_table, summarize, uncertainty_summary
 from masslift.estimator.model import MassModel
+from masslift.estimator.runs import resolve_checkpoint
 from masslift.fileio import atomic_write_json, atomic_write_text
 
 
@@ -107,3 +112,56 @@ def write_report(
     atomic_write_text(out_dir / f"eval_{split}.md", format_table(rows))
     atomic_write_text(out_dir / f"predictions_{split}.csv", predictions.to_csv(index=False))
     return metrics
+
+
+@dataclass(frozen=True)
+class RunEvaluation:
+    """What :func:`evaluate_run` wrote: ``eval_<name>.{json,md}`` and ``predictions_<name>.csv``
+    in ``checkpoint``'s folder, for ``variant``'s ``metrics``; ``skipped``: the unusable views."""
+
+    checkpoint: Path
+    name: str
+    variant: str
+    metrics: dict[str, float]
+    skipped: list[dict[str, Any]]
+
+
+def evaluate_run(
+    run: str | Path,
+    data: str | Path,
+    split: str = "test",
+    *,
+    checkpoint: str | None = None,
+    depth_source: str | None = None,
+    workers: int = 0,
+    progress: bool = True,
+) -> RunEvaluation:
+    """Evaluate a ``masslift train`` run (or checkpoint file) on ``split`` of the datagen dataset
+    ``data`` and write the report beside the checkpoint (``checkpoint``: the file in the run
+    folder, default final.pt, else checkpoint.pt).
+
+    ``depth_source`` (``"true"`` or ``"predicted:RUN"``) replaces the run's own; the report of
+    another source than the run's is named ``<split>_depth-true`` or ``<split>_depth-predicted``,
+    so that it does not overwrite the run's own ``<split>`` report.
+    """
+    path = resolve_checkpoint(run, checkpoint)
+    state = load_checkpoint(path)
+    config: TrainConfig = state["config"]
+    source = absolute_depth_source(depth_source) or config.depth_source
+    name = (
+        split
+        if source == config.depth_source
+        else f"{split}_depth-" + ("true" if source == "true" else "predicted")
+    )
+    cache = build_cache(
+        depth_reader(source)(open_dataset(data, split)),
+        config.preprocess,
+        config.seed,
+        with_surface=False,
+        workers=workers,
+        progress=progress,
+    )
+    predictions = predict_cache(model_from_checkpoint(state), cache, config)
+    family = config.model.heads.uncertainty
+    metrics = write_report(path.parent, name, config.model.variant, predictions, family=family)
+    return RunEvaluation(path, name, config.model.variant, metrics, list(cache.skipped))

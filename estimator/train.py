@@ -15,9 +15,10 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
@@ -28,12 +29,17 @@ from torch.utils.data import Dataset
 from masslift.estimator.checkpoint import load_checkpoint
 from masslift.estimator.config import TrainConfig, to_dict, with_overrides
 from masslift.estimator.data import ViewCache, build_cache, concat_caches
+from masslift.estimator.datasets import depth_reader, open_dataset, open_rgb_only
 from masslift.estimator.density_fit import dataset_objects, fit_density_activation, object_densities
 from masslift.estimator.distributed import DistEnv, init_distributed
 from masslift.estimator.loop import Trainer
 from masslift.estimator.model import BOX_LN_SIDE_PER_STD, MassModel, build_model, seeded_torch
 from masslift.estimator.pointcloud import keys_from_generator, sample_point_cloud
+from masslift.estimator.train_config import TrainOptions, train_config
 from masslift.fileio import atomic_write_json, derive_seed
+
+if TYPE_CHECKING:
+    from typing_extensions import Unpack
 
 
 @dataclass(frozen=True)
@@ -44,6 +50,73 @@ class TrainSource:
     dataset: Dataset
     complete_clouds: bool = True
     name: str = "data"
+
+
+def train_sources(
+    config: TrainConfig,
+    data: Sequence[str | Path],
+    *,
+    data_partial: str | Path | None = None,
+    data_rgb: str | Path | None = None,
+    rgb_format: str = "csv",
+) -> tuple[list[TrainSource], Dataset]:
+    """The training sources and the test set of a run of ``config``, each read with the depth
+    of ``config.depth_source``: the train splits of the datagen roots ``data`` (complete
+    clouds), of ``data_partial`` (none) and the RGB-only set ``data_rgb`` (``rgb_format``:
+    "csv" or "image2mass"; it needs predicted depth). The test set is ``data[0]``'s test split."""
+    if not data:
+        raise ValueError("train: no training data given")
+    depth = depth_reader(config.depth_source)
+    sources = [
+        TrainSource(depth(open_dataset(root, "train")), complete_clouds=True, name=_source_name(i))
+        for i, root in enumerate(data)
+    ]
+    if data_partial:
+        sources.append(
+            TrainSource(
+                depth(open_dataset(data_partial, "train")),
+                complete_clouds=False,
+                name="data-partial",
+            )
+        )
+    if data_rgb:
+        if config.depth_source == "true":
+            raise ValueError(
+                f"--data-rgb {data_rgb}: RGB-only images need --depth-source predicted:RUN"
+            )
+        sources.append(
+            TrainSource(
+                depth(open_rgb_only(data_rgb, rgb_format)), complete_clouds=False, name="data-rgb"
+            )
+        )
+    return sources, depth(open_dataset(data[0], "test"))
+
+
+def _source_name(i: int) -> str:
+    return "data" if i == 0 else f"data{i + 1}"  # a one-dataset run's skipped.json key: "data"
+
+
+def train_run(
+    data: Sequence[str | Path],
+    model: str,
+    out: str | Path,
+    *,
+    preset: str = "cpu",
+    data_partial: str | Path | None = None,
+    data_rgb: str | Path | None = None,
+    rgb_format: str = "csv",
+    workers: int = 0,
+    progress: bool = True,
+    **options: Unpack[TrainOptions],
+) -> dict[str, Any]:
+    """Train (or resume) variant ``model`` at ``preset`` with ``options`` (:func:`train_config`)
+    on the datasets of :func:`train_sources` into the run folder ``out``; returns
+    :func:`train`'s ``{"metrics", "steps", "run_dir"}``."""
+    config = train_config(model, preset, **options)
+    sources, test = train_sources(
+        config, data, data_partial=data_partial, data_rgb=data_rgb, rgb_format=rgb_format
+    )
+    return train(config, sources, test, out, workers=workers, progress=progress)
 
 
 def fit_density_on(config: TrainConfig, sources: list[TrainSource]) -> TrainConfig:

@@ -35,14 +35,8 @@ def build_parser() -> argparse.ArgumentParser:
     bench = sub.add_parser("bench", help="benchmarks: speed, mass metrics, grasp success")
     bench_sub = bench.add_subparsers(dest="bench_command", metavar="TARGET", required=True)
     for name in _COMMAND_MODULES:
-        try:
-            module = importlib.import_module(name)
-        except ModuleNotFoundError as e:
-            if e.name != name:
-                raise
-            continue  # package has no CLI (yet)
-        if hasattr(module, "register"):
-            module.register(sub)
+        module = importlib.import_module(name)
+        module.register(sub)
         if hasattr(module, "register_bench"):
             module.register_bench(bench_sub)
     return parser

@@ -22,7 +22,8 @@ def register(subparsers) -> None:
     t.add_argument("--out", type=Path, required=True, help="run folder (rerun to resume)")
     t.add_argument(
         "--env", default="MassLiftGrip-v1",
-        help="env id (default MassLiftGrip-v1; the -v0 ids lack mass_prior_sigma)",
+        help="env id (default MassLiftGrip-v1; rl/hyperparams/ also has MassLiftGripAdjust-v1 "
+        "and MassLift-v1)",
     )  # fmt: skip
     t.add_argument("--prior", default="oracle", help=PRIOR_HELP)
     t.add_argument("--algo", choices=("ppo", "sac"), default="ppo")

@@ -18,11 +18,8 @@ from typing import Any
 import yaml
 
 ALGOS = ("ppo", "sac")
-# The ids with hyperparameters; the v0 ids (no mass_prior_sigma) still train, and their
-# policies still load.
-ENV_IDS = (
-    "MassLiftGrip-v1", "MassLiftGripAdjust-v1", "MassLift-v1", "MassLiftGrip-v0", "MassLift-v0",
-)  # fmt: skip
+# The ids with hyperparameters.
+ENV_IDS = ("MassLiftGrip-v1", "MassLiftGripAdjust-v1", "MassLift-v1")
 # Env arguments that rl train sets itself: --env-kwargs may not override them.
 _RESERVED_ENV_KWARGS = ("objects", "prior", "model_cache_size", "disable_env_checker")
 # Keys of a Zoo entry that are not arguments of the algorithm's constructor.

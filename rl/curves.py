@@ -2,10 +2,10 @@
 and 95% t-interval over the seeds of each condition (runs grouped by env id, env kwargs and
 prior), as a PNG with two panels and a JSON of the points.
 
-The points are the runs' EvalCallback evaluations (``train.eval_history``): deterministic
+The points are the runs' EvalCallback evaluations (``runs.eval_history``): deterministic
 actions on the held-out objects. Against env steps a condition's curve uses the steps that all
 its seeds evaluated at. Against training time (``train_s``: seconds of ``learn()`` without the
-evaluations, the starts of a resumed run added up; ``train.training_clock``) the seeds evaluated
+evaluations, the starts of a resumed run added up; ``runs.training_clock``) the seeds evaluated
 at different moments, so the curve is taken at every moment one of them evaluated, within the
 span all of them cover, each seed counting its latest evaluation by then: what it would deliver
 if stopped there. That panel compares conditions whose steps cost different time (a grip step
@@ -21,17 +21,17 @@ import textwrap
 from pathlib import Path
 from typing import Any
 
-from masslift.fileio import atomic_write_json, read_json
+from masslift.fileio import atomic_write_json
 
 
 def _histories(runs: list[Path]) -> dict[str, dict[int, list[dict[str, Any]]]]:
     """``{"<env id>, prior <prior>": {seed: eval_history rows}}``, conditions sorted."""
     from masslift.rl.evaluate import env_label
-    from masslift.rl.train import eval_history
+    from masslift.rl.runs import eval_history, run_info
 
     groups: dict[str, dict[int, list[dict[str, Any]]]] = {}
     for run in runs:
-        info = read_json(Path(run) / "run.json")
+        info = run_info(Path(run))
         label = f"{env_label(info)}, prior {info['prior']}"
         history = eval_history(Path(run))
         if not history:

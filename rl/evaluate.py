@@ -9,8 +9,9 @@ its scripted controllers episode for episode. The records hold the same fields a
 
 Probes test whether a policy reads its prior: the same episodes again with the prior in the
 observation edited (``shuffle``: another episode's prior mass, a seeded permutation;
-``scale:K``: the prior mass times K; ``invalid``: no prior, ``mass_prior_valid`` 0 and, in the v1
-envs, ``mass_prior_sigma`` 0). A policy whose success does not move under them ignores its prior.
+``scale:K``: the prior mass times K; ``invalid``: no prior, ``mass_prior_valid`` 0 and, where
+the observation has it, ``mass_prior_sigma`` 0). A policy whose success does not move under
+them ignores its prior.
 """
 
 from __future__ import annotations
@@ -23,13 +24,8 @@ from typing import Any
 
 import numpy as np
 
-from masslift.fileio import (
-    atomic_write_json,
-    atomic_write_text,
-    derive_seed,
-    read_json,
-    sha256_file,
-)
+from masslift.fileio import atomic_write_json, atomic_write_text, derive_seed, sha256_file
+from masslift.rl.runs import final_policy, run_info
 
 PROBES = ("shuffle", "scale:0.5", "scale:2", "invalid")
 # The halves of a run's object split that rl eval runs on, and how its report names them.
@@ -46,13 +42,11 @@ class LearnedPolicy:
         from masslift.rl.config import algo_class
 
         algo = algo_class(run_info(run)["algo"])
-        model_path = run / "final_model.zip"
-        if not model_path.exists():
-            raise FileNotFoundError(f"{model_path}: no finished policy (is training done?)")
+        model_path, stats_path = final_policy(run)
         self.model = algo.load(str(model_path), device="cpu")
         self._stats = None
-        if (run / "vecnormalize.pkl").exists():
-            with open(run / "vecnormalize.pkl", "rb") as f:
+        if stats_path is not None:
+            with open(stats_path, "rb") as f:
                 self._stats = pickle.load(f)  # a VecNormalize without its envs
         self._env = env
         self._probe = probe  # (episode index k, obs) -> obs, or None
@@ -85,7 +79,7 @@ def make_probe(spec: str, priors_kg: list[float | None], seed: int):
     prior masses of the unprobed episodes ``k = 0, 1, ...`` (what ``shuffle`` permutes)."""
     kind, _, arg = spec.partition(":")
     if kind == "invalid":
-        # What the env observes without a prior: zeros, the v1 sigma included.
+        # What the env observes without a prior: zeros, its sigma included (if it has one).
         keys = ("mass_prior", "mass_prior_valid", "mass_prior_sigma")
         return lambda k, obs: obs | {key: obs[key] * 0 for key in keys if key in obs}
     if kind == "scale":
@@ -167,14 +161,6 @@ def policy_records(
     return run_plan(base, policy, episodes, max_steps)
 
 
-def run_info(run: Path) -> dict[str, Any]:
-    """``run.json`` of a ``masslift rl train`` run folder (clear errors for anything else)."""
-    path = Path(run) / "run.json"
-    if not path.exists():
-        raise FileNotFoundError(f"{run}: not a masslift rl train run (no run.json)")
-    return read_json(path)
-
-
 def env_label(info: dict[str, Any]) -> str:
     """A run's env and setup: its id, its env kwargs, its ``--params`` overrides, its curriculum
     and its demonstrations when it has any (``MassLiftGrip-v1 (policy_privileged=False;
@@ -234,7 +220,7 @@ def evaluate_run(
 
     def job(label: str, probe: tuple[str, list[float | None], int] | None) -> EpisodeJob:
         runner = partial(policy_chunk, str(run), probe)
-        fingerprint = f"policy:{sha256_file(run / 'final_model.zip')}:{prior}:{probe}"
+        fingerprint = f"policy:{sha256_file(final_policy(run)[0])}:{prior}:{probe}"
         return EpisodeJob(label, prior, fingerprint, plan, tuple(dirs), runner=runner)
 
     store = Path(out) / "episodes"
@@ -291,7 +277,7 @@ def format_report(report: dict[str, Any]) -> str:
         f"# rl eval: {report['run']}",
         "",
         f"{report['env_id']}, prior {report['prior']}, {s['episodes']} episodes on the "
-        f"{SPLIT_WORDS[report.get('split', 'test')]} (seed {report['seed']}), "
+        f"{SPLIT_WORDS[report['split']]} (seed {report['seed']}), "
         f"{s['errors']} errors",
         "",
         f"success {ok['rate']:.3f} [95% Wilson {ok['lo']:.3f}, {ok['hi']:.3f}]; slipped "

@@ -1,28 +1,16 @@
 """``masslift rl train``: a Stable-Baselines3 policy on the training objects of a library.
 
-A run folder holds ``run.json`` (what the run is: env id, prior, algorithm, hyperparameters,
-the object split, versions), ``checkpoints/`` (policy and VecNormalize statistics every
-``checkpoint_every_steps``), ``monitor/`` (one Monitor CSV per env, success included),
-``logs/`` (CSV and TensorBoard; with every evaluation ``time/train_s``, the seconds this start
-has trained, its evaluations left out) and ``eval/`` (EvalCallback's ``evaluations.npz``: the
-held-out objects, deterministic actions), each one folder per start of the run (``from_<steps>``),
-``best/`` and, when done,
-``final_model.zip`` + ``vecnormalize.pkl`` + ``train.json``. Running the same command again
-resumes from the latest complete checkpoint and continues its step count; a finished run is
-left as it is. Observations are normalised (all but the 0/1 ``mass_prior_valid`` flag, as the
-hyperparameters say) and so are rewards; the statistics are saved with the policy and frozen
-at evaluation.
+The run folder (``masslift.rl.runs`` reads and writes it) holds the run's record, periodic
+checkpoints, Monitor, CSV and TensorBoard logs, held-out evaluations and, when done, the final
+policy. Running the same command again resumes from the latest complete checkpoint and continues
+its step count; a finished run is left as it is. Observations are normalised (all but the 0/1
+``mass_prior_valid`` flag, as the hyperparameters say) and so are rewards; the statistics are
+saved with the policy and frozen at evaluation.
 """
 
 from __future__ import annotations
 
-import csv
-import math
-import os
-import re
 import time
-import zipfile
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -30,12 +18,23 @@ import gymnasium
 import numpy as np
 from gymnasium.envs.registration import load_env_creator
 
-from masslift.fileio import atomic_write_json, read_json
 from masslift.rl.config import RLTrainConfig, algo_class, load_hyperparams
-from masslift.rl.curriculum import MAX_PREFIX_STEPS, check_task
+from masslift.rl.curriculum import check_task
+from masslift.rl.runs import (
+    check_same_run,
+    checkpoint_dir,
+    eval_history,
+    finished_record,
+    latest_checkpoint,
+    run_record,
+    save_checkpoint,
+    save_final,
+    start_folders,
+    write_pretrain_record,
+    write_train_record,
+)
 
 SUCCESS_KEY = "is_success"  # the info key SB3's Monitor and EvalCallback read
-_CHECKPOINT = re.compile(r"model_(\d+)_steps\.zip")
 # Compiled scenes kept per env: every training object's, up to this many (a reset that misses
 # the cache compiles the scene again, which costs about as much as the grip episode itself).
 MODEL_CACHE_MAX = 256
@@ -138,80 +137,10 @@ def make_vec_env(
     return vec
 
 
-def latest_checkpoint(run: Path) -> tuple[Path, Path | None, int] | None:
-    """(policy zip, VecNormalize pickle or None, env steps) of the newest complete checkpoint."""
-    found = []
-    for path in (run / "checkpoints").glob("model_*_steps.zip"):
-        match = _CHECKPOINT.fullmatch(path.name)
-        if match:
-            found.append((int(match.group(1)), path))
-    for steps, path in sorted(found, reverse=True):
-        stats = path.with_name(f"model_vecnormalize_{steps}_steps.pkl")
-        if zipfile.is_zipfile(path):  # a kill while saving leaves a torn zip: take an older one
-            return path, stats if stats.is_file() else None, steps
-    return None
-
-
 def _split(cfg: RLTrainConfig):
     from masslift.datagen.split import select_objects
 
     return select_objects(cfg.objects, cfg.data, cfg.split_seed, cfg.test_fraction)
-
-
-def _run_record(cfg: RLTrainConfig, hp: dict[str, Any], prior: str, split) -> dict[str, Any]:
-    import stable_baselines3
-    import torch
-
-    import masslift
-
-    # Only when set: a run.json without them (none given) matches a run that gives none.
-    extra = {"env_kwargs": dict(cfg.env_kwargs)} if cfg.env_kwargs else {}
-    if cfg.params:
-        extra["params"] = dict(cfg.params)
-    if cfg.scripted_start:
-        extra["curriculum"] = {"scripted_start": cfg.scripted_start,
-                               "max_prefix_steps": MAX_PREFIX_STEPS}  # fmt: skip
-    if cfg.demo_episodes:
-        extra["pretrain"] = {"demo_episodes": cfg.demo_episodes, "bc_epochs": cfg.bc_epochs}
-    return extra | {
-        "env_id": cfg.env_id,
-        "algo": cfg.algo,
-        "prior": prior,
-        "prior_spec": cfg.prior,
-        "seed": cfg.seed,
-        "objects": str(cfg.objects),
-        "data": None if cfg.data is None else str(cfg.data),
-        "split": {
-            "source": split.source,
-            "train": [a.id for a in split.train],
-            "test": [a.id for a in split.test],
-        },
-        "hyperparams": hp,
-        "versions": {
-            "masslift": masslift.__version__,
-            "stable_baselines3": stable_baselines3.__version__,
-            "torch": torch.__version__,
-        },
-    }
-
-
-def _check_same_run(path: Path, record: dict[str, Any]) -> None:
-    """A run folder is one run: refuse to resume it with other settings."""
-    if not path.exists():
-        atomic_write_json(path, record)
-        return
-    existing = read_json(path)
-    ignore = {"versions"}
-    diff = sorted(
-        k
-        for k in set(existing) | set(record)
-        if k not in ignore and existing.get(k) != record.get(k)
-    )
-    if diff:
-        raise ValueError(
-            f"{path}: this run folder holds a run with other settings ({', '.join(diff)}); "
-            "use another --out or the same options"
-        )
 
 
 def train(cfg: RLTrainConfig) -> dict[str, Any]:
@@ -241,9 +170,10 @@ def train(cfg: RLTrainConfig) -> dict[str, Any]:
         check_task(creator, cfg.env_kwargs.get("privileged", True))
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
-    _check_same_run(out / "run.json", _run_record(cfg, hp, prior, split))
-    if (out / "train.json").exists() and read_json(out / "train.json")["timesteps"] >= total:
-        return read_json(out / "train.json")
+    check_same_run(out, run_record(cfg, hp, prior, split))
+    finished = finished_record(out, total)
+    if finished is not None:
+        return finished
     torch.set_num_threads(1)  # the envs take the cores
     set_random_seed(cfg.seed)
     train_dirs = [str(a.folder) for a in split.train]
@@ -274,12 +204,12 @@ def train(cfg: RLTrainConfig) -> dict[str, Any]:
                       prior, out)  # fmt: skip
     else:
         model = algo.load(str(resume[0]), env=venv, device="cpu")
-    logs = out / "logs" / f"from_{model.num_timesteps}"
+    logs, evals = start_folders(out, model.num_timesteps)
     model.set_logger(configure(str(logs), ["csv", "tensorboard"]))
     callbacks = [
         CheckpointCallback(
             save_freq=max(cfg.checkpoint_every_steps // n_envs, 1),
-            save_path=str(out / "checkpoints"),
+            save_path=str(checkpoint_dir(out)),
             name_prefix="model",
             save_vecnormalize=normalize is not None,
         ),
@@ -289,7 +219,7 @@ def train(cfg: RLTrainConfig) -> dict[str, Any]:
             eval_freq=max(cfg.eval_every_steps // n_envs, 1),
             deterministic=True,
             best_model_save_path=str(out / "best"),
-            log_path=str(out / "eval" / f"from_{model.num_timesteps}"),
+            log_path=str(evals),
             verbose=0,
         ),
     ]
@@ -299,11 +229,11 @@ def train(cfg: RLTrainConfig) -> dict[str, Any]:
             model.learn(total - model.num_timesteps, callback=callbacks,
                         reset_num_timesteps=resume is None)  # fmt: skip
         wall_s = time.perf_counter() - t0
-        _save_final(model, venv if normalize is not None else None, out)
+        save_final(model, venv if normalize is not None else None, out)
     except KeyboardInterrupt:
         # Ctrl-C reaches the subprocess envs too, but the policy and the statistics live here:
         # keep them, so that the rerun resumes from this step, not the last periodic checkpoint.
-        _save_checkpoint(model, venv if normalize is not None else None, out / "checkpoints")
+        save_checkpoint(model, venv if normalize is not None else None, out)
         raise
     finally:
         for env in (venv, eval_env):
@@ -319,7 +249,7 @@ def train(cfg: RLTrainConfig) -> dict[str, Any]:
         "n_envs": n_envs,
         "eval": eval_history(out),
     }
-    atomic_write_json(out / "train.json", record)
+    write_train_record(out, record)
     return record
 
 
@@ -344,20 +274,11 @@ def _pretrain(cfg: RLTrainConfig, model, venv, eval_env, train_dirs, prior: str,
     if venv is not None:
         sync_envs_normalization(venv, eval_env)
     success = held_out_success(model, eval_env, cfg.eval_episodes)
-    atomic_write_json(out / "pretrain.json", fit | {
+    write_pretrain_record(out, fit | {
         "demo_episodes": demos.episodes, "kept": demos.kept, "collect_s": t1 - t0,
         "fit_s": t2 - t1, "held_out_success": success,
     })  # fmt: skip
-    _save_checkpoint(model, venv, out / "checkpoints")
-
-
-def _save_checkpoint(model, venv, folder: Path) -> None:
-    """The policy and its statistics as a checkpoint of ``model.num_timesteps`` steps, named as
-    CheckpointCallback names them."""
-    steps = model.num_timesteps
-    folder.mkdir(parents=True, exist_ok=True)
-    _save_policy(model, venv, folder / f"model_{steps}_steps.zip",
-                 folder / f"model_vecnormalize_{steps}_steps.pkl")  # fmt: skip
+    save_checkpoint(model, venv, out)
 
 
 def held_out_success(model, eval_env, episodes: int) -> float:
@@ -383,91 +304,3 @@ def _for_space(normalize: dict[str, Any] | None, space) -> dict[str, Any] | None
     return normalize | {
         "norm_obs_keys": [k for k in normalize["norm_obs_keys"] if k in space.spaces]
     }
-
-
-def _save_final(model, venv, out: Path) -> None:
-    """The policy and its VecNormalize statistics as ``final_model.zip`` + ``vecnormalize.pkl``."""
-    _save_policy(model, venv, out / "final_model.zip", out / "vecnormalize.pkl")
-
-
-def _save_policy(model, venv, zip_path: Path, stats_path: Path) -> None:
-    """The policy and (``venv`` not None) its statistics, each written to a temporary file and
-    renamed; the statistics first, so that a kill in between leaves no policy without them."""
-    if venv is not None:
-        tmp = stats_path.with_name(f".{stats_path.name}.{os.getpid()}")
-        venv.save(str(tmp))
-        os.replace(tmp, stats_path)
-    tmp = zip_path.with_name(f".{zip_path.name}.{os.getpid()}")
-    model.save(str(tmp))
-    os.replace(tmp, zip_path)
-
-
-def eval_history(run: Path) -> list[dict[str, Any]]:
-    """The held-out evaluations of every start of the run, in step order (a behaviour clone's
-    at step 0, without a reward): env steps, mean reward, success rate and ``train_s`` of each
-    (training seconds up to it, the earlier starts' and the clone's included:
-    :func:`training_clock`; None where the logs do not tell). A start's evaluations after the
-    checkpoint the next start resumed from are left out: that training was lost."""
-    starts = sorted({int(p.name.removeprefix("from_")) for folder in ("eval", "logs")
-                     for p in (run / folder).glob("from_*") if p.name[5:].isdigit()})  # fmt: skip
-    rows, clock = [], None
-    for start, end in zip(starts, [*starts[1:], math.inf], strict=True):
-        clock = training_clock(run / "logs" / f"from_{start}" / "progress.csv", start, clock)
-        path = run / "eval" / f"from_{start}" / "evaluations.npz"
-        if not path.is_file():
-            continue
-        with np.load(path) as ev:
-            successes = ev["successes"] if "successes" in ev.files else None
-            for i, (t, r) in enumerate(zip(ev["timesteps"], ev["results"], strict=True)):
-                if t > end:
-                    continue
-                rate = None if successes is None else float(np.mean(successes[i]))
-                train_s = clock(int(t))
-                rows.append({"timesteps": int(t), "mean_reward": float(np.mean(r)),
-                             "success_rate": rate,
-                             "train_s": None if math.isnan(train_s) else train_s})  # fmt: skip
-    if (run / "pretrain.json").is_file():  # the behaviour clone, before any RL step
-        clone = read_json(run / "pretrain.json")
-        clone_s = clone["collect_s"] + clone["fit_s"]  # part of the training time
-        for row in rows:
-            row["train_s"] = None if row["train_s"] is None else row["train_s"] + clone_s
-        rows.append({"timesteps": 0, "mean_reward": None,
-                     "success_rate": clone["held_out_success"], "train_s": clone_s})  # fmt: skip
-    return sorted(rows, key=lambda row: row["timesteps"])
-
-
-def training_clock(
-    progress_csv: Path, start: int, previous: Callable[[int], float] | None = None
-) -> Callable[[int], float]:
-    """Env steps -> training seconds of the start of a run that began at ``start`` steps, from
-    its ``progress.csv``: the earlier starts' seconds up to ``start`` (``previous``, the clock
-    of the start before it) plus this start's, linear between its logged points and at its mean
-    rate after the last. The points are the evaluations' ``time/train_s``; logs without it
-    give SB3's ``time/time_elapsed`` instead (whole seconds, evaluations included). NaN
-    without any."""
-    offset = 0.0 if previous is None else previous(start)
-    exact, coarse = [], []
-    if progress_csv.is_file():
-        with open(progress_csv, newline="") as f:
-            for row in csv.DictReader(f):
-                steps = row.get("time/total_timesteps")
-                if not steps:
-                    continue
-                if row.get("time/train_s"):
-                    exact.append((int(float(steps)), float(row["time/train_s"])))
-                elif row.get("time/time_elapsed"):
-                    coarse.append((int(float(steps)), float(row["time/time_elapsed"])))
-    points = sorted(exact or coarse)
-    if not points:
-        return lambda steps: math.nan
-    steps_at = np.array([start] + [p[0] for p in points], dtype=float)
-    seconds = np.array([0.0] + [p[1] for p in points])
-    span = steps_at[-1] - start
-    rate = seconds[-1] / span if span > 0 else math.nan  # s per env step
-
-    def clock(steps: int) -> float:
-        if steps <= steps_at[-1]:
-            return offset + float(np.interp(steps, steps_at, seconds))
-        return offset + float(seconds[-1] + (steps - steps_at[-1]) * rate)
-
-    return clock

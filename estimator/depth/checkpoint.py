@@ -17,7 +17,11 @@ from masslift.estimator.depth.config import DepthConfig
 from masslift.estimator.depth.model import DepthModel
 
 FORMAT = "masslift.estimator.depth.checkpoint/1"
-_REQUIRED = ("format", "config", "model", "step")
+# Every key save_checkpoint writes: a checkpoint without one was written by other code.
+_REQUIRED = (
+    "format", "config", "model", "optimizer", "step", "rng_state", "history", "metrics",
+    "versions",
+)  # fmt: skip
 
 
 def save_checkpoint(

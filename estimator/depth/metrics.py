@@ -31,8 +31,6 @@ METRIC_NAMES = (
     "delta2",
     "delta3",
 )
-# Lower is better for every metric except the deltas.
-HIGHER_IS_BETTER = ("delta1", "delta2", "delta3")
 
 
 def view_metrics(

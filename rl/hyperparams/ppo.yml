@@ -6,31 +6,24 @@
 # One decision per episode (the grip force): a one-step bandit, so gamma and GAE do not matter.
 # 8 envs x 64 steps = 512 episodes per update, 16 updates: held-out success plateaus within
 # them (benchmarks/RESULTS.md, RL), and twice as many episodes overrun the 2-core budget.
-MassLiftGrip-v0: &grip_v0
+# 30 epochs of minibatches of 64 at lr 1e-3 (240 gradient steps an update): at 10 epochs of
+# 128 and lr 3e-4 (40), a policy trained with the prior does not read it (shuffling the prior
+# across episodes barely changes its success), at these it does and comes close to the
+# scripted oracle (benchmarks/RESULTS.md, RL). The extra gradient steps cost little next to
+# the episodes.
+MassLiftGrip-v1: &grip_v1
   policy: MultiInputPolicy
   n_timesteps: 8192
   n_envs: 8
   n_steps: 64
-  batch_size: 128
-  n_epochs: 10
-  learning_rate: 0.0003
+  batch_size: 64
+  n_epochs: 30
+  learning_rate: 0.001
   gamma: 0.99
   gae_lambda: 0.95
   ent_coef: 0.0
   clip_range: 0.2
   policy_kwargs: "dict(net_arch=[64, 64])"
-  normalize: "{'norm_obs': True, 'norm_reward': True, 'norm_obs_keys': ['gripper_pos_m', 'gripper_vel_m_s', 'gripper_yaw_rad', 'gripper_target', 'finger_width_m', 'finger_force_n', 'mass_prior', 'object_pos_m', 'object_quat', 'object_vel_m_s', 'object_angvel_rad_s', 'object_com_m', 'object_dims_m']}"
-
-# MassLiftGrip-v1: the v1 observation's mass_prior_sigma normalised too, and 6x the gradient
-# steps on the same episodes (lr 1e-3, 30 epochs of 64 = 240 a update; v0: 40): at v0's
-# settings a policy trained with the prior does not read it (shuffling the prior across
-# episodes barely changes its success), at these it does and comes close to the scripted
-# oracle (benchmarks/RESULTS.md, RL). The extra gradient steps cost little next to the episodes.
-MassLiftGrip-v1: &grip_v1
-  <<: *grip_v0
-  learning_rate: 0.001
-  n_epochs: 30
-  batch_size: 64
   normalize: "{'norm_obs': True, 'norm_reward': True, 'norm_obs_keys': ['gripper_pos_m', 'gripper_vel_m_s', 'gripper_yaw_rad', 'gripper_target', 'finger_width_m', 'finger_force_n', 'mass_prior', 'mass_prior_sigma', 'object_pos_m', 'object_quat', 'object_vel_m_s', 'object_angvel_rad_s', 'object_com_m', 'object_dims_m']}"
 
 # MassLiftGripAdjust-v1: the grip force at contact and again every 5 control steps of the lift
@@ -49,7 +42,7 @@ MassLiftGripAdjust-v1:
   batch_size: 256
 
 # Full control (move, yaw, squeeze) for 200 steps: SB3's MuJoCo defaults at 8 envs.
-MassLift-v0: &lift_v0
+MassLift-v1:
   policy: MultiInputPolicy
   n_timesteps: 1800000
   n_envs: 8
@@ -62,9 +55,4 @@ MassLift-v0: &lift_v0
   ent_coef: 0.0
   clip_range: 0.2
   policy_kwargs: "dict(net_arch=[256, 256])"
-  normalize: "{'norm_obs': True, 'norm_reward': True, 'norm_obs_keys': ['gripper_pos_m', 'gripper_vel_m_s', 'gripper_yaw_rad', 'gripper_target', 'finger_width_m', 'finger_force_n', 'mass_prior', 'object_pos_m', 'object_quat', 'object_vel_m_s', 'object_angvel_rad_s', 'object_com_m', 'object_dims_m']}"
-
-# MassLift-v1: the same, with the v1 observation's mass_prior_sigma normalised too.
-MassLift-v1:
-  <<: *lift_v0
   normalize: "{'norm_obs': True, 'norm_reward': True, 'norm_obs_keys': ['gripper_pos_m', 'gripper_vel_m_s', 'gripper_yaw_rad', 'gripper_target', 'finger_width_m', 'finger_force_n', 'mass_prior', 'mass_prior_sigma', 'object_pos_m', 'object_quat', 'object_vel_m_s', 'object_angvel_rad_s', 'object_com_m', 'object_dims_m']}"

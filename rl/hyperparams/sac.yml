@@ -1,6 +1,6 @@
 # SAC hyperparameters per env id, in the RL Zoo's format (see ppo.yml).
 
-MassLiftGrip-v0: &grip_v0
+MassLiftGrip-v1: &grip_v1
   policy: MultiInputPolicy
   n_timesteps: 20000
   n_envs: 2
@@ -12,11 +12,6 @@ MassLiftGrip-v0: &grip_v0
   train_freq: 1
   gradient_steps: 1
   policy_kwargs: "dict(net_arch=[64, 64])"
-  normalize: "{'norm_obs': True, 'norm_reward': True, 'norm_obs_keys': ['gripper_pos_m', 'gripper_vel_m_s', 'gripper_yaw_rad', 'gripper_target', 'finger_width_m', 'finger_force_n', 'mass_prior', 'object_pos_m', 'object_quat', 'object_vel_m_s', 'object_angvel_rad_s', 'object_com_m', 'object_dims_m']}"
-
-# MassLiftGrip-v1: the same, with the v1 observation's mass_prior_sigma normalised too.
-MassLiftGrip-v1: &grip_v1
-  <<: *grip_v0
   normalize: "{'norm_obs': True, 'norm_reward': True, 'norm_obs_keys': ['gripper_pos_m', 'gripper_vel_m_s', 'gripper_yaw_rad', 'gripper_target', 'finger_width_m', 'finger_force_n', 'mass_prior', 'mass_prior_sigma', 'object_pos_m', 'object_quat', 'object_vel_m_s', 'object_angvel_rad_s', 'object_com_m', 'object_dims_m']}"
 
 # MassLiftGripAdjust-v1: MassLiftGrip-v1's settings over up to ~28 decisions an episode, with
@@ -26,7 +21,7 @@ MassLiftGripAdjust-v1:
   <<: *grip_v1
   n_timesteps: 30000
 
-MassLift-v0: &lift_v0
+MassLift-v1:
   policy: MultiInputPolicy
   n_timesteps: 1000000
   n_envs: 2
@@ -38,9 +33,4 @@ MassLift-v0: &lift_v0
   train_freq: 1
   gradient_steps: 1
   policy_kwargs: "dict(net_arch=[256, 256])"
-  normalize: "{'norm_obs': True, 'norm_reward': True, 'norm_obs_keys': ['gripper_pos_m', 'gripper_vel_m_s', 'gripper_yaw_rad', 'gripper_target', 'finger_width_m', 'finger_force_n', 'mass_prior', 'object_pos_m', 'object_quat', 'object_vel_m_s', 'object_angvel_rad_s', 'object_com_m', 'object_dims_m']}"
-
-# MassLift-v1: the same, with the v1 observation's mass_prior_sigma normalised too.
-MassLift-v1:
-  <<: *lift_v0
   normalize: "{'norm_obs': True, 'norm_reward': True, 'norm_obs_keys': ['gripper_pos_m', 'gripper_vel_m_s', 'gripper_yaw_rad', 'gripper_target', 'finger_width_m', 'finger_force_n', 'mass_prior', 'mass_prior_sigma', 'object_pos_m', 'object_quat', 'object_vel_m_s', 'object_angvel_rad_s', 'object_com_m', 'object_dims_m']}"

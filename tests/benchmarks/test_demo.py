@@ -52,10 +52,40 @@ def test_cmd_builds_argv():
     ]
 
 
+def _same_call(stage, args) -> None:
+    """The stage's library call is what its printed command runs (the command field aside)."""
+    import dataclasses
+
+    from masslift.assets.cli import plan_jobs
+    from masslift.benchmarks.cli import grasp_config, mass_config
+    from masslift.datagen.cli import config_from_args
+    from masslift.estimator.cli import train_options
+
+    call = stage.run
+    if stage.name == "objects":
+        assert call.args[:2] == (args.count, args.seed) and call.args[2] == args.out
+        jobs, _ = plan_jobs(args)
+        from masslift.assets.build import ProceduralJob
+
+        assert jobs == [ProceduralJob(i, call.args[1]) for i in range(call.args[0])]
+    elif "dataset" in stage.name:
+        assert call.args[2] == config_from_args(args) and call.args[1] == args.out
+    elif stage.name.startswith("train "):
+        given = {k: v for k, v in train_options(args).items() if v not in (None, {})}
+        assert given == {k: call.keywords[k] for k in given}
+        assert [str(d) for d in call.args[0]] == [str(d) for d in args.data]
+        assert call.keywords["preset"] == args.preset and call.args[1] == args.model
+    else:
+        made = (mass_config if stage.name == "bench mass" else grasp_config)(args)
+        assert dataclasses.replace(made, command=None) == dataclasses.replace(
+            call.args[1], command=None
+        )
+
+
 @pytest.mark.parametrize("name", sorted(PROFILES))
-def test_every_stage_is_a_valid_command(name, tmp_path):
+def test_every_stage_is_a_valid_command_that_its_library_call_matches(name, tmp_path):
     stages = demo_stages(PROFILES[name], tmp_path, seed=3, workers=2, progress=False)
-    names = [s for s, _ in stages]
+    names = [s.name for s in stages]
     studies = [f"bench grasp s={f:g}" for f in PROFILES[name].safety_factors]
     studies += ["bench grasp z=best"] if PROFILES[name].risk_aware else []
     assert names[:3] == ["objects", "dataset", "tabletop dataset"]
@@ -64,20 +94,22 @@ def test_every_stage_is_a_valid_command(name, tmp_path):
         f"train {v}" for v in PROFILES[name].variants
     ]
     parser = build_parser()
-    for stage, argv in stages:
-        args = parser.parse_args(argv)  # exits (SystemExit) on an invalid command
-        assert callable(args.func), stage
-    grasp = parser.parse_args(dict(stages)["bench grasp"])
+    argv = {s.name: s.argv for s in stages}
+    for stage in stages:
+        args = parser.parse_args(stage.argv)  # exits (SystemExit) on an invalid command
+        assert callable(args.func), stage.name
+        _same_call(stage, args)
+    grasp = parser.parse_args(argv["bench grasp"])
     assert "oracle" in grasp.priors and "constant" in grasp.priors and "none" in grasp.priors
     assert "fixed:best" in grasp.priors  # the honest baseline, tuned on the training objects
     assert grasp.tune_episodes == PROFILES[name].grasp_tune_episodes
     assert len(grasp.runs) == len(PROFILES[name].variants)  # each trained run is a prior
     assert str(grasp.data) == str(tmp_path / "data")  # held-out objects of the dataset
     # Every estimator trains on the turntable views and on the robot-camera tabletop views.
-    table = parser.parse_args(dict(stages)["tabletop dataset"])
+    table = parser.parse_args(argv["tabletop dataset"])
     assert table.scene == "tabletop" and table.test_fraction == PROFILES[name].test_fraction
     for variant in PROFILES[name].variants:
-        train = parser.parse_args(dict(stages)[f"train {variant}"])
+        train = parser.parse_args(argv[f"train {variant}"])
         assert [str(d) for d in train.data] == [str(tmp_path / "data"), str(tmp_path / "table")]
 
 
@@ -88,18 +120,27 @@ def test_default_profile_trains_the_two_demo_variants():
         DemoProfile("x", 10, 1.5, ("densenet",), "cpu", 5, ())
 
 
+def _fake_report(kind: str) -> dict:
+    """A stored bench report that the demo's renderers accept."""
+    if kind == "mass":
+        return {"results": {"summary": {}}, "settings": {}}
+    return FAKE["grasp"] | {"settings": {}}
+
+
 def test_demo_resumes_finished_stages(tmp_path, monkeypatch, capsys):
     ran = []
 
-    def fake_stage(argv):
-        ran.append(argv[:2])
-        if argv[:2] in (["bench", "mass"], ["bench", "grasp"]):
-            out = Path(argv[argv.index("--out") + 1])
+    def fake_stage(stage):
+        ran.append(stage.argv[:2])
+        if stage.argv[:2] in (["bench", "mass"], ["bench", "grasp"]):
+            out = Path(stage.argv[stage.argv.index("--out") + 1])
             out.mkdir(exist_ok=True)
-            (out / f"{argv[1]}.md").write_text(f"| {argv[1]} table |\n\nSuccess minus x\n")
-            (out / f"{argv[1]}.json").write_text(json.dumps(FAKE[argv[1]]))
+            kind = stage.argv[1]
+            (out / f"{kind}.json").write_text(json.dumps(FAKE[kind] | {"settings": {}}))
 
     monkeypatch.setattr(demo, "_run_stage", fake_stage)
+    monkeypatch.setattr(demo, "_markdown", lambda folder, name: f"| {name} table |\n")
+    monkeypatch.setattr(demo, "_first_table", lambda stored: "| study table |\n")
     profile = PROFILES["default"]
     n_stages = len(demo_stages(profile, tmp_path, 0, 1, False))
     assert profile.risk_aware
@@ -112,7 +153,7 @@ def test_demo_resumes_finished_stages(tmp_path, monkeypatch, capsys):
     assert "| mass table |" in text and "| grasp table |" in text
     assert f"Results are in {tmp_path}/" in text
     state = json.loads((tmp_path / "demo_state.json").read_text())
-    assert set(state["stages"]) == {s for s, _ in demo_stages(profile, tmp_path, 0, 1, False)}
+    assert set(state["stages"]) == {s.name for s in demo_stages(profile, tmp_path, 0, 1, False)}
 
     ran.clear()
     run_demo(profile, tmp_path, seed=0, workers=1, progress=False)
@@ -126,10 +167,12 @@ def test_demo_resumes_finished_stages(tmp_path, monkeypatch, capsys):
 
 
 def test_failed_stage_stops_with_a_rerun_hint(tmp_path, monkeypatch):
-    import masslift.cli
+    def boom():
+        raise ValueError("no objects")
 
-    monkeypatch.setattr(masslift.cli, "main", lambda argv: 2)
-    with pytest.raises(RuntimeError, match="rerun the demo"):
+    first = demo_stages(PROFILES["default"], tmp_path, 0, 1, False)[0]
+    monkeypatch.setattr(demo, "demo_stages", lambda *a: [demo.Stage(first.name, first.argv, boom)])
+    with pytest.raises(RuntimeError, match="ValueError: no objects.*rerun the demo"):
         run_demo(PROFILES["default"], tmp_path, progress=False)
     assert not (tmp_path / "demo_state.json").exists()
 
@@ -145,18 +188,20 @@ def test_estimator_story_lines_up_dataset_and_robot_errors():
 
 
 def test_safety_factor_study_stage(tmp_path):
-    stages = dict(demo_stages(PROFILES["default"], tmp_path, 0, 2, False))
+    stages = {s.name: s.argv for s in demo_stages(PROFILES["default"], tmp_path, 0, 2, False)}
     args = build_parser().parse_args(stages["bench grasp s=3"])
     assert args.safety_factor == 3.0 and args.priors == ["oracle", "constant"]
     assert len(args.runs) == 2 and str(args.out) == str(tmp_path / "grasp_s3")
 
 
 def test_risk_aware_study_stage(tmp_path):
-    stages = dict(demo_stages(PROFILES["default"], tmp_path, 0, 2, False))
+    stages = {s.name: s.argv for s in demo_stages(PROFILES["default"], tmp_path, 0, 2, False)}
     args = build_parser().parse_args(stages["bench grasp z=best"])
     assert args.grip_z == "best" and args.safety_factor is None
     # The estimators are judged against the baselines a user would otherwise pick.
     assert {"oracle", "fixed:best", "none"} <= set(args.priors) and len(args.runs) == 2
     assert str(args.out) == str(tmp_path / "grasp_zbest")
     off = DemoProfile("x", 10, 0.2, ("densenet",), "cpu", 5, (), risk_aware=False)
-    assert "bench grasp z=best" not in dict(demo_stages(off, tmp_path, 0, 2, False))
+    assert "bench grasp z=best" not in {
+        s.name: s.argv for s in demo_stages(off, tmp_path, 0, 2, False)
+    }

@@ -10,6 +10,7 @@ import masslift.benchmarks.grasp as grasp
 import masslift.benchmarks.grasp_tuning as tuning_mod
 import masslift.envs.episodes as episodes_mod
 from masslift.benchmarks.grasp import GraspBenchConfig, run_grasp_bench
+from masslift.benchmarks.grasp_report import grasp_markdown
 from masslift.datagen.split import select_objects
 from masslift.envs.priors import parse_priors
 
@@ -50,7 +51,11 @@ def test_bench_grasp_runs_and_resumes(prim_library, tmp_path, monkeypatch):
     # Headroom: the oracle's success minus the constant's, on the same episodes.
     gap = summary["constant 0.394 kg (median)"]["success_gap_to_oracle"]
     assert result["results"]["headroom"]["constant 0.394 kg (median)"]["diff"] == -gap["diff"]
-    first = json.loads((out / "grasp.json").read_text())["results"]
+    stored = json.loads((out / "grasp.json").read_text())
+    first = stored["results"]
+    # The report renders from the stored data alone (what the demo reprints).
+    md = grasp_markdown(stored["results"], stored["settings"])
+    assert md == result["markdown"] and (out / "grasp.md").read_text().startswith(md)
 
     # Resume: nothing is rerun for unchanged settings ...
     def boom(*a, **k):

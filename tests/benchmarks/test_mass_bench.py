@@ -10,6 +10,7 @@ from masslift.benchmarks.mass import (
     MassBenchConfig,
     _Predictor,
     _run_batch,
+    mass_markdown,
     run_mass_bench,
 )
 
@@ -28,6 +29,9 @@ def test_bench_mass_outputs(tiny_dataset, tiny_checkpoint, tmp_path):
     assert list(result["results"]["summary"]) == names
     for f in ("mass.json", "mass.md", "predictions.csv", "pred_vs_true.png", "cumulative_alde.png"):
         assert (out / f).is_file(), f
+    # The report renders from the stored data alone (what the demo reprints).
+    stored = json.loads((out / "mass.json").read_text())
+    assert mass_markdown(stored["results"], stored["settings"]) == result["markdown"]
     test = RGBDDataset(tiny_dataset, split="test")
     table = pd.read_csv(out / "predictions.csv")
     assert len(table) == len(test)

@@ -32,8 +32,6 @@ def test_scaling_refuses_unfinished_runs(tmp_path):
         run_scaling([tmp_path / "a"], tmp_path / "out")
 
 
-def test_training_time_is_unknown_where_a_resume_restarted_the_clock():
+def test_training_time_is_the_last_epochs_clock():
     assert _train_s([{"elapsed_s": 10.0}, {"elapsed_s": 25.0}]) == 25.0
-    assert _train_s([{"elapsed_s": 600.0}, {"elapsed_s": 40.0}]) is None  # old resumed run
-    assert _train_s([{"elapsed_s": float("nan")}]) is None
-    assert _train_s([{}]) is None
+    assert _train_s([]) is None

@@ -242,13 +242,13 @@ def test_other_randomisation_settings_render_again(tmp_path, library_factory):
         DatagenConfig(scene="tabletop", table_azimuths_deg=(0.0, 90.0)).fingerprint(),
     }
     assert len(fingerprints) == 6
-    # Object views have no turns, and +-30 deg were every tabletop dataset's before the option:
-    # those datasets keep the options they recorded.
+    # Object views have no turns: the turns do not change their fingerprint. Tabletop
+    # datasets record theirs, the mass protocols' +-30 deg included.
     object_only = DatagenConfig(table_azimuths_deg=(0.0, 90.0))
     assert object_only.fingerprint() == DatagenConfig().fingerprint()
-    old_turns = DatagenConfig(scene="tabletop", table_azimuths_deg=TABLE_AZIMUTHS_V1_DEG)
-    assert "table_azimuths_deg" not in old_turns.to_json_dict()
-    assert "table_azimuths_deg" in DatagenConfig(scene="tabletop").to_json_dict()
+    protocol_turns = DatagenConfig(scene="tabletop", table_azimuths_deg=TABLE_AZIMUTHS_V1_DEG)
+    assert protocol_turns.to_json_dict()["table_azimuths_deg"] == list(TABLE_AZIMUTHS_V1_DEG)
+    assert protocol_turns.fingerprint() != DatagenConfig(scene="tabletop").fingerprint()
     with pytest.raises(ValueError, match="table_azimuths_deg"):
         DatagenConfig(table_azimuths_deg=(0.0, 0.0))
     lib = library_factory(tmp_path / "objects", BOX)

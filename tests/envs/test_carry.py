@@ -28,7 +28,7 @@ def test_api_checkers_and_the_registered_id(two_objects):
     check_env(env, skip_render_check=True)
     sb3_check_env(env, warn=True)
     env.close()
-    made = gymnasium.make("MassCarry-v0", objects=two_objects, prior="none")
+    made = gymnasium.make("MassCarry-v1", objects=two_objects, prior="none")
     obs, _ = made.reset(seed=0)
     assert obs["target_pos_m"].shape == (3,) and made.spec.max_episode_steps == 125
     made.close()

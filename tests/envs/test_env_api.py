@@ -50,7 +50,7 @@ def _is_nan(v) -> bool:
     return isinstance(v, float) and math.isnan(v)
 
 
-@pytest.mark.parametrize("env_id", ["MassLift-v0", "MassLiftSparse-v0"])
+@pytest.mark.parametrize("env_id", ["MassLift-v0", "MassLiftSparse-v1"])
 def test_gymnasium_env_checker_state(two_objects, env_id):
     env = gymnasium.make(env_id, objects=two_objects)
     with warnings.catch_warnings():
@@ -83,6 +83,8 @@ def test_stable_baselines3_checker(two_objects):
 
 
 def test_every_registered_id_makes_and_module_prefix_imports(two_objects):
+    # The v0 ids are the two that bench env times (benchmarks/RESULTS.md's env speed figures).
+    assert sorted(i for i in ENV_IDS if i.endswith("-v0")) == ["MassLift-v0", "MassLiftRGBD-v0"]
     for env_id, (_, steps, _) in ENV_IDS.items():
         kwargs = {"image_width": 16, "image_height": 16} if "RGBD" in env_id else {}
         env = gymnasium.make(env_id, objects=two_objects, **kwargs)
@@ -195,6 +197,22 @@ def test_bad_construction_names_the_problem(two_objects, tmp_path):
         env.step(np.zeros(5, np.float32))
     with pytest.raises(ValueError, match="object_id.*not among"):
         env.reset(seed=0, options={"object_id": "nope"})
+
+
+def test_reset_options_pick_the_object(two_objects, tmp_path):
+    from masslift.assets.primitives import write_primitive
+
+    env = MassLiftEnv(two_objects)
+    for i, asset in enumerate(two_objects):
+        assert env.reset(seed=0, options={"object_index": i})[1]["object_id"] == asset.id
+    other = write_primitive(tmp_path / "other_box", "box", (0.05, 0.05, 0.08), 500.0)
+    _, info = env.reset(seed=0, options={"object": other})  # any asset, for one episode
+    assert info["object_id"] == "other_box"
+    assert env.reset(seed=0)[1]["object_id"] in {a.id for a in two_objects}
+    with pytest.raises(ValueError, match=r"object_index.*=2 out of range for 2 objects"):
+        env.reset(seed=0, options={"object_index": 2})
+    with pytest.raises(ValueError, match="must be an ObjectAsset"):
+        env.reset(seed=0, options={"object": "other_box"})
 
 
 def test_broken_object_fails_with_its_name(two_objects, tmp_path):

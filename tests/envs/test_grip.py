@@ -23,7 +23,7 @@ def test_api_checker_and_registered_id(two_objects):
     env = MassLiftGripEnv(two_objects)
     check_env(env, skip_render_check=True)
     env.close()
-    made = gymnasium.make("MassLiftGrip-v0", objects=two_objects, prior="none")
+    made = gymnasium.make("MassLiftGrip-v1", objects=two_objects, prior="none")
     obs, _ = made.reset(seed=0)
     assert obs["mass_prior_valid"][0] == 0.0 and made.spec.max_episode_steps is None
     _, reward, terminated, truncated, info = made.step(made.action_space.sample())

@@ -36,6 +36,7 @@ def test_make_prior_parses_specs_and_rejects_others(tmp_path):
         ("constant:-1", "positive"),
         ("noisy:-0.1", ">= 0"),
         ("magic", "not understood"),
+        ("no", "not understood"),  # the spec is "none", as parse_prior's
         (3.0, "MassPrior"),
     ):
         with pytest.raises(ValueError, match=match):

@@ -11,7 +11,8 @@ from masslift.cli import build_parser, main
 from masslift.datagen.generate import DatagenConfig
 from masslift.datagen.run import RunOptions, generate_dataset
 from masslift.estimator.checkpoint import load_checkpoint
-from masslift.estimator.cli import build_train_config
+from masslift.estimator.cli import train_options
+from masslift.estimator.train_config import train_config
 
 SMALL = [
     "--epochs",
@@ -89,7 +90,7 @@ def test_cli_fills_the_preset_and_reports_bad_input(dataset, tmp_path, capsys):
             "5",
         ]
     )
-    config = build_train_config(args)
+    config = train_config(args.model, args.preset, **train_options(args))
     assert (config.preprocess.image_size, config.epochs, config.seed) == (224, 25, 5)
     assert config.optim.lr_max == 1e-4 and config.density_source == "data"
     assert config.model.variant == "densenet+dgcnn"

@@ -129,3 +129,23 @@ def test_missing_or_foreign_checkpoint(tmp_path):
     torch.save({"hello": 1}, tmp_path / "other.pt")
     with pytest.raises(ValueError, match="not a masslift estimator checkpoint"):
         MassEstimator.from_checkpoint(tmp_path / "other.pt")
+
+
+def test_a_checkpoint_without_a_field_is_refused_and_names_it(estimator, tmp_path):
+    # No defaults fill in what a checkpoint lacks: it was written by other code.
+    path = save_checkpoint(tmp_path / "final.pt", estimator.model, estimator.config, 0, 0)
+    state = torch.load(path, weights_only=True)
+    del state["elapsed_s"]
+    torch.save(state, tmp_path / "no_clock.pt")
+    with pytest.raises(ValueError, match=r"no_clock.pt: checkpoint lacks \['elapsed_s'\]"):
+        load_checkpoint(tmp_path / "no_clock.pt")
+    state = torch.load(path, weights_only=True)
+    del state["config"]["calibration_fraction"]
+    torch.save(state, tmp_path / "old_config.pt")
+    with pytest.raises(ValueError, match=r"missing field\(s\) \['calibration_fraction'\] for Tr"):
+        MassEstimator.from_checkpoint(tmp_path / "old_config.pt")
+    state = torch.load(path, weights_only=True)
+    del state["config"]["preprocess"]["crop"]
+    torch.save(state, tmp_path / "old_crop.pt")
+    with pytest.raises(ValueError, match=r"config.preprocess: missing field\(s\) \['crop'\]"):
+        load_checkpoint(tmp_path / "old_crop.pt")

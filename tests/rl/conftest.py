@@ -25,8 +25,6 @@ MassLiftGrip-v1: &tiny
   learning_rate: 0.001
   policy_kwargs: "dict(net_arch=[16])"
   normalize: "{'norm_obs': True, 'norm_reward': True, 'norm_obs_keys': ['mass_prior', 'finger_force_n']}"
-MassLiftGrip-v0:
-  <<: *tiny
 MassLiftGripAdjust-v1:
   <<: *tiny
 MassLift-v1:

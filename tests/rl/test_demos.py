@@ -11,6 +11,7 @@ import pytest
 
 import masslift.envs  # noqa: F401 - registers the ids
 from masslift.rl import demos as rl_demos
+from masslift.rl import runs as rl_runs
 from masslift.rl import train as rl_train
 from masslift.rl.config import RLTrainConfig
 
@@ -107,7 +108,7 @@ def test_a_demo_run_clones_once_and_resumes_from_the_clone(library, tiny_hyperpa
     assert env_label(info) == "MassLift-v1 (bc_epochs=2, demo_episodes=2)"
     pre = json.loads((run / "pretrain.json").read_text())
     assert pre["demo_episodes"] == 2 and 0 <= pre["held_out_success"] <= 1
-    first = rl_train.eval_history(run)[0]  # the clone's evaluation starts the curve
+    first = rl_runs.eval_history(run)[0]  # the clone's evaluation starts the curve
     assert first["timesteps"] == 0 and first["success_rate"] == pre["held_out_success"]
     assert first["train_s"] == pytest.approx(pre["collect_s"] + pre["fit_s"])
     assert (run / "checkpoints" / "model_0_steps.zip").is_file()

@@ -9,6 +9,7 @@ import pytest
 import torch
 
 from masslift.cli import main
+from masslift.rl import runs as rl_runs
 from masslift.rl import train as rl_train
 from masslift.rl.config import ENV_IDS, RLTrainConfig, literal, load_hyperparams, parse_key_values
 from masslift.rl.evaluate import evaluate_run, make_probe
@@ -86,7 +87,7 @@ def test_ctrl_c_keeps_the_step_and_the_rerun_resumes_there(library, tiny_hyperpa
     monkeypatch.setattr(rl_train, "timed_eval_callback", lambda *a, **k: CtrlC())
     with pytest.raises(KeyboardInterrupt):
         rl_train.train(_cfg(library, run, tiny_hyperparams))
-    assert rl_train.latest_checkpoint(run)[2] == 20
+    assert rl_runs.latest_checkpoint(run)[2] == 20
     assert (run / "checkpoints" / "model_vecnormalize_20_steps.pkl").is_file()
     monkeypatch.setattr(rl_train, "timed_eval_callback", real)
     record = rl_train.train(_cfg(library, run, tiny_hyperparams))
@@ -123,8 +124,8 @@ def test_bad_input_is_named(library, tiny_hyperparams, tmp_path, capsys):
         rl_train.train(_cfg(library, tmp_path / "a", tiny_hyperparams, prior="heavy"))
     with pytest.raises(FileNotFoundError, match="missing"):
         rl_train.train(_cfg(tmp_path / "missing", tmp_path / "b", tiny_hyperparams))
-    with pytest.raises(ValueError, match="no hyperparameters for 'MassCarry-v0'"):
-        load_hyperparams("ppo", "MassCarry-v0", tiny_hyperparams)
+    with pytest.raises(ValueError, match="no hyperparameters for 'MassCarry-v1'"):
+        load_hyperparams("ppo", "MassCarry-v1", tiny_hyperparams)
     with pytest.raises(ValueError, match="algo 'dqn'"):
         RLTrainConfig(objects=library, out=tmp_path, algo="dqn")
     run = tmp_path / "run"
@@ -290,7 +291,7 @@ def test_curves_average_the_seeds_of_a_condition(library, tiny_hyperparams, tmp_
     curves = condition_curves(runs)
     (points,) = curves.values()
     assert [p["timesteps"] for p in points] == [16, 32] and all(p["seeds"] == 2 for p in points)
-    rates = [[e["success_rate"] for e in rl_train.eval_history(r)] for r in runs]
+    rates = [[e["success_rate"] for e in rl_runs.eval_history(r)] for r in runs]
     assert points[1]["mean"] == pytest.approx((rates[0][1] + rates[1][1]) / 2)
     assert 0 < points[0]["train_s"] < points[1]["train_s"]  # logged with each evaluation
     assert main(["rl", "curves", "--runs", *map(str, runs), "--out", str(tmp_path / "c.png")]) == 0
@@ -300,24 +301,19 @@ def test_curves_average_the_seeds_of_a_condition(library, tiny_hyperparams, tmp_
         condition_curves([runs[0], runs[0]])
 
 
-def test_the_default_env_is_v1_and_a_v0_run_still_trains_and_evaluates(library, tiny_hyperparams,
-                                                                        tmp_path):  # fmt: skip
+def test_the_default_env_is_v1_and_its_policy_sees_the_prior_sigma(library, tiny_hyperparams,
+                                                                     tmp_path):  # fmt: skip
     import numpy as np
 
     from masslift.rl.config import algo_class
 
-    runs = {}
-    for env_id in ("MassLiftGrip-v1", "MassLiftGrip-v0"):
-        run = tmp_path / env_id
-        kw = {} if env_id.endswith("v1") else {"env_id": env_id}
-        rl_train.train(_cfg(library, run, tiny_hyperparams, timesteps=16, **kw))
-        assert json.loads((run / "run.json").read_text())["env_id"] == env_id
-        report = evaluate_run(run, tmp_path / f"ev_{env_id}", episodes=2, probes=("invalid",))
-        assert report["env_id"] == env_id and report["summary"]["episodes"] == 2
-        runs[env_id] = algo_class("ppo").load(str(run / "final_model.zip"), device="cpu")
-    # Each policy keeps the observation it was trained on: v1 with the prior's sigma, v0 without.
-    assert "mass_prior_sigma" in runs["MassLiftGrip-v1"].observation_space.spaces
-    assert "mass_prior_sigma" not in runs["MassLiftGrip-v0"].observation_space.spaces
+    run = tmp_path / "MassLiftGrip-v1"
+    rl_train.train(_cfg(library, run, tiny_hyperparams, timesteps=16))
+    assert json.loads((run / "run.json").read_text())["env_id"] == "MassLiftGrip-v1"
+    report = evaluate_run(run, tmp_path / "ev", episodes=2, probes=("invalid",))
+    assert report["env_id"] == "MassLiftGrip-v1" and report["summary"]["episodes"] == 2
+    policy = algo_class("ppo").load(str(run / "final_model.zip"), device="cpu")
+    assert "mass_prior_sigma" in policy.observation_space.spaces
     obs = {"mass_prior": np.ones(1, np.float32), "mass_prior_valid": np.ones(1, np.float32),
            "mass_prior_sigma": np.full(1, 0.3, np.float32)}  # fmt: skip
     invalid = make_probe("invalid", [], 0)(0, dict(obs))
@@ -378,7 +374,7 @@ def test_curves_over_training_time_on_fake_runs(tmp_path):
     b0 = _fake_run(tmp_path / "b0", "MassLiftGripAdjust-v1", "none", 0,
                    {0: ([(200, 0.5), (400, 0.9)], iterations + evaluations)})  # fmt: skip
     c0 = _fake_run(tmp_path / "c0", "MassLift-v1", "oracle", 0, {0: ([(100, 0.1)], None)})
-    history = rl_train.eval_history(a1)
+    history = rl_runs.eval_history(a1)
     assert [(e["timesteps"], e["success_rate"], e["train_s"]) for e in history] == [
         (100, 0.4, 12.0), (200, 0.7, 24.0), (300, 0.6, 33.0)]  # fmt: skip
     steps = condition_curves([a0, a1, b0])
