@@ -153,12 +153,18 @@ def _rollout(args) -> int:
 
 def _view(args) -> int:
     import time
+    from dataclasses import replace
 
     from masslift.envs.controller import ScriptedLiftController
     from masslift.envs.lift import MassLiftEnv
+    from masslift.envs.priors import parse_prior
 
-    env = MassLiftEnv(objects=args.objects, prior=args.prior, render_mode="human")
-    policy = ScriptedLiftController(env.config, _controller_config(args))
+    choice = parse_prior(args.prior)  # a fixed:N baseline: no prior, the controller's force
+    if choice.kind == "fixed-best":
+        raise ValueError("view: fixed:best is tuned by bench grasp; give fixed:N here")
+    env = MassLiftEnv(objects=args.objects, prior=choice.env_spec, render_mode="human")
+    controller = replace(_controller_config(args), **dict(choice.controller))
+    policy = ScriptedLiftController(env.config, controller)
     options = {"object_id": args.object_id} if args.object_id else {}
     try:
         for episode in range(args.episodes):

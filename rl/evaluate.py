@@ -209,7 +209,12 @@ def evaluate_run(
     missing = [d for d in dirs if not Path(d, "object.json").exists()]
     if missing:
         raise FileNotFoundError(f"{missing[0]}: a {split} object of {run} is missing")
-    prior = prior or info["prior"]
+    from masslift.envs.priors import parse_prior
+
+    choice = parse_prior(prior or info["prior"])
+    if choice.controller or choice.kind == "fixed-best":
+        raise ValueError(f"rl eval: prior {prior!r} sets a grip force; the policy decides it")
+    prior = choice.env_spec
     for spec in probes:
         make_probe(spec, [], seed)  # a bad probe fails before any episode
     if video is not None:
