@@ -315,10 +315,11 @@ def estimator_story(mass_json: dict[str, Any], grasp_json: dict[str, Any]) -> st
 
 def _first_table(grasp_json: dict[str, Any]) -> str:
     """A grasp run's main table and its paired gap-to-oracle line."""
-    from masslift.benchmarks.grasp_report import gap_line
+    from masslift.benchmarks.grasp_report import gap_line, in_order
     from masslift.benchmarks.grasp_table import grasp_table
 
-    summaries = grasp_json["results"]["summary"]
+    order = [p["label"] for p in grasp_json["settings"]["priors"]]
+    summaries = in_order(grasp_json["results"]["summary"], order) or {}
     return grasp_table(summaries) + "\n" + gap_line(summaries) + "\n"
 
 

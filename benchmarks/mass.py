@@ -402,7 +402,8 @@ def mass_markdown(results: dict[str, Any], settings: dict[str, Any]) -> str:
 
     order = settings["predictors"]
     results = results | {
-        k: in_order(results[k], order) for k in ("summary", "per_category", "uncertainty")
+        k: in_order(results[k], order)
+        for k in ("summary", "per_category", "uncertainty", "predictors")
     }
     results["transfer"] = in_order(results["transfer"], ["excluded_categories", *order])
     markdown = (
