@@ -57,7 +57,7 @@ def test_a_local_ray_node_that_fails_to_start_is_started_again(monkeypatch):
     monkeypatch.setattr(executor, "import_ray", lambda: flaky)
     with ray_runtime(num_cpus=2):
         assert flaky.inits == LOCAL_RAY_STARTS and flaky.shutdowns == LOCAL_RAY_STARTS - 1
-    assert flaky.shutdowns == LOCAL_RAY_STARTS  # the session it started is shut down
+    assert flaky.shutdowns == LOCAL_RAY_STARTS  # the runtime it started is shut down
     broken = _FlakyRay(failures=LOCAL_RAY_STARTS)
     monkeypatch.setattr(executor, "import_ray", lambda: broken)
     with pytest.raises(RuntimeError, match=f"in {LOCAL_RAY_STARTS} tries: The current node"):
