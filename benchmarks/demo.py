@@ -315,8 +315,9 @@ def estimator_story(mass_json: dict[str, Any], grasp_json: dict[str, Any]) -> st
 
 def _first_table(grasp_json: dict[str, Any]) -> str:
     """A grasp run's main table and its paired gap-to-oracle line."""
-    from masslift.benchmarks.grasp_report import gap_line, in_order
+    from masslift.benchmarks.grasp_report import gap_line
     from masslift.benchmarks.grasp_table import grasp_table
+    from masslift.benchmarks.report import in_order
 
     order = [p["label"] for p in grasp_json["settings"]["priors"]]
     summaries = in_order(grasp_json["results"]["summary"], order) or {}

@@ -24,7 +24,7 @@ from masslift.benchmarks.grasp_table import (
 )
 from masslift.benchmarks.grasp_tuning import GRIP_Z_GRID
 from masslift.benchmarks.plots import PriorPoint, plot_success_vs_alde
-from masslift.benchmarks.report import write_report
+from masslift.benchmarks.report import in_order, write_report
 from masslift.core.split import ObjectSplit
 from masslift.core.stats import bootstrap_ci
 from masslift.envs.priors import PriorChoice
@@ -187,16 +187,6 @@ def gap_line(summaries: dict[str, Any]) -> str:
         + ", ".join(f"{k}: {_ci(g)}" for k, g in gaps)
         + "\n"
     )
-
-
-def in_order(table: dict[str, Any] | None, order: Sequence[str]) -> dict[str, Any] | None:
-    """``table`` with the keys of ``order`` first, in that order: stored JSON sorts its keys,
-    a report lists its rows in the order of the run."""
-    if table is None:
-        return None
-    return {k: table[k] for k in order if k in table} | {
-        k: v for k, v in table.items() if k not in order
-    }
 
 
 def grasp_markdown(results: dict[str, Any], settings: dict[str, Any]) -> str:

@@ -398,7 +398,7 @@ def run_mass_bench(cfg: MassBenchConfig) -> dict[str, Any]:
 
 def mass_markdown(results: dict[str, Any], settings: dict[str, Any]) -> str:
     """mass.md from a run's results and settings (as mass.json stores them)."""
-    from masslift.benchmarks.grasp_report import in_order
+    from masslift.benchmarks.report import in_order
 
     order = settings["predictors"]
     results = results | {

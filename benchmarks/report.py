@@ -28,6 +28,16 @@ from masslift.fileio import atomic_write_json, atomic_write_text, to_jsonable
 SCHEMA_VERSION = 1
 
 
+def in_order(table: dict[str, Any] | None, order: Sequence[str]) -> dict[str, Any] | None:
+    """``table`` with the keys of ``order`` first, in that order: stored JSON sorts its keys,
+    a report lists its rows in the order of the run."""
+    if table is None:
+        return None
+    return {k: table[k] for k in order if k in table} | {
+        k: v for k, v in table.items() if k not in order
+    }
+
+
 def format_number(value: Any, digits: int = 3) -> str:
     """Compact table cell: ``digits`` significant figures, ``-`` for missing values."""
     if value is None:
