@@ -149,6 +149,13 @@ def register_bench(sub: argparse._SubParsersAction) -> None:
         metavar="K",
         help="robot views an estimator prior fuses (the rig, then swung +-30, +-60 deg)",
     )
+    p.add_argument(
+        "--prior-noise",
+        default="none",
+        metavar="none|kinect_v1",
+        help="depth noise on those views: kinect_v1 is datagen's default sensor, seeded per "
+        "episode (default none: clean, as the protocols measured)",
+    )
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=_run_bench_grasp)
 
@@ -175,6 +182,19 @@ def register_bench(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--runs", type=Path, nargs="+", required=True, help="run folders")
     p.add_argument("--out", type=Path, default=Path("results/bench-scaling"))
     p.set_defaults(func=_run_bench_scaling)
+
+    p = sub.add_parser(
+        "frontier",
+        help="held-out ALDE of finished train runs against training minutes, per RGB encoder",
+        description="Reads finished `masslift train` runs on one dataset that differ in the RGB "
+        "encoder (--set model.rgb.arch=...), --image-size and --max-steps, and writes "
+        "frontier.json, frontier.md and frontier.png: ALDE [95% CI over objects] against "
+        "training minutes, and the lowest ALDE within each preset's budget.",
+    )
+    p.add_argument("--runs", type=Path, nargs="+", required=True, help="run folders")
+    p.add_argument("--seed", type=int, default=0, help="seed of the bootstrap intervals")
+    p.add_argument("--out", type=Path, default=Path("results/bench-frontier"))
+    p.set_defaults(func=_run_bench_frontier)
 
     p = sub.add_parser(
         "speed", help="datagen views/s, env steps/s, inference ms, training samples/s, one table"
@@ -232,8 +252,10 @@ def _run_bench_grasp(args: argparse.Namespace) -> int:
 
         if args.objects is not None or args.data is not None:
             raise ValueError("--protocol fixes the objects: leave out --objects and --data")
-        if args.grip_z is not None or args.prior_views != 1:
-            raise ValueError("--protocol fixes the task: leave out --grip-z and --prior-views")
+        if args.grip_z is not None or args.prior_views != 1 or args.prior_noise != "none":
+            raise ValueError(
+                "--protocol fixes the task: leave out --grip-z, --prior-views and --prior-noise"
+            )
         result = run_protocol(
             args.protocol,
             priors=[] if args.priors is None else args.priors,
@@ -255,6 +277,13 @@ def _run_bench_grasp(args: argparse.Namespace) -> int:
     result = run_grasp_bench(cfg)
     print(result["markdown"])
     print(f"wrote {args.out}/grasp.json, grasp.md, success_vs_prior_alde.png, episodes/")
+    return 0
+
+
+def _run_bench_frontier(args: argparse.Namespace) -> int:
+    from masslift.benchmarks.frontier import run_frontier
+
+    print(run_frontier(args.runs, args.out, args.seed, _command())["markdown"])
     return 0
 
 
@@ -354,6 +383,7 @@ def grasp_config(args: argparse.Namespace) -> GraspBenchConfig:
         tune_episodes=args.tune_episodes,
         tune_grip_z=tune_grip_z,
         prior_views=args.prior_views,
+        prior_noise=args.prior_noise,
         workers=_workers(args.workers),
         executor=args.executor,
         ray_address=args.ray_address,

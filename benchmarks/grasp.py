@@ -39,6 +39,7 @@ from typing import Any
 from masslift.benchmarks.grasp_report import write_outputs
 from masslift.benchmarks.grasp_tuning import resolve_fixed_best, tune_grip_z, with_grip_z
 from masslift.core.executor import check_executor
+from masslift.datagen.noise import NOISE_MODELS
 from masslift.datagen.split import select_objects
 from masslift.envs.episodes import TASKS, EpisodeJob, episode_plan, run_jobs, scripted_chunk
 from masslift.envs.priors import PriorChoice, parse_priors
@@ -82,6 +83,8 @@ class GraspBenchConfig:
     tune_grip_z: bool = False
     # Robot views a view-based prior fuses (the env's prior_views; others ignore it).
     prior_views: int = 1
+    # Depth noise on those views (the env's prior_view_noise): "none" or "kinect_v1".
+    prior_noise: str = "none"
     workers: int = 2
     executor: str = "local"  # or "ray" (masslift.core.executor)
     ray_address: str | None = None
@@ -98,6 +101,10 @@ class GraspBenchConfig:
             raise ValueError("bench grasp: no priors given")
         if self.prior_views < 1:
             raise ValueError(f"bench grasp: prior_views must be >= 1, got {self.prior_views}")
+        if self.prior_noise not in NOISE_MODELS:
+            raise ValueError(
+                f"bench grasp: prior_noise must be one of {NOISE_MODELS}, got {self.prior_noise!r}"
+            )
         if not 0 < self.test_fraction < 1:
             raise ValueError(
                 f"bench grasp: test_fraction must be in (0, 1), got {self.test_fraction}"
@@ -116,7 +123,9 @@ class GraspBenchConfig:
     def env_options(self, prior: PriorChoice | None = None) -> dict[str, Any]:
         """Env config fields of this run (empty at the defaults) and ``prior``'s own (weigh:
         the wrist sensor)."""
-        run = {} if self.prior_views == 1 else {"prior_views": self.prior_views}
+        run: dict[str, Any] = {} if self.prior_views == 1 else {"prior_views": self.prior_views}
+        if self.prior_noise != "none":
+            run["prior_view_noise"] = self.prior_noise
         return run | dict(prior.env_options if prior is not None else ())
 
 

@@ -146,6 +146,7 @@ def library_sha256(folder: Path) -> str:
 _NEUTRAL_OPTIONS: dict[str, dict[str, Any]] = {
     "env": {
         "prior_views": 1,
+        "prior_view_noise": "none",
         "include_prior_sigma": True,
         "grip_action": "linear",
         "wrist_sensor": False,

@@ -39,11 +39,11 @@ def run_point(run: Path) -> dict[str, Any]:
         "image_px": int(state["config"].preprocess.image_size),
         "alde": float(metrics["alde"]),
         "q": float(metrics["q"]),
-        "train_s": _train_s(history),
+        "train_s": train_seconds(history),
     }
 
 
-def _train_s(history: list[dict[str, Any]]) -> float | None:
+def train_seconds(history: list[dict[str, Any]]) -> float | None:
     """The run's training seconds: its last epoch's ``elapsed_s``, which continues across
     resumes; None for a history without epochs."""
     return float(history[-1]["elapsed_s"]) if history else None

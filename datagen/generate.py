@@ -36,7 +36,7 @@ import numpy as np
 
 from masslift.assets.object_asset import ObjectAsset
 from masslift.datagen.encode import encode_npy, encode_view
-from masslift.datagen.noise import NOISE_MODELS, KinectNoiseConfig, apply_kinect_v1_noise
+from masslift.datagen.noise import NOISE_MODELS, KinectNoiseConfig, noisy_frame
 from masslift.datagen.randomize import (
     RandomizeConfig,
     ViewDraw,
@@ -66,7 +66,7 @@ from masslift.datagen.views import (
     tabletop_views,
 )
 from masslift.fileio import atomic_directory, derive_seed, sha256_bytes, sha256_file
-from masslift.sensor.camera import KinectCamera, RGBDFrame, RGBDRenderer, bounding_box
+from masslift.sensor.camera import KinectCamera, RGBDFrame, RGBDRenderer
 from masslift.sensor.geometry import invert_pose
 
 # Bumped whenever the bytes of an object folder change: meta.json records it, so a folder
@@ -273,7 +273,8 @@ def render_object(
             raise RuntimeError(f"{asset.folder}: the object is not visible in view {view.name!r}")
         if config.noise == "kinect_v1":
             seed = derive_seed(config.seed, asset.id, view.name, "noise")
-            frame = _add_noise(frame, config, seed)
+            frame = noisy_frame(frame, np.random.default_rng(seed), config.noise_config,
+                                object_only=config.scene == "object")  # fmt: skip
         values = _encode_view(frame, view.name, files)  # (N,) float32
         camera_views[view.name] = {
             "T_obj_cam": (T_obj_world @ frame.T_world_cam).tolist(),
@@ -341,19 +342,6 @@ def _randomize_materials(scene: ObjectScene, object_id: str, config: DatagenConf
     materials = draw_materials(config.randomize, config.seed, object_id, scene)
     apply_materials(scene, materials)
     return {"randomization": {"materials": {k: asdict(v) for k, v in materials.items()}}}
-
-
-def _add_noise(frame: RGBDFrame, config: DatagenConfig, seed: int) -> RGBDFrame:
-    """The Kinect noise model on the frame's depth; its roi grows to hold any depth it moved."""
-    depth = apply_kinect_v1_noise(frame.depth_m, frame.K, np.random.default_rng(seed),
-                                  config.noise_config)  # fmt: skip
-    if config.scene == "object":
-        depth = np.where(frame.mask, depth, np.float32(0))  # contract: 0 off-object
-    seen = depth > 0
-    seen[frame.roi] = True
-    roi = bounding_box(seen)
-    crop = (frame.rgb[roi], depth[roi], frame.mask[roi])
-    return RGBDFrame(*crop, roi, frame.shape_hw, frame.K, frame.T_world_cam)
 
 
 def _encode_view(frame: RGBDFrame, name: str, files: dict[str, bytes]) -> np.ndarray:

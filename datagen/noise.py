@@ -25,6 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from masslift.sensor.camera import RGBDFrame, bounding_box
+
 NOISE_MODELS = ("none", "kinect_v1")
 _NO_SURFACE_M = 1e6  # stands for "no surface" next to an edge: farther than anything real
 
@@ -142,6 +144,26 @@ def apply_kinect_v1_noise(
     drop |= rng.random(size=(h, w)) < p_grazing
     out[r0:r1, c0:c1] = np.where(drop, 0.0, z)
     return out
+
+
+def noisy_frame(
+    frame: RGBDFrame,
+    rng: np.random.Generator,
+    config: KinectNoiseConfig | None = None,
+    *,
+    object_only: bool = False,
+) -> RGBDFrame:
+    """``frame`` with the Kinect v1 noise on its depth (RGB and mask as they were); its crop
+    grows to hold any depth the noise moved. ``object_only``: depth off the mask is 0 (the
+    isolated-object contract of datagen's object scene)."""
+    depth = apply_kinect_v1_noise(frame.depth_m, frame.K, rng, config)
+    if object_only:
+        depth = np.where(frame.mask, depth, np.float32(0))
+    seen = depth > 0
+    seen[frame.roi] = True
+    roi = bounding_box(seen)
+    crop = (frame.rgb[roi], depth[roi], frame.mask[roi])
+    return RGBDFrame(*crop, roi, frame.shape_hw, frame.K, frame.T_world_cam)
 
 
 def _edges(depth_m: np.ndarray, jump_m: float) -> np.ndarray:

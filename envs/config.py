@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from masslift.datagen.noise import NOISE_MODELS
 from masslift.envs.wrist import WristSensorConfig
 
 OBS_MODES = ("state", "rgbd")
@@ -166,6 +167,10 @@ class LiftConfig:
     # Robot views a view-based prior (estimator, python) fuses at reset: the first of
     # PRIOR_VIEW_AZIMUTHS_DEG. Other priors ignore it.
     prior_views: int = 1
+    # The depth noise on those views: "kinect_v1" is datagen's default sensor model (the views
+    # the estimator trained on), seeded per episode from the reset's generator; "none" renders
+    # clean depth, as the benchmark protocols up to v3 measured.
+    prior_view_noise: str = "none"
     # The v1 observation: mass_prior_sigma, the prior's uncertainty. False gives the v0
     # observation without it (MassLift-v0 and MassLiftRGBD-v0, which bench env times).
     include_prior_sigma: bool = True
@@ -236,6 +241,10 @@ class LiftConfig:
         ):
             raise ValueError(
                 f"prior_views must be an int in [1, {n_views}], got {self.prior_views!r}"
+            )
+        if self.prior_view_noise not in NOISE_MODELS:
+            raise ValueError(
+                f"prior_view_noise must be one of {NOISE_MODELS}, got {self.prior_view_noise!r}"
             )
         if not isinstance(self.include_prior_sigma, bool):
             raise ValueError(

@@ -22,6 +22,7 @@ import numpy as np
 from gymnasium import spaces
 
 from masslift.core.fusion import MassEstimate
+from masslift.datagen.noise import noisy_frame
 from masslift.envs.base import MujocoSceneEnv
 from masslift.envs.config import (
     F_MIN_N,
@@ -258,10 +259,13 @@ class GraspTaskEnv(MujocoSceneEnv):
 
     def _ask_prior(self, rng: np.random.Generator) -> MassEstimate | None:
         """The prior's answer for the object on the table now, drawing from ``rng``."""
+        observe = self._observe_for_prior
+        if self.config.prior_view_noise == "kinect_v1":
+            observe = self._noisy_observer(rng)
         ctx = PriorContext(
             asset=self.scene.asset,
             np_random=rng,
-            observe=self._observe_for_prior,
+            observe=observe,
             views=self.config.prior_views,
             pool=self.objects.assets,
         )
@@ -276,6 +280,20 @@ class GraspTaskEnv(MujocoSceneEnv):
             return checked_estimate(estimate.mass_kg, estimate.sigma_log, source)
         except (AttributeError, TypeError, ValueError):
             raise RuntimeError(f"{source} returned {estimate!r}, not a MassEstimate") from None
+
+    def _noisy_observer(self, rng: np.random.Generator) -> Callable[..., RGBDFrame]:
+        """``_observe_for_prior`` through datagen's Kinect v1 depth noise. The first view asked
+        draws one seed from ``rng`` and view k's noise comes from (seed, k), so a prior that
+        looks at nothing draws nothing and the same episode sees the same noise."""
+        seed: list[int] = []
+
+        def observe(view: int = 0) -> RGBDFrame:
+            if not seed:
+                seed.append(int(rng.integers(2**63)))
+            frame = self._observe_for_prior(view)
+            return noisy_frame(frame, np.random.default_rng([seed[0], view]))
+
+        return observe
 
     def _observe_for_prior(self, view: int = 0) -> RGBDFrame:
         """The robot's full-resolution Kinect view ``view`` now, the object's pixels masked:

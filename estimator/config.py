@@ -26,6 +26,9 @@ from masslift.estimator.point_transformer import PointTransformerConfig
 from masslift.estimator.preprocess import PreprocessConfig
 
 PRESETS = ("paper", "cpu", "standard")
+# Minutes of training on the project's 2-core machine each CPU preset must fit (`masslift bench
+# frontier` names the lowest-ALDE run within each).
+PRESET_TRAIN_MINUTES = {"cpu": 10.0, "standard": 60.0}
 DENSITY_SOURCES = ("config", "data")
 
 

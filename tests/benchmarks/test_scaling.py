@@ -2,7 +2,7 @@
 
 import pytest
 
-from masslift.benchmarks.scaling import _train_s, axes_through_base, run_scaling
+from masslift.benchmarks.scaling import train_seconds, axes_through_base, run_scaling
 
 
 def _p(run, objects, steps, px, alde=1.0):
@@ -33,5 +33,5 @@ def test_scaling_refuses_unfinished_runs(tmp_path):
 
 
 def test_training_time_is_the_last_epochs_clock():
-    assert _train_s([{"elapsed_s": 10.0}, {"elapsed_s": 25.0}]) == 25.0
-    assert _train_s([]) is None
+    assert train_seconds([{"elapsed_s": 10.0}, {"elapsed_s": 25.0}]) == 25.0
+    assert train_seconds([]) is None

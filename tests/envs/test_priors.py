@@ -107,6 +107,39 @@ def test_estimator_prior_sees_the_kinect_view_of_the_object(two_objects):
     assert obs["mass_prior"][0] == pytest.approx(math.log(1e-4 * mask.sum()), abs=1e-6)
 
 
+def test_estimator_prior_view_is_noisy_when_asked_and_seeded(two_objects):
+    def depths(noise, seed):
+        fake = FakeEstimator()
+        env = MassLiftEnv(
+            [two_objects[1]],
+            prior=EstimatorPrior("unused.pt", estimator=fake),
+            prior_view_noise=noise,
+        )
+        obs, _ = env.reset(seed=seed)
+        env.close()
+        ((_, depth, _, mask),) = fake.calls
+        return depth, mask, obs
+
+    clean, mask, clean_obs = depths("none", 0)
+    noisy, noisy_mask, noisy_obs = depths("kinect_v1", 0)
+    again, _, _ = depths("kinect_v1", 0)
+    other, _, _ = depths("kinect_v1", 1)
+    np.testing.assert_array_equal(noisy, again)  # same episode seed, same sensor noise
+    np.testing.assert_array_equal(noisy_mask, mask)  # the noise moves depth, not the mask
+    on = mask & (clean > 0) & (noisy > 0)
+    # Kinect v1 at ~0.9 m: a few millimetres of axial noise and 1/8 px disparity steps.
+    step_mm = 1e3 * np.abs(noisy[on] - clean[on])
+    assert 0.5 < np.median(step_mm) < 10 and (noisy[mask] == 0).any()  # and edge dropouts
+    assert not np.array_equal(noisy, other)
+    # The noise is drawn after everything else at reset: the episode itself is unchanged (the
+    # fake's answer, the mask's pixel count, too).
+    assert clean_obs.keys() == noisy_obs.keys()
+    for key in clean_obs:
+        np.testing.assert_array_equal(clean_obs[key], noisy_obs[key])
+    with pytest.raises(ValueError, match="prior_view_noise"):
+        MassLiftEnv([two_objects[1]], prior="oracle", prior_view_noise="kinect")
+
+
 def test_estimator_prior_errors_are_clear(two_objects):
     class Broken:
         def predict(self, rgb, depth_m, K, mask):
