@@ -85,7 +85,7 @@ def parse_vector(text: str, field: str, n: int = 3) -> tuple[float, ...]:
     return values
 
 
-def _positive_number(text: str, field: str) -> float:
+def positive_number(text: str, field: str) -> float:
     if text.strip() == "":
         raise RowError(f"no {field}", f"{field} is empty")
     try:
@@ -128,8 +128,8 @@ def row_to_item(row: dict[str, str], root: Path) -> ImportItem:
     if not match:
         raise RowError("bad fullId", f"fullId {full_id!r} is not wss.<hash>")
     model_hash = match.group(1)
-    weight_kg = _positive_number(row.get("weight", ""), "weight")
-    unit = _positive_number(row.get("unit", ""), "unit")
+    weight_kg = positive_number(row.get("weight", ""), "weight")
+    unit = positive_number(row.get("unit", ""), "unit")
     up = parse_vector(row["up"], "up") if row.get("up", "").strip() else DEFAULT_UP
     front = parse_vector(row["front"], "front") if row.get("front", "").strip() else DEFAULT_FRONT
     try:

@@ -184,6 +184,23 @@ def register_bench(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_run_bench_scaling)
 
     p = sub.add_parser(
+        "mass-size",
+        help="procedural mass given size (box volume, effective density) against ShapeNetSem",
+        description="Per mapped category: the effective density (mass / bounding-box volume) of "
+        "each library's objects against ShapeNetSem's weighted rows; writes mass_size.json, "
+        "mass_size.md and mass_size.png.",
+    )
+    p.add_argument(
+        "--objects", type=Path, nargs="+", required=True,
+        help="object library folders, labelled by folder name (e.g. before and after)",
+    )  # fmt: skip
+    p.add_argument(
+        "--metadata", type=Path, required=True, help="ShapeNetSem metadata.csv (with weight)"
+    )
+    p.add_argument("--out", type=Path, default=Path("results/bench-mass-size"))
+    p.set_defaults(func=_run_bench_mass_size)
+
+    p = sub.add_parser(
         "frontier",
         help="held-out ALDE of finished train runs against training minutes, per RGB encoder",
         description="Reads finished `masslift train` runs on one dataset that differ in the RGB "
@@ -291,6 +308,13 @@ def _run_bench_scaling(args: argparse.Namespace) -> int:
     from masslift.benchmarks.scaling import run_scaling
 
     print(run_scaling(args.runs, args.out, _command())["markdown"])
+    return 0
+
+
+def _run_bench_mass_size(args: argparse.Namespace) -> int:
+    from masslift.benchmarks.mass_size import run_mass_size
+
+    print(run_mass_size(args.objects, args.metadata, args.out, _command())["markdown"])
     return 0
 
 
