@@ -21,17 +21,20 @@ if TYPE_CHECKING:
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "demo",
-        help="end to end: objects, dataset, two estimators, mass table, grasp table, plots",
-        description="Build procedural objects, render the dataset, train densenet+pointnet and "
-        "densenet, benchmark mass estimation and grasping, write tables and plots. Rerunning "
-        "reuses finished stages.",
+        help="end to end: objects, dataset, estimator, mass table, grasp table, plots",
+        description="Build procedural household objects, render the dataset, train the "
+        "estimator, benchmark mass estimation and grasping (its prior against the best fixed "
+        "force, with the paired 95%% interval), write tables and plots. Rerunning reuses "
+        "finished stages.",
     )
     p.add_argument("--out", type=Path, default=Path("results/demo"), help="results folder")
     p.add_argument(
         "--profile",
-        choices=("default", "large", "full"),
+        choices=("default", "classic", "large", "full"),
         default="default",
-        help="default: 120 objects, 2 variants, <= 15 min on 2 cores; large: 440 objects "
+        help="default: 400 household objects, densenet+pointnet on their turntable and robot "
+        "views, <= 15 min on 2 cores; classic: the default library's 120 objects, 2 variants; "
+        "large: 440 objects "
         "(>= 300 train, >= 100 held out), all five variants, cpu preset, ~75 min; full: the "
         "paper's sizes (1000 objects, paper preset), for a GPU",
     )

@@ -55,6 +55,9 @@ class DemoProfile:
     # apart, a fraction of the evaluation's cost.
     grasp_tune_episodes: int = 40
     epochs: int | None = None  # None: the preset's own
+    max_steps: int | None = None  # None: the preset's own step budget
+    # The procedural preset of the objects (masslift.assets.procedural.PRESETS).
+    library: str = "default"
     # Extra grasp runs with these controller safety factors (oracle, estimators, constant).
     safety_factors: tuple[float, ...] = ()
     budget_min: float | None = None  # printed next to the measured wall time
@@ -75,11 +78,28 @@ class DemoProfile:
 
 
 PROFILES = {
-    # 120 objects with 20% held out: 96 training objects train the cpu preset's models, and 24
-    # held-out objects give the grasp benchmark distinct objects to fail on. 80 episodes per
-    # prior keep the Wilson intervals near +-0.1; the stage times are in benchmarks/RESULTS.md.
+    # The household library, where the grip force that suits one object crushes or drops
+    # another (the best fixed force lifts ~0.75 where the oracle lifts ~0.97): 400 objects with
+    # a quarter held out, so the estimator trains on ~300 objects' turntable and robot views
+    # and the grasp benchmark's 100 paired episodes per prior put a paired interval on its
+    # margin over the best fixed force. One variant at the cpu preset, whose epoch cap ends the
+    # run on this many views; the stage times are in benchmarks/RESULTS.md.
     "default": DemoProfile(
         name="default",
+        n_objects=400,
+        test_fraction=0.25,
+        variants=("densenet+pointnet",),
+        preset="cpu",
+        grasp_episodes=100,
+        noisy_sigmas=(0.3, 1.0),
+        budget_min=15.0,
+        library="household",
+        risk_aware=False,
+    ),
+    # The earlier demo: the default library's 120 objects, two variants, the s = 3 and
+    # risk-aware studies (there the estimator needs its sigma to beat maximum force).
+    "classic": DemoProfile(
+        name="classic",
         n_objects=120,
         test_fraction=0.2,
         variants=("densenet+pointnet", "densenet"),
@@ -87,7 +107,6 @@ PROFILES = {
         grasp_episodes=80,
         noisy_sigmas=(0.1, 0.3, 0.5, 1.0),
         safety_factors=(3.0,),
-        budget_min=15.0,
     ),
     # A larger run: at least 300 training and 100 held-out objects (440 objects, a quarter
     # held out, leaves margin for objects the renderer rejects), all five variants at the cpu
@@ -156,11 +175,11 @@ class Stage:
     run: Callable[[], Any]
 
 
-def _build_objects(n: int, seed: int, out: Path, workers: int, progress: bool) -> Any:
+def _build_objects(n: int, seed: int, library: str, out: Path, workers: int, progress: bool) -> Any:
     from masslift.assets.build import BuildConfig, ProceduralJob, build_library
     from masslift.assets.mesh_import import ImportSettings
 
-    jobs = [ProceduralJob(i, seed) for i in range(n)]
+    jobs = [ProceduralJob(i, seed, preset=library) for i in range(n)]
     return build_library(jobs, BuildConfig(out, ImportSettings(), workers, progress=progress))
 
 
@@ -205,9 +224,11 @@ def demo_stages(
     runs = [out / "runs" / _slug(v) for v in profile.variants]
     quiet = not progress
     stages = [
-        Stage("objects", _cmd("assets build", source="procedural", count=profile.n_objects,
-                              seed=seed, out=objects, workers=workers, no_progress=quiet),
-              partial(_build_objects, profile.n_objects, seed, objects, workers, progress)),
+        Stage("objects", _cmd("assets build", source="procedural", preset=profile.library,
+                              count=profile.n_objects, seed=seed, out=objects, workers=workers,
+                              no_progress=quiet),
+              partial(_build_objects, profile.n_objects, seed, profile.library, objects,
+                      workers, progress)),
         Stage("dataset", _cmd("datagen", objects=objects, out=data, seed=seed,
                               test_fraction=profile.test_fraction, workers=workers,
                               no_progress=quiet),
@@ -230,9 +251,11 @@ def demo_stages(
         stages.append(
             Stage(f"train {variant}", _cmd("train", data=train_data, model=variant,
                                            preset=profile.preset, out=run, seed=seed,
-                                           epochs=profile.epochs, no_progress=quiet),
+                                           epochs=profile.epochs, max_steps=profile.max_steps,
+                                           no_progress=quiet),
                   partial(_train, list(train_data), variant, run, preset=profile.preset,
-                          seed=seed, epochs=profile.epochs, progress=progress))
+                          seed=seed, epochs=profile.epochs, max_steps=profile.max_steps,
+                          progress=progress))
         )  # fmt: skip
     argv = _cmd("bench mass", data=data, runs=runs, out=out / "mass", seed=seed,
                 no_progress=quiet)  # fmt: skip
@@ -313,6 +336,23 @@ def estimator_story(mass_json: dict[str, Any], grasp_json: dict[str, Any]) -> st
     return markdown_table(header, rows)
 
 
+def estimator_headline(grasp_json: dict[str, Any]) -> str:
+    """One line per estimator prior: its success minus the best fixed force's on the same
+    episodes, with the paired 95% bootstrap interval (the demo's point: does vision pay?)."""
+    lines = []
+    for label, g in grasp_json["results"]["summary"].items():
+        gap = g.get("success_gap_to_best_fixed")
+        if g.get("kind") != "estimator" or not gap:
+            continue
+        verdict = "beats" if gap["lo"] > 0 else "loses to" if gap["hi"] < 0 else "ties"
+        lines.append(
+            f"{label} {verdict} the best fixed force: {gap['diff']:+.3f} "
+            f"[{gap['lo']:+.3f}, {gap['hi']:+.3f}] (success {g['success']['rate']:.3f}, "
+            "paired 95% CI)"
+        )
+    return "\n".join(lines)
+
+
 def _first_table(grasp_json: dict[str, Any]) -> str:
     """A grasp run's main table and its paired gap-to-oracle line."""
     from masslift.benchmarks.grasp_report import gap_line
@@ -378,9 +418,9 @@ def run_demo(
 
     mass_md = _markdown(out / "mass", "mass")
     grasp_md = _markdown(out / "grasp", "grasp")
-    story = estimator_story(
-        read_json(out / "mass" / "mass.json"), read_json(out / "grasp" / "grasp.json")
-    )
+    grasp_json = read_json(out / "grasp" / "grasp.json")
+    story = estimator_story(read_json(out / "mass" / "mass.json"), grasp_json)
+    headline = estimator_headline(grasp_json)
     studies = "".join(
         f"## Grasp success with safety factor s = {f:g}\n\n"
         + _first_table(read_json(out / f"grasp_s{f:g}" / "grasp.json"))
@@ -399,7 +439,7 @@ def run_demo(
         f"Machine: {machine_line(machine)}\n\n"
         f"All stages: {all_stages / 60:.1f} min{budget}; this invocation: {total / 60:.1f} min.\n\n"
         f"## Stage times\n\n{stage_table}\n## Mass estimation\n\n{mass_md}\n"
-        f"## Grasp success\n\n{grasp_md}\n"
+        f"## Grasp success\n\n{grasp_md}\n{headline}\n\n"
         f"## The estimators on the dataset and on the robot\n\n{story}\n"
         f"{studies}"
         "## Figures\n\n"
@@ -428,6 +468,8 @@ def run_demo(
         print(studies)
     print(f"## Stage times\n\n{stage_table}")
     print(f"All stages: {all_stages / 60:.1f} min{budget}.")
+    if headline:
+        print(f"\n{headline}")
     print(f"\nResults are in {out}/:")
     print(f"  {out}/summary.md           both tables and the stage times")
     print(

@@ -1,7 +1,8 @@
 """``masslift bench frontier``: held-out ALDE against minutes of training, per RGB encoder and size.
 
 The points are ordinary finished ``masslift train`` runs on one dataset that differ in the RGB
-encoder (``--set model.rgb.arch=...``), the image size (``--image-size``) and the step budget
+encoder (``--set model.rgb.arch=...``), the image size (``--image-size``), the points read
+(``--set preprocess.n_points=...``) and the step budget
 (``--max-steps``; one run per budget, since the learning-rate schedule spans the run). Per run:
 the test split's ALDE with a 95% interval by bootstrap over objects (``predictions_test.csv``;
 the views of one object are not independent), its 90% interval coverage, and its training
@@ -61,6 +62,7 @@ def frontier_point(run: Path, seed: int = 0) -> dict[str, Any]:
         "run": str(run),
         "arch": config.model.rgb.arch,
         "image_px": int(config.preprocess.image_size),
+        "n_points": int(config.preprocess.n_points),
         "steps": int(metrics["steps"]),
         "train_min": None if seconds is None else seconds / 60,
         # Views averaged per object first, so that the interval is over objects; the run's own
@@ -92,14 +94,16 @@ def run_frontier(
                 f"bench frontier: {p['run']} was tested on other objects than {points[0]['run']}"
                 " (train every run on the same dataset)"
             )
-    points.sort(key=lambda p: (p["arch"], p["image_px"], p["steps"]))
+    points.sort(key=lambda p: (p["arch"], p["image_px"], p["n_points"], p["steps"]))
     _plot(out / "frontier.png", points)
-    header = ["run", "RGB encoder", "image px", "steps", "train min", "ALDE [95% CI]", "90% cov."]
+    header = ["run", "RGB encoder", "image px", "points", "steps", "train min", "ALDE [95% CI]"]
+    header.append("90% cov.")
     rows = [
         [
             p["run"],
             p["arch"],
             p["image_px"],
+            p["n_points"],
             p["steps"],
             p["train_min"],
             f"{p['alde']:.3f} [{p['alde_ci'][0]:.3f}, {p['alde_ci'][1]:.3f}]",
@@ -148,16 +152,18 @@ def _plot(path: Path, points: Sequence[Mapping[str, Any]]) -> None:
 
     fig = Figure(figsize=(6.4, 4.2), layout="constrained")
     ax = fig.subplots()
-    lines: dict[tuple[str, int], list[Mapping[str, Any]]] = {}
+    lines: dict[tuple[str, int, int], list[Mapping[str, Any]]] = {}
     for p in points:
         if p["train_min"] is not None:
-            lines.setdefault((p["arch"], p["image_px"]), []).append(p)
-    for (arch, px), pts in sorted(lines.items()):
+            lines.setdefault((p["arch"], p["image_px"], p["n_points"]), []).append(p)
+    for (arch, px, n_points), pts in sorted(lines.items()):
         pts = sorted(pts, key=lambda p: p["train_min"])
         x = np.array([p["train_min"] for p in pts])
         y = np.array([p["alde"] for p in pts])
         err = np.abs(np.array([p["alde_ci"] for p in pts]).T - y)  # (2, K)
-        ax.errorbar(x, y, yerr=err, marker="o", capsize=3, label=f"{arch}, {px} px")
+        ax.errorbar(
+            x, y, yerr=err, marker="o", capsize=3, label=f"{arch}, {px} px, {n_points} points"
+        )
     for name, minutes in PRESET_TRAIN_MINUTES.items():
         ax.axvline(minutes, color="grey", linestyle="--", linewidth=0.8)
         ax.annotate(name, (minutes, 1.0), xycoords=("data", "axes fraction"), fontsize=8,

@@ -145,22 +145,63 @@ CPU_FOLDINGNET_STEPS = 460  # the two folds' 512 x 512 layers per output point s
 STANDARD_STEP_FACTOR = 6
 
 
+@dataclass(frozen=True)
+class FrontierRecipe:
+    """What ``masslift bench frontier`` chose for a variant at a preset's budget."""
+
+    arch: str  # the RGB encoder (RGBEncoderConfig.arch)
+    image_px: int
+    n_points: int
+    max_steps: int
+    epochs: int  # enough to hold the steps on the 1,840-object robot-view set (209 an epoch)
+
+
+# The cpu preset's densenet+pointnet from the frontier (benchmarks/RESULTS.md, "Accuracy per
+# CPU minute"): MobileNetV3-Small steps 2.6x as fast as DenseNet-121 at 96 px, and PointNet on
+# 256 points 2x as fast as on 512, so 2,000 steps fit 8.6 min where DenseNet took 7.2 for 720.
+# The frontier's lowest ALDE within 10 min (the same encoder, 512 points, 1,500 steps) took
+# 9.95 min for an error within this one's interval: this leaves the budget a margin.
+CPU_FRONTIER = {
+    "densenet+pointnet": FrontierRecipe("mobilenet_v3_small", 96, 256, 2000, 10),
+}
+
+
 def preset(name: str, variant: str) -> TrainConfig:
     """The ``paper``, ``cpu`` or ``standard`` configuration for one variant.
 
     ``paper``: DenseNet-121 at 224 px, 1024 points, Adam with the seed schedule, 25 epochs.
-    ``cpu``: sized for two CPU cores (see the comments below and the module docstring).
-    ``standard``: ``cpu`` with ``STANDARD_STEP_FACTOR`` times its steps (and the epochs to
-    hold them), the best this project reaches within its longer CPU budget.
+    ``cpu``: sized for two CPU cores (see the comments below and the module docstring), with
+    the encoder, size and steps of ``CPU_FRONTIER`` where the frontier has measured them.
+    ``standard``: the DenseNet ``cpu`` recipe with ``STANDARD_STEP_FACTOR`` times its steps
+    (and the epochs to hold them), the best this project has measured within its longer CPU
+    budget (the frontier has no runs of that length yet).
     """
     if name == "paper":
         return TrainConfig(model=ModelConfig(variant=variant), preset="paper")
     if name == "standard":
-        cpu = preset("cpu", variant)
+        cpu = _cpu_densenet(variant)
         steps = cpu.max_steps * STANDARD_STEP_FACTOR
         return replace(cpu, max_steps=steps, epochs=cpu.epochs * STANDARD_STEP_FACTOR, preset=name)
     if name != "cpu":
         raise ValueError(f"preset={name!r}: expected one of {PRESETS}")
+    config = _cpu_densenet(variant)
+    recipe = CPU_FRONTIER.get(variant)
+    if recipe is None:
+        return config
+    return with_overrides(
+        config,
+        max_steps=recipe.max_steps,
+        epochs=recipe.epochs,
+        **{
+            "model.rgb.arch": recipe.arch,
+            "preprocess.image_size": recipe.image_px,
+            "preprocess.n_points": recipe.n_points,
+        },
+    )
+
+
+def _cpu_densenet(variant: str) -> TrainConfig:
+    """The cpu preset as it was sized for DenseNet-121 (every variant's before the frontier)."""
     encoder = ModelConfig(variant=variant).point_encoder
     n_points, max_steps = CPU_POINT_BUDGET[encoder]
     if variant.endswith("+foldingnet"):

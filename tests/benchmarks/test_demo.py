@@ -11,6 +11,7 @@ from masslift.benchmarks.demo import (
     DemoProfile,
     _cmd,
     demo_stages,
+    estimator_headline,
     estimator_story,
     run_demo,
 )
@@ -63,11 +64,12 @@ def _same_call(stage, args) -> None:
 
     call = stage.run
     if stage.name == "objects":
-        assert call.args[:2] == (args.count, args.seed) and call.args[2] == args.out
+        assert call.args[:3] == (args.count, args.seed, args.preset) and call.args[3] == args.out
         jobs, _ = plan_jobs(args)
         from masslift.assets.build import ProceduralJob
 
-        assert jobs == [ProceduralJob(i, call.args[1]) for i in range(call.args[0])]
+        n, seed, library = call.args[:3]
+        assert jobs == [ProceduralJob(i, seed, preset=library) for i in range(n)]
     elif "dataset" in stage.name:
         assert call.args[2] == config_from_args(args) and call.args[1] == args.out
     elif stage.name.startswith("train "):
@@ -113,9 +115,14 @@ def test_every_stage_is_a_valid_command_that_its_library_call_matches(name, tmp_
         assert [str(d) for d in train.data] == [str(tmp_path / "data"), str(tmp_path / "table")]
 
 
-def test_default_profile_trains_the_two_demo_variants():
-    assert PROFILES["default"].variants == ("densenet+pointnet", "densenet")
-    assert PROFILES["default"].preset == "cpu"
+def test_default_profile_is_the_household_library_and_the_cpu_preset(tmp_path):
+    profile = PROFILES["default"]
+    assert profile.library == "household" and profile.preset == "cpu"
+    assert profile.variants == ("densenet+pointnet",)
+    objects = demo_stages(profile, tmp_path, 0, 2, False)[0]
+    args = build_parser().parse_args(objects.argv)
+    assert args.preset == "household" and args.count == profile.n_objects
+    assert PROFILES["classic"].variants == ("densenet+pointnet", "densenet")
     with pytest.raises(ValueError, match="test_fraction"):
         DemoProfile("x", 10, 1.5, ("densenet",), "cpu", 5, ())
 
@@ -141,7 +148,7 @@ def test_demo_resumes_finished_stages(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(demo, "_run_stage", fake_stage)
     monkeypatch.setattr(demo, "_markdown", lambda folder, name: f"| {name} table |\n")
     monkeypatch.setattr(demo, "_first_table", lambda stored: "| study table |\n")
-    profile = PROFILES["default"]
+    profile = PROFILES["classic"]
     n_stages = len(demo_stages(profile, tmp_path, 0, 1, False))
     assert profile.risk_aware
     assert n_stages == 3 + len(profile.variants) + 2 + len(profile.safety_factors) + 1
@@ -187,15 +194,39 @@ def test_estimator_story_lines_up_dataset_and_robot_errors():
     assert estimator_story(FAKE["mass"], {"results": {"summary": {}}}) == ""
 
 
+def test_estimator_headline_says_whether_vision_beats_the_best_fixed_force():
+    def summary(lo, hi):
+        gap = {"diff": (lo + hi) / 2, "lo": lo, "hi": hi}
+        return {"kind": "estimator", "success": _RATE, "success_gap_to_best_fixed": gap}
+
+    grasp = {"results": {"summary": {
+        "estimator a": summary(0.05, 0.25),
+        "estimator b": summary(-0.05, 0.05),
+        "estimator c": summary(-0.2, -0.1),
+        "oracle": {"kind": "oracle", "success": _RATE,
+                   "success_gap_to_best_fixed": {"diff": 0.2, "lo": 0.1, "hi": 0.3}},
+    }}}  # fmt: skip
+    lines = estimator_headline(grasp).splitlines()
+    assert lines == [
+        "estimator a beats the best fixed force: +0.150 [+0.050, +0.250] (success 0.900, "
+        "paired 95% CI)",
+        "estimator b ties the best fixed force: +0.000 [-0.050, +0.050] (success 0.900, "
+        "paired 95% CI)",
+        "estimator c loses to the best fixed force: -0.150 [-0.200, -0.100] (success 0.900, "
+        "paired 95% CI)",
+    ]
+    assert estimator_headline({"results": {"summary": {}}}) == ""
+
+
 def test_safety_factor_study_stage(tmp_path):
-    stages = {s.name: s.argv for s in demo_stages(PROFILES["default"], tmp_path, 0, 2, False)}
+    stages = {s.name: s.argv for s in demo_stages(PROFILES["classic"], tmp_path, 0, 2, False)}
     args = build_parser().parse_args(stages["bench grasp s=3"])
     assert args.safety_factor == 3.0 and args.priors == ["oracle", "constant"]
     assert len(args.runs) == 2 and str(args.out) == str(tmp_path / "grasp_s3")
 
 
 def test_risk_aware_study_stage(tmp_path):
-    stages = {s.name: s.argv for s in demo_stages(PROFILES["default"], tmp_path, 0, 2, False)}
+    stages = {s.name: s.argv for s in demo_stages(PROFILES["classic"], tmp_path, 0, 2, False)}
     args = build_parser().parse_args(stages["bench grasp z=best"])
     assert args.grip_z == "best" and args.safety_factor is None
     # The estimators are judged against the baselines a user would otherwise pick.

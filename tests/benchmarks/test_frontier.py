@@ -74,9 +74,9 @@ def two_runs(tiny_dataset, tmp_path_factory):
 def test_frontier_reads_runs_and_names_the_best_within_each_budget(two_runs, tmp_path):
     result = run_frontier(two_runs, tmp_path / "out", seed=0)
     points = result["results"]["points"]
-    assert [(p["arch"], p["image_px"], p["steps"]) for p in points] == [
-        ("mobilenet_v3_small", 64, 2),
-        ("mobilenet_v3_small", 64, 4),
+    assert [(p["arch"], p["image_px"], p["n_points"], p["steps"]) for p in points] == [
+        ("mobilenet_v3_small", 64, 64, 2),
+        ("mobilenet_v3_small", 64, 64, 4),
     ]
     for p in points:
         lo, hi = p["alde_ci"]

@@ -123,15 +123,15 @@ def test_parse_priors(tiny_checkpoint):
                       (0.5, None))  # fmt: skip
     assert [p.kind for p in ps] == ["oracle", "noisy", "constant", "constant", "none", "estimator"]
     assert ps[2].env_spec == "constant:0.5" and ps[3].env_spec == "constant:2.0"
-    assert ps[5].label == "estimator densenet+pointnet"
+    assert ps[5].label == "estimator mobilenet_v3_small+pointnet"  # the cpu preset's encoder
     assert ps[5].env_spec == f"estimator:{tiny_checkpoint}"
     copy = tiny_checkpoint.parent.parent / "run_b" / "final.pt"
     copy.parent.mkdir(exist_ok=True)
     copy.write_bytes(tiny_checkpoint.read_bytes())
     twice = parse_priors([f"estimator:{run}", f"estimator:{copy.parent}"])
     assert [p.label for p in twice] == [
-        "estimator densenet+pointnet",
-        "estimator densenet+pointnet (run_b)",  # a second run of a variant: named by folder
+        "estimator mobilenet_v3_small+pointnet",
+        "estimator mobilenet_v3_small+pointnet (run_b)",  # a second run of a variant: named by folder
     ]
     with pytest.raises(ValueError, match="not understood"):
         parse_priors(["magic"])

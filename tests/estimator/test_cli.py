@@ -65,8 +65,9 @@ def test_train_eval_and_fit_density_commands(dataset, tmp_path, capsys):
 
     assert main(["eval", "--run", str(run), "--data", str(dataset), "--split", "train"]) == 0
     out = capsys.readouterr().out
-    assert "| densenet+pointnet |" in out and "| 18 |" in out
-    assert json.loads((run / "eval_train.json").read_text())["densenet+pointnet"]["n"] == 18
+    label = "mobilenet_v3_small+pointnet"  # the cpu preset's encoder names the run's row
+    assert f"| {label} |" in out and "| 18 |" in out
+    assert json.loads((run / "eval_train.json").read_text())[label]["n"] == 18
 
 
 def test_cli_fills_the_preset_and_reports_bad_input(dataset, tmp_path, capsys):

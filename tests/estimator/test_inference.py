@@ -63,7 +63,8 @@ def test_predictions_unchanged_after_save_and_load(estimator, view, tmp_path):
     assert loaded.predict(*view).mass_kg == before.mass_kg
     assert loaded.config == estimator.config
     state = load_checkpoint(path)
-    assert state["preprocess"]["image_size"] == 32 and state["variant"] == "densenet+pointnet"
+    assert state["preprocess"]["image_size"] == 32
+    assert state["variant"] == estimator.config.model.label == "mobilenet_v3_small+pointnet"
     assert set(state["density_activation"]) == {"a", "b", "c"}
 
 

@@ -88,7 +88,9 @@ def test_the_set_override_of_masslift_train_reaches_the_model():
     config = train_config(args.model, args.preset, **train_options(args))
     assert config.model.rgb.arch == "resnet18" and config.model.label == "resnet18+pointnet"
     assert isinstance(build_model(config.model, 0).rgb.backbone, torchvision.models.ResNet)
-    assert config.preprocess.image_size == 64  # the rest of the preset is untouched
+    preset_config = train_config(args.model, args.preset)
+    assert config.preprocess == preset_config.preprocess  # the rest of the preset is untouched
+    assert preset_config.model.rgb.arch == "mobilenet_v3_small"  # the frontier's cpu choice
     rgb_only = with_overrides(
         TrainConfig(model=ModelConfig(variant="densenet")), **{"model.rgb.arch": "efficientnet_b0"}
     )

@@ -260,14 +260,43 @@ def test_sources_with_the_same_targets_share_batches(synthetic):
 
 
 @pytest.mark.parametrize("variant", ["densenet", "densenet+pointnet", "densenet+dgcnn"])
-def test_the_standard_preset_is_cpu_trained_six_times_longer(variant):
+def test_the_standard_preset_is_the_densenet_cpu_recipe_trained_six_times_longer(variant):
     from dataclasses import replace
 
-    from masslift.estimator.config import STANDARD_STEP_FACTOR
+    from masslift.estimator.config import CPU_FRONTIER, STANDARD_STEP_FACTOR
 
     cpu, standard = preset("cpu", variant), preset("standard", variant)
+    densenet_cpu = with_overrides(
+        cpu, **{"model.rgb.arch": "densenet121", "preprocess.image_size": 64}
+    )
+    if variant in CPU_FRONTIER:  # the cpu preset took the frontier's recipe; standard did not
+        densenet_cpu = with_overrides(densenet_cpu, max_steps=720, epochs=8,
+                                      **{"preprocess.n_points": 512})  # fmt: skip
     assert STANDARD_STEP_FACTOR == 6 and standard.preset == "standard"
-    assert standard.max_steps == 6 * cpu.max_steps and standard.epochs == 6 * cpu.epochs
-    assert replace(standard, max_steps=cpu.max_steps, epochs=cpu.epochs, preset="cpu") == cpu
+    assert standard.model.rgb.arch == "densenet121"
+    assert standard.max_steps == 6 * densenet_cpu.max_steps
+    assert standard.epochs == 6 * densenet_cpu.epochs
+    assert (
+        replace(standard, max_steps=densenet_cpu.max_steps, epochs=densenet_cpu.epochs,
+                preset="cpu") == densenet_cpu
+    )  # fmt: skip
     with pytest.raises(ValueError, match="expected one of"):
         preset("huge", variant)
+
+
+def test_the_cpu_preset_takes_the_frontier_recipe():
+    from masslift.estimator.config import CPU_FRONTIER, PRESET_TRAIN_MINUTES
+
+    recipe = CPU_FRONTIER["densenet+pointnet"]
+    cpu = preset("cpu", "densenet+pointnet")
+    assert (cpu.model.rgb.arch, cpu.preprocess.image_size, cpu.preprocess.n_points) == (
+        "mobilenet_v3_small", 96, 256)  # fmt: skip
+    assert (cpu.max_steps, cpu.epochs) == (recipe.max_steps, recipe.epochs)
+    assert cpu.model.label == "mobilenet_v3_small+pointnet" and cpu.preset == "cpu"
+    # 209 steps an epoch on the 1,840-object set: the epochs hold the steps.
+    assert recipe.epochs * 209 >= recipe.max_steps
+    assert PRESET_TRAIN_MINUTES == {"cpu": 10.0, "standard": 60.0}
+    # Variants the frontier has not measured keep DenseNet-121 at 64 px.
+    for variant in ("densenet", "densenet+dgcnn"):
+        other = preset("cpu", variant)
+        assert (other.model.rgb.arch, other.preprocess.image_size) == ("densenet121", 64)
