@@ -11,7 +11,8 @@ that a newcomer sees the commands a researcher would type):
 4. ``bench mass``: the mass table on the held-out objects, with baselines and plots;
 5. ``bench grasp``: grasp success with oracle, noisy-oracle, estimator, constant, the best
    fixed grip force (chosen on the training objects) and no prior, on the held-out objects,
-   the headroom table and the success-vs-prior-error plot;
+   the headroom table and the success-vs-prior-error plot (``grip_z="best"``: risk-aware, as
+   in stage 7; the default profile's);
 6. ``bench grasp --safety-factor S`` for each of the profile's ``safety_factors``: the same
    episodes for oracle, estimators and constant with a larger grip margin (the controller's
    default s = 2 is tuned for an exact mass; an estimator's under-estimates need more);
@@ -67,6 +68,9 @@ class DemoProfile:
     # Also run the risk-aware grip study (stage 7). At s = 2 alone the demo's estimator slips
     # where its mass is low and falls below maximum force; its sigma is what fixes that.
     risk_aware: bool = True
+    # "best": the main grasp stage itself grips risk-aware, each sigma-carrying prior at the z
+    # it does best with on the training objects (one stage instead of stages 5 and 7).
+    grip_z: str | None = None
 
     def __post_init__(self) -> None:
         if self.n_objects < 4:
@@ -95,6 +99,9 @@ PROFILES = {
         budget_min=15.0,
         library="household",
         risk_aware=False,
+        # At z = 0 its slips on boxes and bottles whose contents it cannot see (prior < half
+        # the mass) tie it with the best fixed force; its sigma covers them.
+        grip_z="best",
     ),
     # The earlier demo: the default library's 120 objects, two variants, the s = 3 and
     # risk-aware studies (there the estimator needs its sigma to beat maximum force).
@@ -281,7 +288,8 @@ def demo_stages(
 
     priors = ["oracle", *(f"noisy:{s!r}" for s in profile.noisy_sigmas), "constant",
               "fixed:best", "none"]  # fmt: skip
-    stages.append(grasp("bench grasp", "grasp", priors, tune_episodes=profile.grasp_tune_episodes))
+    stages.append(grasp("bench grasp", "grasp", priors, tune_episodes=profile.grasp_tune_episodes,
+                        grip_z=profile.grip_z))  # fmt: skip
     for factor in profile.safety_factors:
         stages.append(grasp(f"bench grasp s={factor:g}", f"grasp_s{factor:g}",
                             ["oracle", "constant"], safety_factor=factor))  # fmt: skip

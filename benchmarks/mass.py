@@ -115,7 +115,7 @@ def _estimator_predictor(run: Path, taken: set[str], depth_source: str | None = 
 
     ckpt = resolve_checkpoint(run)
     est = MassEstimator.from_checkpoint(ckpt, depth_source=depth_source)
-    name = est.config.model.variant
+    name = est.config.model.label  # the variant, named after a non-DenseNet encoder
     if est.config.depth_source != "true" or depth_source is not None:
         name += " (predicted depth)"
     if name in taken:  # two runs of one variant: tell them apart by folder

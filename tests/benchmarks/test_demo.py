@@ -123,6 +123,9 @@ def test_default_profile_is_the_household_library_and_the_cpu_preset(tmp_path):
     args = build_parser().parse_args(objects.argv)
     assert args.preset == "household" and args.count == profile.n_objects
     assert PROFILES["classic"].variants == ("densenet+pointnet", "densenet")
+    grasp = next(s for s in demo_stages(profile, tmp_path, 0, 2, False) if s.name == "bench grasp")
+    assert build_parser().parse_args(grasp.argv).grip_z == "best"  # the risk-aware grip
+    assert grasp.run.args[1].tune_grip_z
     with pytest.raises(ValueError, match="test_fraction"):
         DemoProfile("x", 10, 1.5, ("densenet",), "cpu", 5, ())
 

@@ -14,6 +14,9 @@ from masslift.benchmarks.mass import (
     run_mass_bench,
 )
 
+# The rows are named after the model: the cpu preset's densenet+pointnet reads MobileNetV3.
+CPU_LABEL = "mobilenet_v3_small+pointnet"
+
 
 def test_bench_mass_outputs(tiny_dataset, tiny_checkpoint, tmp_path):
     from masslift.datagen.reader import RGBDDataset
@@ -25,7 +28,7 @@ def test_bench_mass_outputs(tiny_dataset, tiny_checkpoint, tmp_path):
         n_resamples=50, progress=False,
     )  # fmt: skip
     result = run_mass_bench(cfg)
-    names = ["densenet+pointnet", "median-mass", "bbox-density", "structured (true labels)"]
+    names = [CPU_LABEL, "median-mass", "bbox-density", "structured (true labels)"]
     assert list(result["results"]["summary"]) == names
     for f in ("mass.json", "mass.md", "predictions.csv", "pred_vs_true.png", "cumulative_alde.png"):
         assert (out / f).is_file(), f
@@ -39,7 +42,7 @@ def test_bench_mass_outputs(tiny_dataset, tiny_checkpoint, tmp_path):
     est = MassEstimator.from_checkpoint(tiny_checkpoint)
     item = test[0]
     direct = est.predict(item["rgb"], item["depth_m"], item["K"], item["mask"]).mass_kg
-    assert table["pred_densenet+pointnet"][0] == pytest.approx(direct, rel=1e-5)
+    assert table[f"pred_{CPU_LABEL}"][0] == pytest.approx(direct, rel=1e-5)
     # The median baseline predicts the (geometric) median of the training objects' masses.
     train_mass = RGBDDataset(tiny_dataset, split="train").objects["mass_kg"].to_numpy()
     assert np.allclose(table["pred_median-mass"], np.exp(np.median(np.log(train_mass))), rtol=1e-5)
@@ -133,9 +136,9 @@ def test_bench_mass_reports_uncertainty_predicted_labels_and_transfer(
     )  # fmt: skip
     res = run_mass_bench(cfg)["results"]
     # A run that trained on every category has no held-out column to fill.
-    assert "densenet+pointnet (run)" in res["summary"]
-    assert "densenet+pointnet (run)" not in res["transfer"]
-    name = "densenet+pointnet"
+    assert f"{CPU_LABEL} (run)" in res["summary"]
+    assert f"{CPU_LABEL} (run)" not in res["transfer"]
+    name = CPU_LABEL
     assert f"structured (labels of {name})" in res["summary"]
     u = res["uncertainty"][name]
     assert 0 <= u["coverage_50"] <= u["coverage_90"] <= 1 and np.isfinite(u["nll"])

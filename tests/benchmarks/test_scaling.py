@@ -2,7 +2,7 @@
 
 import pytest
 
-from masslift.benchmarks.scaling import train_seconds, axes_through_base, run_scaling
+from masslift.benchmarks.scaling import axes_through_base, run_scaling, train_seconds
 
 
 def _p(run, objects, steps, px, alde=1.0):
