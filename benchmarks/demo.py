@@ -316,7 +316,7 @@ def estimator_story(mass_json: dict[str, Any], grasp_json: dict[str, Any]) -> st
     for label, g in grasp.items():
         if g.get("kind") != "estimator":
             continue
-        variant = label.removeprefix("estimator ")
+        variant = label.removeprefix("estimator ").split(", z=")[0]  # risk-aware: ", z=1"
         m = mass.get(variant, {})
         gap = g.get("success_gap_to_oracle", {})
         rows.append(

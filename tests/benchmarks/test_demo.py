@@ -195,6 +195,11 @@ def test_estimator_story_lines_up_dataset_and_robot_errors():
         "| -0.05 [-0.10, +0.00] |"
     )
     assert estimator_story(FAKE["mass"], {"results": {"summary": {}}}) == ""
+    # A risk-aware row ("..., z=1") is still the run the mass table measured.
+    summary = FAKE["grasp"]["results"]["summary"]
+    tuned = {"estimator densenet+pointnet, z=1": summary["estimator densenet+pointnet"]}
+    row = estimator_story(FAKE["mass"], {"results": {"summary": tuned}}).splitlines()[2]
+    assert row.startswith("| densenet+pointnet | 0.310 | 0.820 |")
 
 
 def test_estimator_headline_says_whether_vision_beats_the_best_fixed_force():
