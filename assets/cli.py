@@ -1,4 +1,4 @@
-"""``masslift assets build`` and ``masslift bench assets``.
+"""``masslift assets build``, ``masslift assets export`` and ``masslift bench assets``.
 
 Only argparse is imported at module level (``masslift --help`` stays fast); handlers import the
 builders.
@@ -72,6 +72,18 @@ def register(subparsers) -> None:
     g.add_argument("--coacd-mcts-depth", type=int, default=3)
     g.add_argument("--coacd-seed", type=int, default=0)
     p.set_defaults(func=_build)
+
+    p = sub.add_parser(
+        "export",
+        help="a library as OBJ meshes plus masses.csv, for the folder importer",
+        description="Write each object's visual meshes, merged, as OUT/<id>.obj and its mass, "
+        "labels, crush force and friction as a row of OUT/masses.csv; `assets build --source "
+        "folder --csv OUT/masses.csv` imports them again under the same ids.",
+    )
+    p.add_argument("--objects", type=Path, required=True, help="object library folder")
+    p.add_argument("--out", type=Path, required=True, help="folder for the meshes and masses.csv")
+    p.add_argument("--categories", nargs="*", help="only these categories (default: all)")
+    p.set_defaults(func=_export)
 
 
 def register_bench(bench_subparsers) -> None:
@@ -191,6 +203,17 @@ def _build(args) -> int:
     report = build_library(jobs, config, scan)
     print(format_summary(report))
     return 0 if report["built"] + report["reused"] > 0 or not jobs else 1
+
+
+def _export(args) -> int:
+    from masslift.assets.export import export_library
+
+    report = export_library(args.objects, args.out, args.categories)
+    print(f"exported {report['exported']} objects to {args.out}/ (masses.csv), "
+          f"skipped {len(report['skipped'])}")  # fmt: skip
+    for s in report["skipped"]:
+        print(f"  skipped {s['id']}: {s['reason']}", file=sys.stderr)
+    return 0
 
 
 def mug_mesh():

@@ -12,7 +12,9 @@ none) is in the observation, with its uncertainty, so that a policy can choose t
 it touches the object. A view-based prior (estimator, python) sees the robot's Kinect view at
 reset; with ``prior_views=K`` (1 to 5, default 1) it fuses K views: the rig's pose, then the
 rig swung about the vertical through the object's origin, at the same distance and height, by
-+30, -30, +60 and -60 degrees (``PRIOR_VIEW_AZIMUTHS_DEG``).
++30, -30, +60 and -60 degrees (``PRIOR_VIEW_AZIMUTHS_DEG``). Those views are clean renders
+unless ``prior_view_noise="kinect_v1"``: then their depth passes through datagen's Kinect v1
+noise model (the sensor the estimator trained on), seeded per episode from ``self.np_random``.
 Physics: 2 ms steps, elliptic friction cones, impratio 10, a noslip pass, stiff object contacts
 (time constant 4 ms) and island sleeping for resting objects; control at 25 Hz. The object
 pose, the friction (x 0.8-1.2 of the asset's) and the gripper start are drawn on reset from
