@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from masslift.assets.object_asset import ObjectAsset, load_library
+from masslift.assets.writer import obj_text
 from masslift.fileio import atomic_write_bytes, atomic_write_json, atomic_write_text
 
 TABLE = "masses.csv"
@@ -46,13 +47,15 @@ def merged_mesh_obj(asset: ObjectAsset) -> bytes:
             mesh = trimesh.load(path, force="mesh", process=False)
         except (OSError, ValueError) as e:
             raise ValueError(f"object {asset.id!r}: cannot read {path} ({e})") from None
+        if not isinstance(mesh, trimesh.Trimesh):
+            raise ValueError(f"object {asset.id!r}: {path} holds no triangle mesh")
         # Positions only: merging the texture seams' duplicate vertices closes each part.
         part = trimesh.Trimesh(mesh.vertices, mesh.faces, process=True)
         if len(part.faces) == 0 or not part.is_volume:
             raise ValueError(f"object {asset.id!r}: {path} is not a closed volume")
         parts.append(part)
     merged = parts[0] if len(parts) == 1 else trimesh.boolean.union(parts, engine="manifold")
-    return merged.export(file_type="obj", include_normals=False, include_texture=False).encode()
+    return obj_text(merged.vertices, merged.faces, None).encode()
 
 
 def export_library(

@@ -69,7 +69,7 @@ class ObjectBuild:
     contents_parts: tuple[str, ...] = ()
 
 
-def _obj_text(vertices: np.ndarray, faces: np.ndarray, uv: np.ndarray | None) -> str:
+def obj_text(vertices: np.ndarray, faces: np.ndarray, uv: np.ndarray | None) -> str:
     # A fixed float format makes the same geometry give the same bytes on every run.
     lines = [f"v {x:.7f} {y:.7f} {z:.7f}" for x, y, z in vertices]
     if uv is not None:
@@ -252,12 +252,12 @@ def write_object(build: ObjectBuild, out_dir: str | Path) -> ObjectAsset:
                 )
             # Plain writes inside the scratch folder: its rename is the commit point.
             (tmp / asset.visual_meshes[i]).write_text(
-                _obj_text(part.mesh.vertices, part.mesh.faces, uv)
+                obj_text(part.mesh.vertices, part.mesh.faces, uv)
             )
             if part.texture_rgb is not None:
                 (tmp / f"texture_{i}.png").write_bytes(_png_bytes(part.texture_rgb))
         for i, hull in enumerate(build.hulls):
-            (tmp / asset.collision_meshes[i]).write_text(_obj_text(hull.vertices, hull.faces, None))
+            (tmp / asset.collision_meshes[i]).write_text(obj_text(hull.vertices, hull.faces, None))
         (tmp / ASSET_MJCF).write_text(build_mjcf(build, asset))
         try:
             model = mujoco.MjModel.from_xml_path(str(tmp / ASSET_MJCF))

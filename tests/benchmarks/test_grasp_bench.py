@@ -129,10 +129,13 @@ def test_parse_priors(tiny_checkpoint):
     copy.parent.mkdir(exist_ok=True)
     copy.write_bytes(tiny_checkpoint.read_bytes())
     twice = parse_priors([f"estimator:{run}", f"estimator:{copy.parent}"])
-    assert [p.label for p in twice] == [
-        "estimator mobilenet_v3_small+pointnet",
-        "estimator mobilenet_v3_small+pointnet (run_b)",  # a second run of a variant: named by folder
-    ]
+    assert (
+        [p.label for p in twice]
+        == [
+            "estimator mobilenet_v3_small+pointnet",
+            "estimator mobilenet_v3_small+pointnet (run_b)",  # a second run of a variant: named by folder
+        ]
+    )
     with pytest.raises(ValueError, match="not understood"):
         parse_priors(["magic"])
     with pytest.raises(ValueError, match="not a number"):
