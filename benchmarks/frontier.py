@@ -117,7 +117,7 @@ def run_frontier(
         + (
             "no run"
             if p is None
-            else f"{p['arch']} at {p['image_px']} px, {p['steps']} steps "
+            else f"{p['arch']} at {p['image_px']} px, {p['n_points']} points, {p['steps']} steps "
             f"({p['train_min']:.1f} min): ALDE {p['alde']:.3f}"
         )  # fmt: skip
         for name, p in best.items()
@@ -147,6 +147,7 @@ def run_frontier(
 
 def _plot(path: Path, points: Sequence[Mapping[str, Any]]) -> None:
     from matplotlib.figure import Figure
+    from matplotlib.ticker import NullFormatter, ScalarFormatter
 
     from masslift.fileio import save_figure
 
@@ -169,6 +170,11 @@ def _plot(path: Path, points: Sequence[Mapping[str, Any]]) -> None:
         ax.annotate(name, (minutes, 1.0), xycoords=("data", "axes fraction"), fontsize=8,
                     ha="right", va="top", rotation=90)  # fmt: skip
     ax.set_xscale("log")
+    # Plain minutes at round values: a log axis labels 4 x 10^0 otherwise.
+    ax.set_xticks([t for t in (1, 2, 5, 10, 20, 30, 60, 120) if t <= 2 * max(PRESET_TRAIN_MINUTES.values())],
+                  minor=False)  # fmt: skip
+    ax.xaxis.set_major_formatter(ScalarFormatter())
+    ax.xaxis.set_minor_formatter(NullFormatter())
     ax.set_xlabel("training minutes (2 cores)")
     ax.set_ylabel("held-out ALDE (95% CI over objects)")
     ax.grid(True, alpha=0.3)

@@ -70,3 +70,25 @@ def test_export_skips_objects_it_cannot_read_and_says_why(library, tmp_path):
     assert only["exported"] == 1
     with pytest.raises(FileNotFoundError, match="not found"):
         export_library(tmp_path / "missing", tmp_path / "w")
+
+
+def test_reimported_objects_grasp_as_their_procedural_twins(library, tmp_path):
+    """The oracle's scripted lift on the same episodes: each re-imported knife and bottle lifts
+    where its procedural original does (CoACD hulls, one density, no grasp hints)."""
+    from masslift.envs.episodes import episode_plan, scripted_chunk
+
+    export_library(library, tmp_path / "x")
+    items, _ = scan_folder(tmp_path / "x" / TABLE)
+    settings = ImportSettings(decompose=DecomposeConfig(FAST, timeout_s=60,
+                                                        cache_dir=tmp_path / "c"))  # fmt: skip
+    twins = [import_object(i, tmp_path / "lib2" / i.id, settings) for i in items]
+    originals = load_library(library)
+    plan = episode_plan([a.id for a in originals], 4, seed=0)  # both objects, two poses each
+    runs = {}
+    for name, assets in (("procedural", originals), ("reimported", twins)):
+        dirs = [str(a.folder) for a in assets]
+        runs[name] = scripted_chunk(dirs, "oracle", plan, {})
+    for a, b in zip(runs["procedural"], runs["reimported"], strict=True):
+        assert a["object_id"] == b["object_id"] and a["seed"] == b["seed"]
+        assert a["success"] and b["success"], (a["object_id"], a["failure_cause"],
+                                               b["failure_cause"])  # fmt: skip
