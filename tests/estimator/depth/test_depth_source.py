@@ -162,9 +162,10 @@ def test_bench_mass_scores_a_true_depth_run_on_predicted_depth_too(
     runs = ["--runs", str(run), str(rgb_run), "--predicted-depth", str(depth_runs[0])]
     assert main([*args, *runs, "--no-progress"]) == 0
     summary = json.loads((out / "mass.json").read_text())["results"]["summary"]
-    assert {"densenet+pointnet", "densenet+pointnet (predicted depth)", "densenet"} <= set(summary)
+    pn = "mobilenet_v3_small+pointnet"  # the cpu preset's densenet+pointnet, named by its encoder
+    assert {pn, f"{pn} (predicted depth)", "densenet"} <= set(summary)
     assert "densenet (predicted depth)" not in summary  # it reads no depth: no second row
-    assert summary["densenet+pointnet"] != summary["densenet+pointnet (predicted depth)"]
+    assert summary[pn] != summary[f"{pn} (predicted depth)"]
 
 
 def test_bench_infer_times_depth_and_mass_from_rgb(depth_runs, capsys):
