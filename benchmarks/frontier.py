@@ -13,7 +13,6 @@ measured choice behind the ``cpu`` and ``standard`` presets.
 
 from __future__ import annotations
 
-import csv
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -28,18 +27,24 @@ from masslift.estimator.config import PRESET_TRAIN_MINUTES
 
 
 def object_errors(predictions: Path) -> dict[str, float]:
-    """Per object of a run's ``predictions_test.csv``: the mean |ln m^ - ln m| of its views."""
-    errors: dict[str, list[float]] = {}
-    with open(predictions, newline="") as f:
-        for row in csv.DictReader(f):
-            try:
-                err = abs(np.log(float(row["pred_mass_kg"]) / float(row["mass_kg"])))
-            except (KeyError, ValueError) as e:
-                raise ValueError(f"{predictions}: unreadable row {row!r} ({e})") from None
-            errors.setdefault(row["object_id"], []).append(float(err))
-    if not errors:
+    """Per object of a run's ``predictions_test.csv``: the mean ALDE of its views."""
+    import pandas as pd
+
+    from masslift.estimator.metrics import alde
+
+    try:
+        table = pd.read_csv(predictions, usecols=["object_id", "mass_kg", "pred_mass_kg"])
+    except ValueError as e:  # a column missing
+        raise ValueError(f"{predictions}: {e}") from None
+    if table.empty:
         raise ValueError(f"{predictions}: no predictions")
-    return {obj: float(np.mean(v)) for obj, v in errors.items()}
+    try:
+        mass = pd.to_numeric(table["mass_kg"]).to_numpy()
+        errors = alde(mass, pd.to_numeric(table["pred_mass_kg"]).to_numpy())
+    except ValueError as e:
+        raise ValueError(f"{predictions}: unreadable row ({e})") from None
+    per_object = pd.Series(errors).groupby(table["object_id"].to_numpy(), sort=False).mean()
+    return {str(k): float(v) for k, v in per_object.items()}
 
 
 def frontier_point(run: Path, seed: int = 0) -> dict[str, Any]:

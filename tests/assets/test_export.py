@@ -88,6 +88,7 @@ def test_reimported_objects_grasp_as_their_procedural_twins(library, tmp_path):
     for name, assets in (("procedural", originals), ("reimported", twins)):
         dirs = [str(a.folder) for a in assets]
         runs[name] = scripted_chunk(dirs, "oracle", plan, {})
+    assert len(runs["procedural"]) == len(plan) == 4
     for a, b in zip(runs["procedural"], runs["reimported"], strict=True):
         assert a["object_id"] == b["object_id"] and a["seed"] == b["seed"]
         assert a["success"] and b["success"], (a["object_id"], a["failure_cause"],
